@@ -1,0 +1,171 @@
+"""Checkpoints: model weights with the step, configs, seed, data fingerprint and code version.
+
+A checkpoint is a ``torch.save`` dict of plain types and tensors only, so it loads with
+``weights_only=True`` (no code runs on load). Writes are atomic (temporary file in the same
+folder, fsync, ``os.replace``): a kill mid-write leaves the previous file intact. Weights may
+be stored in half precision for shipping (``half=True``); they are cast back to the model's
+dtype on load. Training checkpoints also hold the optimizer state and the trainer's state for
+resuming.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import torch
+from torch import nn
+
+from learning.errors import LearningError
+
+FORMAT = "toolsynth-checkpoint"
+FORMAT_VERSION = 1
+_REQUIRED = ("format", "format_version", "step", "stage", "config", "model_config", "seed", "data_fingerprint",
+             "code_version", "model")
+
+
+class CheckpointError(LearningError):
+    """A checkpoint is missing, unreadable, of another format, or does not fit the model."""
+
+
+@dataclass
+class Checkpoint:
+    """The contents of a checkpoint file.
+
+    Attributes:
+      step: global training step the weights are from (reconstruction steps count first).
+      stage: ``recon``, ``task-driven`` or ``task-unaware``.
+      config: the ``TrainConfig`` as a dict; model_config: the ``ModelConfig`` as a dict.
+      seed: the training seed; data_fingerprint: the training set's fingerprint.
+      code_version: ``git describe`` of the source tree, else the package version.
+      model: state dict; optimizer: optimizer state dict or None; trainer: resume state or None.
+      metrics: validation metrics at ``step`` (may be empty).
+    """
+
+    step: int
+    stage: str
+    config: dict[str, Any]
+    model_config: dict[str, Any]
+    seed: int
+    data_fingerprint: str
+    code_version: str
+    model: dict[str, torch.Tensor]
+    optimizer: dict[str, Any] | None = None
+    trainer: dict[str, Any] | None = None
+    metrics: dict[str, float] = field(default_factory=dict)
+
+
+def code_version() -> str:
+    """``git describe --always --dirty`` of the source tree, else ``toolsynth <package version>``."""
+    root = Path(__file__).resolve().parent.parent
+    try:
+        out = subprocess.run(["git", "describe", "--always", "--dirty"], cwd=root, capture_output=True, text=True,
+                             timeout=10)
+        if out.returncode == 0 and out.stdout.strip():
+            return out.stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        pass
+    try:
+        from importlib.metadata import version
+
+        return f"toolsynth {version('toolsynth')}"
+    except Exception:
+        return "toolsynth unknown"
+
+
+def save_checkpoint(path: str | os.PathLike, ckpt: Checkpoint, half: bool = False) -> Path:
+    """Atomically writes ``ckpt`` to ``path``; ``half`` stores floating weights as float16."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    model = {k: (v.detach().half() if half and v.is_floating_point() else v.detach()).cpu().contiguous()
+             for k, v in ckpt.model.items()}
+    payload = {
+        "format": FORMAT, "format_version": FORMAT_VERSION, "step": int(ckpt.step), "stage": ckpt.stage,
+        "config": ckpt.config, "model_config": ckpt.model_config, "seed": int(ckpt.seed),
+        "data_fingerprint": ckpt.data_fingerprint, "code_version": ckpt.code_version, "model": model,
+        "half": bool(half), "optimizer": ckpt.optimizer, "trainer": ckpt.trainer, "metrics": dict(ckpt.metrics),
+    }
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        with open(tmp, "wb") as fh:
+            torch.save(payload, fh)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+    return path
+
+
+def load_checkpoint(path: str | os.PathLike, map_location: str | torch.device = "cpu") -> Checkpoint:
+    """Reads a checkpoint written by ``save_checkpoint``.
+
+    Raises:
+      CheckpointError: the file is missing, truncated or corrupt, not a toolsynth checkpoint,
+        or of an unsupported format version.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"no checkpoint file at {path}")
+    try:
+        payload = torch.load(path, map_location=map_location, weights_only=True)
+    except Exception as exc:  # torch raises RuntimeError, UnpicklingError, EOFError, ... for bad files
+        raise CheckpointError(
+            f"{path} is not a readable checkpoint (truncated or corrupt file, {path.stat().st_size} bytes): "
+            f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}"
+        ) from exc
+    if not isinstance(payload, dict) or payload.get("format") != FORMAT:
+        got = sorted(payload)[:8] if isinstance(payload, dict) else type(payload).__name__
+        raise CheckpointError(f"{path} is not a toolsynth checkpoint: expected a dict with format={FORMAT!r}, got {got}")
+    if payload.get("format_version") != FORMAT_VERSION:
+        raise CheckpointError(
+            f"{path} has checkpoint format version {payload.get('format_version')!r}; this code reads version {FORMAT_VERSION}"
+        )
+    missing = [k for k in _REQUIRED if k not in payload]
+    if missing:
+        raise CheckpointError(f"{path} lacks the checkpoint fields {missing}")
+    return Checkpoint(
+        step=payload["step"], stage=payload["stage"], config=payload["config"], model_config=payload["model_config"],
+        seed=payload["seed"], data_fingerprint=payload["data_fingerprint"], code_version=payload["code_version"],
+        model=payload["model"], optimizer=payload.get("optimizer"), trainer=payload.get("trainer"),
+        metrics=payload.get("metrics") or {},
+    )
+
+
+def load_weights(module: nn.Module, state: dict[str, torch.Tensor], source: str = "checkpoint") -> None:
+    """Loads ``state`` into ``module`` strictly, casting to the module's dtypes (fp16 files)."""
+    own = module.state_dict()
+    missing = sorted(set(own) - set(state))
+    unexpected = sorted(set(state) - set(own))
+    shapes = [f"{k}: file {tuple(state[k].shape)} vs model {tuple(v.shape)}" for k, v in own.items()
+              if k in state and tuple(state[k].shape) != tuple(v.shape)]
+    if missing or unexpected or shapes:
+        raise CheckpointError(
+            f"{source} does not fit this model (another architecture or config?): missing {missing[:5]}"
+            f"{'...' if len(missing) > 5 else ''}, unexpected {unexpected[:5]}{'...' if len(unexpected) > 5 else ''}, "
+            f"shape mismatches {shapes[:3]}"
+        )
+    module.load_state_dict({k: state[k].to(dtype=own[k].dtype) for k in own})
+
+
+def load_model(path: str | os.PathLike, map_location: str | torch.device = "cpu"):
+    """A ``ToolSynthModel`` built from a checkpoint's model config with its weights (eval mode).
+
+    Returns:
+      (model, checkpoint).
+    """
+    from learning.config import from_dict
+    from learning.networks import ModelConfig, ToolSynthModel
+
+    ckpt = load_checkpoint(path, map_location)
+    try:
+        cfg = from_dict(ModelConfig, ckpt.model_config)
+    except LearningError as exc:
+        raise CheckpointError(f"{path}: its model config does not match this code: {exc}") from exc
+    model = ToolSynthModel(cfg)
+    load_weights(model, ckpt.model, str(path))
+    return model.to(map_location).eval(), ckpt

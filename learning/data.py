@@ -1,0 +1,98 @@
+"""Batches for training: a resumable, step-indexed sampler, the batch contract and a fingerprint.
+
+Dataset items (the ``sim`` dataset contract) are dicts of tensors:
+  task_image float32 (3, 128, 128) in [0, 1]; view_rgb float32 (2, 3, S, S) and view_sil
+  float32 (2, 1, S, S) for two tool views i, j; view_index int64 (2,) into the 13 cameras;
+  label float32 () 1 = feasible; scenario int64 () 0..4 for A..E.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from collections.abc import Iterator, Mapping
+
+import numpy as np
+import torch
+from torch import Tensor
+from torch.utils.data import Dataset, Sampler
+
+from learning.errors import LearningError
+
+BATCH_KEYS = ("task_image", "view_rgb", "view_sil", "view_index", "label", "scenario")
+SCENARIO_NAMES = ("A", "B", "C", "D", "E")
+
+
+class StepBatchSampler(Sampler[list[int]]):
+    """Batch indices as a pure function of (seed, step): epoch e is a permutation seeded by
+    (seed, e) and step s takes positions s B .. s B + B - 1 of the concatenated epochs, so a
+    run resumed at step s sees exactly the batches an uninterrupted run would have seen.
+    """
+
+    def __init__(self, n_items: int, batch_size: int, seed: int, start_step: int, stop_step: int) -> None:
+        if n_items < 1:
+            raise LearningError(f"the training set is empty; expected at least one item")
+        self.n, self.batch_size, self.seed = n_items, batch_size, seed
+        self.start, self.stop = start_step, stop_step
+        self._perm: dict[int, np.ndarray] = {}
+
+    def _permutation(self, epoch: int) -> np.ndarray:
+        if epoch not in self._perm:
+            self._perm = {epoch: np.random.default_rng([self.seed, epoch]).permutation(self.n)}
+        return self._perm[epoch]
+
+    def batch(self, step: int) -> list[int]:
+        pos = np.arange(step * self.batch_size, (step + 1) * self.batch_size)
+        out = []
+        for p in pos:
+            out.append(int(self._permutation(int(p // self.n))[p % self.n]))
+        return out
+
+    def __iter__(self) -> Iterator[list[int]]:
+        for s in range(self.start, self.stop):
+            yield self.batch(s)
+
+    def __len__(self) -> int:
+        return max(0, self.stop - self.start)
+
+
+def check_item(item: Mapping[str, Tensor], view_size: int) -> None:
+    """Raises LearningError if a dataset item does not follow the batch contract."""
+    missing = [k for k in BATCH_KEYS if k not in item]
+    if missing:
+        raise LearningError(f"dataset items must have keys {list(BATCH_KEYS)}; missing {missing}, got {sorted(item)}")
+    s = view_size
+    shapes = {"task_image": (3, 128, 128), "view_rgb": (2, 3, s, s), "view_sil": (2, 1, s, s), "view_index": (2,),
+              "label": (), "scenario": ()}
+    for k, shape in shapes.items():
+        got = tuple(torch.as_tensor(item[k]).shape)
+        if got != shape:
+            raise LearningError(f"dataset item {k!r} must have shape {shape} (view size {s}), got {got}")
+
+
+def to_device(batch: Mapping[str, Tensor], device: torch.device) -> dict[str, Tensor]:
+    non_blocking = device.type == "cuda"
+    return {k: torch.as_tensor(batch[k]).to(device, non_blocking=non_blocking) for k in BATCH_KEYS}
+
+
+def data_fingerprint(dataset: Dataset) -> str:
+    """The dataset's own ``fingerprint`` attribute (a str) when it has one; otherwise a hash of
+    its length and of the task images, labels and scenarios of a few items (the tool views are
+    left out: datasets draw them at random)."""
+    fp = getattr(dataset, "fingerprint", None)
+    if isinstance(fp, str) and fp:
+        return fp
+    n = len(dataset)  # type: ignore[arg-type]
+    h = hashlib.sha256(f"n={n}".encode())
+    for i in sorted({0, n // 2, n - 1} if n else set()):
+        item = dataset[i]
+        for k in ("task_image", "label", "scenario"):
+            h.update(k.encode())
+            h.update(np.ascontiguousarray(torch.as_tensor(item[k]).cpu().numpy()).tobytes())
+    return f"sha256:{h.hexdigest()[:16]}"
+
+
+def evenly_spaced(n_items: int, limit: int) -> list[int]:
+    """``limit`` indices spread over ``range(n_items)`` (all when limit is 0 or >= n_items)."""
+    if limit <= 0 or limit >= n_items:
+        return list(range(n_items))
+    return np.linspace(0, n_items - 1, limit).round().astype(int).tolist()

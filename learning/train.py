@@ -1,0 +1,268 @@
+"""Training curriculum of the paper (§4 "Model Training", appendix B; DESIGN §6).
+
+Stages, each in its own folder of the run directory, each resumable from ``latest.pt``:
+
+1. ``recon``: psi + psi' on L_recon for ``recon_steps`` (10,000), shared by both variants.
+2. ``task-driven``: from the recon weights, ``predictor_steps`` (5,000) of L_recon + L_task
+   (paper eq. 4) on psi, psi', phi, sigma: the task gradient reaches psi.
+   ``task-unaware``: the same steps of L_task on phi, sigma; psi and psi' frozen (eval mode).
+   Both variants see the same batches. Each keeps ``best.pt``, the weights with the lowest
+   validation task loss (paper §4), and ships them as ``model.pt`` in half precision.
+
+Steps are global: predictor steps run from ``recon_steps`` to ``recon_steps + predictor_steps``.
+A fresh Adam (lr 1e-4, appendix B) starts each stage.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import torch
+from torch.utils.data import DataLoader, Dataset, Subset
+
+from learning.checkpoint import Checkpoint, CheckpointError, code_version, load_checkpoint, load_weights, save_checkpoint
+from learning.config import to_dict
+from learning.data import StepBatchSampler, check_item, data_fingerprint, evenly_spaced, to_device
+from learning.errors import LearningError
+from learning.evaluate import evaluate, image_grid
+from learning.losses import reconstruction_loss, task_loss
+from learning.networks import ToolSynthModel
+from learning.train_config import STAGES, VARIANTS, TrainConfig, resolve_device
+
+log = logging.getLogger(__name__)
+__all__ = ["STAGES", "VARIANTS", "TrainConfig", "resolve_device", "train", "train_step"]
+
+#: Fields that may change when a run is resumed (they do not change what is computed).
+_RESUMABLE_CHANGES = {"device", "num_workers", "resume", "tensorboard", "log_every", "image_every", "out"}
+
+
+def train_step(model: ToolSynthModel, batch: dict[str, torch.Tensor], stage: str, cfg: TrainConfig) -> dict[str, torch.Tensor]:
+    """Losses of one batch for ``stage`` (no backward). ``total`` is the loss to minimise."""
+    rgb, sil = batch["view_rgb"], batch["view_sil"]
+    out: dict[str, torch.Tensor] = {}
+    if stage == "task-unaware":
+        with torch.no_grad():
+            z_tool = model.encode_tool(rgb[:, 0], sil[:, 0])
+    else:
+        z_tool = model.encode_tool(rgb[:, 0], sil[:, 0])
+    total = torch.zeros((), device=rgb.device)
+    if stage == "recon" or (stage == "task-driven" and cfg.recon_in_predictor):
+        vertices = model.decoder(z_tool)
+        pred = model.silhouettes(vertices, batch["view_index"])
+        rec = reconstruction_loss(pred, sil[:, :, 0], vertices, model.decoder.laplacian, model.decoder.quads,
+                                  cfg.lambda_laplacian, cfg.lambda_flatten)
+        out.update(rec)
+        total = total + rec["recon"]
+    if stage != "recon":
+        logits = model.logits(model.encode_task(batch["task_image"]), z_tool)
+        out["task"] = task_loss(logits, batch["label"])
+        out["acc"] = (logits.argmax(1) == batch["label"].round().long()).float().mean()
+        total = total + out["task"]
+    out["total"] = total
+    return out
+
+
+def _trainable(model: ToolSynthModel, stage: str) -> list[torch.nn.Parameter]:
+    nets = {"recon": [model.tool_encoder, model.decoder],
+            "task-driven": [model.tool_encoder, model.decoder, model.task_encoder, model.classifier],
+            "task-unaware": [model.task_encoder, model.classifier]}[stage]
+    for p in model.parameters():
+        p.requires_grad_(False)
+    params = [p for net in nets for p in net.parameters()]
+    for p in params:
+        p.requires_grad_(True)
+    return params
+
+
+def _set_mode(model: ToolSynthModel, stage: str) -> None:
+    model.train()
+    if stage == "task-unaware":  # frozen psi keeps its BatchNorm statistics
+        model.tool_encoder.eval()
+        model.decoder.eval()
+
+
+class _Run:
+    """Shared state of one ``train`` call."""
+
+    def __init__(self, cfg: TrainConfig, train_set: Dataset, val_set: Dataset,
+                 callback: Callable[[str, int], None] | None) -> None:
+        self.cfg, self.train_set, self.val_set, self.callback = cfg, train_set, val_set, callback
+        self.out = Path(cfg.out)
+        self.device = resolve_device(cfg.device)
+        self.fingerprint = data_fingerprint(train_set)
+        self.code = code_version()
+        self.writer = None
+        check_item(train_set[0], cfg.model.view_size)
+        check_item(val_set[0], cfg.model.view_size)
+
+    def _writer(self):
+        if self.cfg.tensorboard and self.writer is None:
+            from torch.utils.tensorboard import SummaryWriter
+
+            self.writer = SummaryWriter(str(self.out / "tensorboard"))
+        return self.writer
+
+    def _loader(self, dataset: Dataset, **kw: Any) -> DataLoader:
+        return DataLoader(dataset, num_workers=self.cfg.num_workers, pin_memory=self.device.type == "cuda",
+                          persistent_workers=False, **kw)
+
+    def validate(self, model: ToolSynthModel, stage: str, step: int, items: int) -> dict[str, float]:
+        subset = Subset(self.val_set, evenly_spaced(len(self.val_set), items))  # type: ignore[arg-type]
+        loader = self._loader(subset, batch_size=self.cfg.val_batch_size, shuffle=False)
+        t0 = time.perf_counter()
+        metrics, images = evaluate(model, loader, self.device, task=stage != "recon",
+                                   select_scenarios=self.cfg.select_scenarios)
+        metrics["seconds"] = time.perf_counter() - t0
+        w = self._writer()
+        if w is not None:
+            for k, v in metrics.items():
+                if not k.startswith("n_"):
+                    w.add_scalar(f"{stage}/val/{k}", v, step)
+            w.add_image(f"{stage}/val/input_pred_target", image_grid(images), step)
+        log.info("%s step %d validation: %s", stage, step, {k: round(v, 4) for k, v in metrics.items()})
+        return metrics
+
+    def _checkpoint(self, model: ToolSynthModel, stage: str, step: int, opt: torch.optim.Optimizer | None,
+                    trainer: dict[str, Any] | None, metrics: dict[str, float] | None = None) -> Checkpoint:
+        return Checkpoint(step=step, stage=stage, config=to_dict(self.cfg), model_config=to_dict(self.cfg.model),
+                          seed=self.cfg.seed, data_fingerprint=self.fingerprint, code_version=self.code,
+                          model=model.state_dict(), optimizer=opt.state_dict() if opt else None, trainer=trainer,
+                          metrics=metrics or {})
+
+    def _resume_state(self, path: Path, model: ToolSynthModel, opt: torch.optim.Optimizer) -> tuple[int, dict]:
+        ck = load_checkpoint(path, self.device)
+        if ck.data_fingerprint != self.fingerprint:
+            raise CheckpointError(f"{path} was trained on data {ck.data_fingerprint}, now given {self.fingerprint}; "
+                                  f"use another --out or --no-resume")
+        load_weights(model, ck.model, str(path))
+        if ck.optimizer is None or ck.trainer is None:
+            raise CheckpointError(f"{path} has no optimizer / trainer state to resume from")
+        opt.load_state_dict(ck.optimizer)
+        return ck.step, ck.trainer
+
+    def stage(self, stage: str, init: Path | None) -> Path:
+        """Runs (or resumes, or skips when done) one stage; returns its final checkpoint."""
+        cfg, sdir = self.cfg, self.out / stage
+        final = sdir / "final.pt"
+        if cfg.resume and final.is_file():
+            log.info("%s: already finished (%s)", stage, final)
+            return final
+        begin, end = (0, cfg.recon_steps) if stage == "recon" else (cfg.recon_steps, cfg.recon_steps + cfg.predictor_steps)
+        torch.manual_seed(cfg.seed)
+        model = ToolSynthModel(cfg.model).to(self.device)
+        if init is not None:
+            load_weights(model, load_checkpoint(init, self.device).model, str(init))
+        opt = torch.optim.Adam(_trainable(model, stage), lr=cfg.lr)
+        step, state = begin, {"best_loss": math.inf, "best_step": -1, "seconds": 0.0}
+        latest = sdir / "latest.pt"
+        if cfg.resume and latest.is_file():
+            step, state = self._resume_state(latest, model, opt)
+            log.info("%s: resuming at step %d from %s", stage, step, latest)
+        sampler = StepBatchSampler(len(self.train_set), cfg.batch_size, cfg.seed, step, end)  # type: ignore[arg-type]
+        val_every = cfg.recon_val_every if stage == "recon" else cfg.val_every
+        val_items = cfg.recon_val_items if stage == "recon" else cfg.val_items
+        w = self._writer()
+        t_last = time.perf_counter()
+        for raw in self._loader(self.train_set, batch_sampler=sampler):
+            _set_mode(model, stage)
+            losses = train_step(model, to_device(raw, self.device), stage, cfg)
+            opt.zero_grad(set_to_none=True)
+            losses["total"].backward()
+            opt.step()
+            step += 1
+            now = time.perf_counter()
+            state["seconds"] += now - t_last
+            t_last = now
+            losses = {k: v.detach() for k, v in losses.items()}
+            if not math.isfinite(float(losses["total"])):
+                raise LearningError(f"{stage} step {step}: the loss is not finite; losses "
+                                    f"{ {k: float(v) for k, v in losses.items()} }")
+            if w is not None and (step % cfg.log_every == 0 or step == end):
+                for k, v in losses.items():
+                    w.add_scalar(f"{stage}/train/{k}", float(v), step)
+                w.add_scalar(f"{stage}/train/seconds_total", state["seconds"], step)
+            if step % cfg.log_every == 0:
+                log.info("%s step %d/%d: %s", stage, step, end, {k: round(float(v), 4) for k, v in losses.items()})
+            if step % val_every == 0 or step == end:
+                metrics = self.validate(model, stage, step, val_items)
+                if stage != "recon" and metrics["task_loss"] < state["best_loss"]:
+                    state.update(best_loss=metrics["task_loss"], best_step=step)
+                    save_checkpoint(sdir / "best.pt", self._checkpoint(model, stage, step, None, None, metrics))
+            if step % cfg.checkpoint_every == 0 or step == end:
+                save_checkpoint(latest, self._checkpoint(model, stage, step, opt, state))
+            if self.callback is not None:
+                self.callback(stage, step)
+        save_checkpoint(final, self._checkpoint(model, stage, step, None, state))
+        return final
+
+    def finish_variant(self, variant: str, seconds: float) -> dict[str, Any]:
+        """Evaluates ``best.pt`` on the whole validation set and ships it as ``model.pt`` (fp16)."""
+        sdir = self.out / variant
+        ck = load_checkpoint(sdir / "best.pt", self.device)
+        model = ToolSynthModel(self.cfg.model).to(self.device)
+        load_weights(model, ck.model)
+        metrics = self.validate(model, variant, ck.step, 0)
+        ck.metrics = metrics
+        save_checkpoint(sdir / "model.pt", ck, half=True)
+        final = load_checkpoint(sdir / "final.pt")
+        return {"best_step": ck.step, "train_seconds": final.trainer["seconds"] if final.trainer else None,
+                "stage_seconds": seconds, **metrics}
+
+
+def _check_run_dir(cfg: TrainConfig, out: Path) -> None:
+    path = out / "config.json"
+    if cfg.resume and path.is_file():
+        old = json.loads(path.read_text())
+        new = to_dict(cfg)
+        diff = sorted(k for k in set(old) | set(new) if k not in _RESUMABLE_CHANGES and old.get(k) != new.get(k))
+        if diff:
+            raise LearningError(f"{out} holds a run with another config (fields {diff} differ); "
+                                f"use another --out, or --no-resume to start over")
+    out.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(to_dict(cfg), indent=2))
+
+
+def train(cfg: TrainConfig, train_set: Dataset, val_set: Dataset,
+          callback: Callable[[str, int], None] | None = None) -> dict[str, Any]:
+    """Runs the curriculum of ``cfg`` into ``cfg.out``; resumes whatever a killed run left.
+
+    Args:
+      train_set, val_set: datasets of the batch contract (``learning.data``); val_set should hold
+        all five types (E is reported, never used for selection unless in ``select_scenarios``).
+      callback: called as ``callback(stage, step)`` after every step (progress, tests).
+
+    Returns:
+      metrics per variant (``best_step``, ``iou_heldout``, ``task_loss``, ``acc``, ``acc_A`` ..
+      ``acc_E``, seconds) plus ``recon`` validation metrics, ``data_fingerprint``, ``code_version``;
+      also written to ``<out>/metrics.json``.
+    """
+    out = Path(cfg.out)
+    _check_run_dir(cfg, out)
+    run = _Run(cfg, train_set, val_set, callback)
+    log.info("training %s on %s: %d train / %d val items, data %s", cfg.variant, run.device, len(train_set),  # type: ignore[arg-type]
+             len(val_set), run.fingerprint)  # type: ignore[arg-type]
+    try:
+        t0 = time.perf_counter()
+        recon = run.stage("recon", None)
+        results: dict[str, Any] = {"data_fingerprint": run.fingerprint, "code_version": run.code,
+                                   "device": str(run.device), "recon_seconds": time.perf_counter() - t0}
+        rck = load_checkpoint(recon)
+        model = ToolSynthModel(cfg.model).to(run.device)
+        load_weights(model, rck.model)
+        results["recon"] = run.validate(model, "recon", rck.step, 0)
+        for variant in (("task-driven", "task-unaware") if cfg.variant == "both" else (cfg.variant,)):
+            t1 = time.perf_counter()
+            run.stage(variant, recon)
+            results[variant] = run.finish_variant(variant, time.perf_counter() - t1)
+        results["seconds"] = time.perf_counter() - t0
+    finally:
+        if run.writer is not None:
+            run.writer.close()
+    (out / "metrics.json").write_text(json.dumps(results, indent=2))
+    return results

@@ -1,0 +1,97 @@
+"""``TrainConfig``: the training protocol, defaults = the paper's (§4, appendix B; DESIGN §6)."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+
+import torch
+
+from learning.errors import LearningError
+from learning.losses import LAMBDA_FLATTEN, LAMBDA_LAPLACIAN
+from learning.networks import MeshDecoderConfig, ModelConfig, ToolEncoderConfig
+from learning.template import TemplateConfig
+
+VARIANTS = ("task-driven", "task-unaware", "both")
+STAGES = ("recon", "task-driven", "task-unaware")
+
+
+def resolve_device(device: str) -> torch.device:
+    """``auto`` -> CUDA when present, else CPU; otherwise ``cpu``, ``cuda`` or ``cuda:N``."""
+    if device == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if device.startswith("cuda") and not torch.cuda.is_available():
+        raise LearningError(f"device {device!r} was asked for but CUDA is not available; use --device auto or cpu")
+    return torch.device(device)
+
+
+def _h(text: str) -> dict[str, str]:
+    return {"help": text}
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """The curriculum of ``learning.train``. Defaults follow the paper; ``tiny()`` is for tests."""
+
+    out: str = field(default="runs/train", metadata=_h("run directory (checkpoints, TensorBoard, metrics.json)"))
+    variant: str = field(default="both", metadata=_h(f"one of {list(VARIANTS)}"))
+    recon_steps: int = field(default=10_000, metadata=_h("reconstruction pre-training steps (paper §4: 10,000)"))
+    predictor_steps: int = field(default=5_000, metadata=_h("predictor steps per variant (paper §4: 5,000)"))
+    batch_size: int = field(default=16, metadata=_h("appendix B: 16"))
+    lr: float = field(default=1e-4, metadata=_h("Adam learning rate (appendix B: 1e-4)"))
+    lambda_laplacian: float = field(default=LAMBDA_LAPLACIAN, metadata=_h("SoftRas default 5e-3"))
+    lambda_flatten: float = field(default=LAMBDA_FLATTEN, metadata=_h("SoftRas default 5e-4"))
+    recon_in_predictor: bool = field(default=True, metadata=_h("task-driven predictor loss = L_recon + L_task (eq. 4)"))
+    seed: int = 0
+    device: str = field(default="auto", metadata=_h("auto (CUDA when present), cpu, cuda, cuda:N"))
+    num_workers: int = field(default=0, metadata=_h("DataLoader worker processes"))
+    val_every: int = field(default=500, metadata=_h("predictor steps between validations (checkpoint selection)"))
+    val_items: int = field(default=0, metadata=_h("validation items per predictor validation (0 = all)"))
+    recon_val_every: int = field(default=2_000, metadata=_h("reconstruction steps between validations"))
+    recon_val_items: int = field(default=500, metadata=_h("validation items per reconstruction validation (0 = all)"))
+    val_batch_size: int = 64
+    select_scenarios: tuple[int, ...] = field(
+        default=(0, 1, 2, 3), metadata=_h("scenario types (0..4 = A..E) whose validation task loss selects checkpoints; "
+                                          "E is held out from training (DESIGN §4), so not used by default"))
+    checkpoint_every: int = field(default=250, metadata=_h("steps between resumable checkpoints (latest.pt)"))
+    log_every: int = 50
+    tensorboard: bool = True
+    resume: bool = field(default=True, metadata=_h("continue a killed run found in --out"))
+    model: ModelConfig = field(default_factory=ModelConfig)
+
+    def __post_init__(self) -> None:
+        if self.variant not in VARIANTS:
+            raise LearningError(f"TrainConfig.variant must be one of {list(VARIANTS)}, got {self.variant!r}")
+        for name in ("recon_steps", "predictor_steps"):
+            v = getattr(self, name)
+            if not isinstance(v, int) or v < 0:
+                raise LearningError(f"TrainConfig.{name} must be an int >= 0, got {v!r}")
+        for name in ("batch_size", "val_every", "recon_val_every", "val_batch_size", "checkpoint_every", "log_every"):
+            v = getattr(self, name)
+            if not isinstance(v, int) or v < 1:
+                raise LearningError(f"TrainConfig.{name} must be a positive int, got {v!r}")
+        for name in ("num_workers", "val_items", "recon_val_items"):
+            v = getattr(self, name)
+            if not isinstance(v, int) or v < 0:
+                raise LearningError(f"TrainConfig.{name} must be an int >= 0, got {v!r}")
+        if not self.lr > 0:
+            raise LearningError(f"TrainConfig.lr must be positive, got {self.lr!r}")
+        if self.lambda_laplacian < 0 or self.lambda_flatten < 0:
+            raise LearningError(f"TrainConfig lambdas must be >= 0, got {self.lambda_laplacian!r}, {self.lambda_flatten!r}")
+        if not self.select_scenarios or not all(isinstance(s, int) and 0 <= s <= 4 for s in self.select_scenarios):
+            raise LearningError(f"TrainConfig.select_scenarios must be ints in 0..4 (A..E), got {self.select_scenarios!r}")
+        if not (self.device in ("auto", "cpu", "cuda") or self.device.startswith("cuda:")):
+            raise LearningError(f"TrainConfig.device must be auto, cpu, cuda or cuda:N, got {self.device!r}")
+        object.__setattr__(self, "select_scenarios", tuple(self.select_scenarios))
+
+    @staticmethod
+    def tiny(out: str, view_size: int = 64, **changes: object) -> TrainConfig:
+        """A few steps of every stage on a small model: end to end in seconds on a CPU (tests, smoke runs)."""
+        model = ModelConfig(
+            ToolEncoderConfig(image_size=view_size, channels=(8, 16, 32), hidden=(64,), latent=32),
+            MeshDecoderConfig(latent=32, hidden=(64,), template=TemplateConfig(segments=(3, 9, 1))),
+        )
+        base = TrainConfig(out=out, recon_steps=20, predictor_steps=10, batch_size=4, lr=1e-3, val_every=5,
+                           val_items=16, recon_val_every=10, recon_val_items=8, val_batch_size=8, checkpoint_every=5,
+                           log_every=5, model=model)
+        return dataclasses.replace(base, **changes)  # type: ignore[arg-type]

@@ -1,0 +1,156 @@
+"""Reading a finished dataset split: tasks, labels, poses, task images and tool library renders.
+
+Small per-task fields are loaded once; images are read lazily from the HDF5 shards, which are
+opened on first use in each process (so a reader can be handed to DataLoader workers).
+"""
+
+from __future__ import annotations
+
+import json
+from collections import Counter
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from sim.dataset import store
+from sim.errors import DatasetError
+from sim.specs import SCENARIO_TYPES, TaskSpec, ToolSpec, Verdict
+
+SPLIT_NAMES = ("train", "val", "test-selection", "test-imagination")
+
+
+def find_splits(path: Path) -> list[Path]:
+    """Split directories under a dataset root, or ``[path]`` if it is one."""
+    path = Path(path)
+    if not path.exists():
+        raise DatasetError(f"{path}: no such dataset directory")
+    if (path / store.MANIFEST).exists() or (path / "build.json").exists():
+        return [path]
+    found = [path / s for s in SPLIT_NAMES if (path / s).is_dir()]
+    if not found:
+        raise DatasetError(f"{path}: no dataset split found (expected {store.MANIFEST} or one of "
+                           f"{list(SPLIT_NAMES)} as sub-directories)")
+    return found
+
+
+class SplitReader:
+    """Random access to one split directory (``<root>/<split>``)."""
+
+    def __init__(self, split_dir: Path) -> None:
+        self.dir = Path(split_dir)
+        self.manifest = store.read_manifest(self.dir)
+        self._handles: dict[str, h5py.File] = {}
+        tasks = [s for s in self.manifest["shards"] if s["kind"] == "tasks"]
+        tools = [s for s in self.manifest["shards"] if s["kind"] == "tools"]
+        fields: dict[str, list] = {}
+        self._task_loc: list[tuple[str, int]] = []
+        for s in tasks:
+            arrays, strings = {}, {}
+            f = self._open(s["file"])
+            for name in ("index", "scenario", "tool_ids", "labels", "solvable_with"):
+                arrays[name] = f[name][()]
+            for name in ("task", "verdicts", "seed"):
+                strings[name] = [x.decode() if isinstance(x, bytes) else x for x in f[name][()]]
+            if len(arrays["index"]) != s["stop"] - s["start"]:
+                raise DatasetError(f"{self.dir / s['file']}: {len(arrays['index'])} rows, manifest says "
+                                   f"{s['stop'] - s['start']}")
+            for k, v in {**arrays, **strings}.items():
+                fields.setdefault(k, []).append(v)
+            self._task_loc += [(s["file"], r) for r in range(len(arrays["index"]))]
+        self.scenario = np.concatenate(fields["scenario"]).astype(np.int64)
+        self.tool_ids = np.concatenate(fields["tool_ids"])
+        self.labels = np.concatenate(fields["labels"]).astype(np.int64)
+        self.solvable_with = np.concatenate(fields["solvable_with"])
+        self._task_json = sum(fields["task"], [])
+        self._verdict_json = sum(fields["verdicts"], [])
+        self._tool_loc = {}
+        self._tool_json: list[str] = []
+        for s in tools:
+            f = self._open(s["file"])
+            specs = [x.decode() if isinstance(x, bytes) else x for x in f["spec"][()]]
+            for r, j in enumerate(range(s["start"], s["stop"])):
+                self._tool_loc[j] = (s["file"], r)
+            self._tool_json += specs
+
+    def _open(self, name: str) -> h5py.File:
+        f = self._handles.get(name)
+        if f is None:
+            path = self.dir / name
+            try:
+                f = h5py.File(path, "r")
+            except OSError as exc:
+                raise DatasetError(f"{path}: cannot open shard ({exc}); the split is corrupt, rebuild it "
+                                   "with `toolsynth data build` (it resumes)") from exc
+            self._handles[name] = f
+        return f
+
+    def __getstate__(self) -> dict:
+        state = dict(self.__dict__)
+        state["_handles"] = {}  # h5py handles do not cross processes
+        return state
+
+    def __len__(self) -> int:
+        return len(self._task_loc)
+
+    @property
+    def split(self) -> str:
+        return str(self.manifest["split"])
+
+    @property
+    def n_tools(self) -> int:
+        return len(self._tool_json)
+
+    def task(self, i: int) -> TaskSpec:
+        return TaskSpec.from_dict(json.loads(self._task_json[i]))
+
+    def verdicts(self, i: int) -> list[Verdict]:
+        return [Verdict.from_dict(v) for v in json.loads(self._verdict_json[i])]
+
+    def task_image(self, i: int) -> np.ndarray:
+        """(128, 128, 3) uint8."""
+        name, r = self._task_loc[i]
+        return self._open(name)["task_image"][r]
+
+    def tool_spec(self, j: int) -> ToolSpec:
+        return ToolSpec.from_dict(json.loads(self._tool_json[j]))
+
+    def tool_views(self, j: int, views: list[int] | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(len(views), 128, 128, 3) uint8 RGB and (len(views), 128, 128) bool silhouettes of tool j."""
+        if j not in self._tool_loc:
+            raise DatasetError(f"{self.dir}: tool id {j} not in the library (0..{self.n_tools - 1})")
+        name, r = self._tool_loc[j]
+        f = self._open(name)
+        idx = np.asarray(views, dtype=int)
+        order = np.argsort(idx)
+        rgb = np.empty((len(idx), *f["rgb"].shape[2:]), dtype=np.uint8)
+        sil = np.empty((len(idx), *f["sil"].shape[2:]), dtype=np.uint8)
+        for k in order:  # h5py reads point selections one chunk each
+            rgb[k] = f["rgb"][r, idx[k]]
+            sil[k] = f["sil"][r, idx[k]]
+        return rgb, sil.astype(bool)
+
+    def counts(self) -> dict[str, Counter]:
+        """Per scenario type: how many tools of the tasks are feasible (1) / infeasible (0)."""
+        out: dict[str, Counter] = {}
+        for s, labels in zip(self.scenario, self.labels):
+            c = out.setdefault(SCENARIO_TYPES[s], Counter())
+            for lab in np.atleast_1d(labels):
+                c[int(lab)] += 1
+        return out
+
+    def verify(self) -> str:
+        """Recomputes every shard's content digest and returns the fingerprint of the content."""
+        digests = []
+        for s in self.manifest["shards"]:
+            d = store.verify_shard(self.dir / s["file"])
+            if d != s["digest"]:
+                raise DatasetError(f"{self.dir / s['file']}: digest {d[:12]} differs from the manifest's "
+                                   f"{s['digest'][:12]}")
+            digests.append(d)
+        return store.fingerprint(self.split, digests)
+
+    def close(self) -> None:
+        for f in self._handles.values():
+            f.close()
+        self._handles.clear()

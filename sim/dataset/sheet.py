@@ -1,0 +1,84 @@
+"""Contact sheets: task images with the tool drawn at its proving pose, per type and label."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from models.cameras import task_camera
+from sim.specs import SCENARIO_TYPES, TaskSpec, ToolSpec, Verdict
+
+
+def task_extent() -> list[float]:
+    """[xmin, xmax, ymin, ymax] of the task camera image in world metres (for ``imshow``)."""
+    cam = task_camera()
+    cx, cy, _ = cam.lookat
+    h = cam.extent / 2
+    return [cx - h, cx + h, cy - h, cy + h]
+
+
+def draw_task(ax, image: np.ndarray, task: TaskSpec, tool: ToolSpec | None, verdict: Verdict | None,
+              title: str = "", polygon=None) -> None:
+    """Draws a task image in world coordinates and, if feasible, the tool at its proving pose."""
+    from models.tools import footprint
+    from sim.feasibility import place
+
+    ax.imshow(image, extent=task_extent(), interpolation="nearest")
+    if verdict is not None and verdict.pose is not None and (tool is not None or polygon is not None):
+        placed = place(polygon if polygon is not None else footprint(tool), verdict.pose)
+        for p in getattr(placed, "geoms", [placed]):
+            xs, ys = p.exterior.xy
+            ax.fill(xs, ys, facecolor=(1.0, 0.6, 0.0, 0.55), edgecolor=(0.4, 0.2, 0.0), linewidth=0.8)
+        ax.plot(*task.target, marker="+", color="k", markersize=6)
+    ax.set_xticks([])
+    ax.set_yticks([])
+    if title:
+        ax.set_title(title, fontsize=7)
+
+
+def contact_sheet(reader, out: Path, per_cell: int = 2, dpi: int = 110) -> Path:
+    """For each type: ``per_cell`` feasible and infeasible examples (task + pose, and the tool's top view)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    types = [t for t in SCENARIO_TYPES if (reader.scenario == SCENARIO_TYPES.index(t)).any()]
+    cols = 4 * per_cell
+    fig, axes = plt.subplots(len(types), cols, figsize=(cols * 1.35, len(types) * 1.55), squeeze=False)
+    for r, t in enumerate(types):
+        for lab_col, lab in enumerate((1, 0)):
+            idx = [i for i in np.nonzero(reader.scenario == SCENARIO_TYPES.index(t))[0]
+                   if int(reader.labels[i][0]) == lab][:per_cell]
+            for k in range(per_cell):
+                ax_task = axes[r, lab_col * 2 * per_cell + 2 * k]
+                ax_tool = axes[r, lab_col * 2 * per_cell + 2 * k + 1]
+                ax_task.axis("off")
+                ax_tool.axis("off")
+                if k >= len(idx):
+                    continue
+                i = int(idx[k])
+                j = int(reader.tool_ids[i][0])
+                tool = reader.tool_spec(j)
+                v = reader.verdicts(i)[0]
+                ax_task.axis("on")
+                draw_task(ax_task, reader.task_image(i), reader.task(i), tool, v,
+                          f"{t} {'feasible' if lab else 'infeasible'}")
+                rgb, _ = reader.tool_views(j, [12])
+                ax_tool.imshow(rgb[0])
+                ax_tool.set_title(f"{tool.kind} {tool.handle_length * 100:.0f}x{tool.handle_width * 100:.1f} cm"
+                                  + (f", hook {tool.hook_length * 100:.0f} {tool.hook_side[0].upper()}"
+                                     if tool.kind == "hook" else ""), fontsize=5.5)
+                ax_tool.axis("off")
+                if not lab:
+                    ax_task.set_xlabel(v.reason[:38], fontsize=5)
+    fig.suptitle(f"{reader.split}: feasible (left, tool at its proving pose) and infeasible (right)", fontsize=9)
+    fig.tight_layout()
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(out.stem + ".tmp" + out.suffix)
+    fig.savefig(tmp, dpi=dpi)
+    plt.close(fig)
+    tmp.replace(out)
+    return out

@@ -1,0 +1,146 @@
+"""On-disk format of a dataset split: HDF5 shards plus a JSON manifest, written atomically.
+
+A split directory holds ``tools-NNNN.h5`` (the rendered tool library), ``tasks-NNNN.h5``
+(tasks, labels, proving poses, task images) and, once every shard is complete,
+``manifest.json``. Every file is written to ``<name>.tmp`` and renamed into place, so a
+killed build leaves either a complete file or a ``.tmp`` that the next build deletes; a split
+without a manifest is never taken for a finished one.
+
+Each shard carries a content digest (SHA-256 over its arrays and strings in a fixed order);
+the dataset fingerprint is the digest of the shard digests. Neither includes the code version
+or any timestamp, so equal content gives an equal fingerprint.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+import h5py
+import numpy as np
+
+from sim.errors import DatasetError
+
+FORMAT_VERSION = 1
+MANIFEST = "manifest.json"
+_STR = h5py.string_dtype()
+
+
+def content_digest(arrays: dict[str, np.ndarray], strings: dict[str, list[str]]) -> str:
+    """SHA-256 over arrays (name, dtype, shape, bytes) and string lists, in sorted name order."""
+    h = hashlib.sha256()
+    for name in sorted(arrays):
+        a = np.ascontiguousarray(arrays[name])
+        h.update(f"{name}|{a.dtype.str}|{a.shape}".encode())
+        h.update(a.tobytes())
+    for name in sorted(strings):
+        h.update(f"{name}|{len(strings[name])}".encode())
+        for s in strings[name]:
+            h.update(s.encode())
+            h.update(b"\0")
+    return h.hexdigest()
+
+
+def write_shard(path: Path, arrays: dict[str, np.ndarray], strings: dict[str, list[str]],
+                attrs: dict[str, Any], chunks: dict[str, tuple[int, ...]] | None = None) -> str:
+    """Writes one shard atomically and returns its content digest."""
+    digest = content_digest(arrays, strings)
+    tmp = path.with_name(path.name + ".tmp")
+    chunks = chunks or {}
+    try:
+        with h5py.File(tmp, "w") as f:
+            for name, a in arrays.items():
+                big = a.nbytes > 1 << 16
+                f.create_dataset(name, data=a, chunks=chunks.get(name, True) if big else None,
+                                 compression="gzip" if big else None, compression_opts=4 if big else None,
+                                 shuffle=big)
+            for name, s in strings.items():
+                f.create_dataset(name, data=np.array(s, dtype=object), dtype=_STR)
+            for k, v in attrs.items():
+                f.attrs[k] = v
+            f.attrs["format_version"] = FORMAT_VERSION
+            f.attrs["digest"] = digest
+            f.attrs["rows"] = len(next(iter(arrays.values()))) if arrays else 0
+            f.attrs["complete"] = True
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    return digest
+
+
+def read_arrays(path: Path) -> tuple[dict[str, np.ndarray], dict[str, list[str]]]:
+    """All arrays and string lists of a shard (raises DatasetError naming the file if unreadable)."""
+    try:
+        with h5py.File(path, "r") as f:
+            arrays, strings = {}, {}
+            for name, ds in f.items():
+                if h5py.check_string_dtype(ds.dtype) is not None:
+                    strings[name] = [s.decode() if isinstance(s, bytes) else s for s in ds[()]]
+                else:
+                    arrays[name] = ds[()]
+            return arrays, strings
+    except (OSError, KeyError, ValueError) as exc:
+        raise DatasetError(f"{path}: cannot read shard ({exc}); delete it and re-run `toolsynth data build`") from exc
+
+
+def shard_status(path: Path, rows: int) -> str | None:
+    """None if ``path`` is a complete shard of ``rows`` rows, else why not (for resume)."""
+    if not path.exists():
+        return "missing"
+    try:
+        with h5py.File(path, "r") as f:
+            if not f.attrs.get("complete", False):
+                return "incomplete"
+            if int(f.attrs.get("format_version", -1)) != FORMAT_VERSION:
+                return f"format version {f.attrs.get('format_version')} != {FORMAT_VERSION}"
+            if int(f.attrs.get("rows", -1)) != rows:
+                return f"{f.attrs.get('rows')} rows, expected {rows}"
+    except OSError as exc:
+        return f"unreadable ({exc})"
+    return None
+
+
+def verify_shard(path: Path) -> str:
+    """Recomputes the shard's content digest; raises DatasetError if it does not match the stored one."""
+    arrays, strings = read_arrays(path)
+    digest = content_digest(arrays, strings)
+    with h5py.File(path, "r") as f:
+        stored = f.attrs.get("digest")
+    if stored != digest:
+        raise DatasetError(f"{path}: content digest {digest[:12]} does not match the stored {str(stored)[:12]}; "
+                           "the file is corrupt")
+    return digest
+
+
+def fingerprint(split: str, digests: list[str]) -> str:
+    h = hashlib.sha256(f"toolsynth-dataset|{FORMAT_VERSION}|{split}".encode())
+    for d in digests:
+        h.update(d.encode())
+    return h.hexdigest()
+
+
+def write_json(path: Path, obj: Any) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(obj, indent=2, sort_keys=True))
+    os.replace(tmp, path)
+
+
+def read_manifest(split_dir: Path) -> dict[str, Any]:
+    path = Path(split_dir) / MANIFEST
+    if not path.exists():
+        raise DatasetError(f"{split_dir}: no {MANIFEST}; this is not a finished dataset split "
+                           "(build it with `toolsynth data build`, which resumes an interrupted build)")
+    try:
+        m = json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise DatasetError(f"{path}: corrupt JSON ({exc})") from exc
+    for key in ("format_version", "split", "shards", "n_tasks"):
+        if key not in m:
+            raise DatasetError(f"{path}: missing field {key!r}")
+    if m["format_version"] != FORMAT_VERSION:
+        raise DatasetError(f"{path}: format_version {m['format_version']}, this code reads {FORMAT_VERSION}")
+    return m

@@ -1,0 +1,71 @@
+"""Headless OpenGL backend selection for MuJoCo (EGL, else OSMesa).
+
+MuJoCo reads ``MUJOCO_GL`` once, when ``mujoco`` is first imported, so the choice must be made
+before that import: the console script and the test suite call ``configure()`` first. A value
+the user set is kept. Otherwise each backend is probed in a child process (a failed GL start
+can abort a process) and the first that works is exported, so worker processes inherit it.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+from sim.errors import RenderError
+
+BACKENDS = ("egl", "osmesa")
+_PROBE = "import mujoco; c = mujoco.GLContext(16, 16); c.make_current(); c.free()"
+_HINT = (
+    "install Mesa's EGL (Debian: apt-get install libegl1 libgl1) or OSMesa "
+    "(apt-get install libosmesa6), or set MUJOCO_GL to a backend that works here"
+)
+
+
+def probe(backend: str, timeout: float = 60.0) -> str | None:
+    """Returns None if ``backend`` starts a GL context in a child process, else the error text."""
+    env = dict(os.environ, MUJOCO_GL=backend)
+    if backend == "osmesa":
+        env.setdefault("PYOPENGL_PLATFORM", "osmesa")
+    try:
+        out = subprocess.run([sys.executable, "-c", _PROBE], env=env, capture_output=True, text=True,
+                             timeout=timeout)
+    except subprocess.TimeoutExpired:
+        return f"timed out after {timeout:.0f} s"
+    if out.returncode == 0:
+        return None
+    lines = (out.stderr or out.stdout).strip().splitlines()
+    return lines[-1] if lines else f"exit code {out.returncode}"
+
+
+#: Why ``configure(strict=False)`` found no backend (quoted by the renderer when it fails).
+LAST_ERROR: str | None = None
+
+
+def configure(strict: bool = True) -> str:
+    """Chooses and exports the GL backend; returns its name.
+
+    Raises RenderError if none works, unless ``strict`` is False: then the reason is kept in
+    ``LAST_ERROR`` and rendering fails later with it, while commands that never render still run.
+    """
+    global LAST_ERROR
+    chosen = os.environ.get("MUJOCO_GL", "").strip().lower()
+    if chosen:
+        return chosen
+    if "mujoco" in sys.modules:
+        # Too late to choose: mujoco has already read the (unset) variable.
+        return ""
+    errors = {}
+    for backend in BACKENDS:
+        err = probe(backend)
+        if err is None:
+            os.environ["MUJOCO_GL"] = backend
+            if backend == "osmesa":
+                os.environ.setdefault("PYOPENGL_PLATFORM", "osmesa")
+            return backend
+        errors[backend] = err
+    tried = "; ".join(f"{b}: {e}" for b, e in errors.items())
+    LAST_ERROR = f"no headless OpenGL backend works (tried {tried}); {_HINT}"
+    if strict:
+        raise RenderError(LAST_ERROR)
+    return ""

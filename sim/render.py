@@ -1,0 +1,200 @@
+"""Offscreen rendering of task and tool images with MuJoCo's own renderer (headless GL).
+
+One GL context per process is shared by every model it renders: creating a context costs
+about 150 ms, an ``MjrContext`` for a new model about 7 ms and a 128 x 128 image about 0.6 ms
+(measured on the 2-core CPU machine with Mesa EGL). Shadows and reflections are off.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import trimesh
+
+from models.cameras import IMAGE_SIZE
+from sim.errors import RenderError
+
+_GL_CONTEXT = None
+_GL_SIZE = 0
+
+
+def _gl_context(size: int):
+    """The process's GL context, created on first use (large enough for ``size``)."""
+    global _GL_CONTEXT, _GL_SIZE
+    import mujoco
+
+    if _GL_CONTEXT is None or size > _GL_SIZE:
+        try:
+            ctx = mujoco.GLContext(max(size, 512), max(size, 512))
+            ctx.make_current()
+        except Exception as exc:  # mujoco raises several types depending on the backend
+            import os
+
+            from sim import gl
+
+            raise RenderError(
+                gl.LAST_ERROR or f"could not start a headless OpenGL context with "
+                f"MUJOCO_GL={os.environ.get('MUJOCO_GL')!r}: {exc}; set MUJOCO_GL=egl or osmesa"
+            ) from exc
+        _GL_CONTEXT, _GL_SIZE = ctx, max(size, 512)
+    _GL_CONTEXT.make_current()
+    return _GL_CONTEXT
+
+
+class ModelRenderer:
+    """Renders RGB images and per-geom masks of one compiled MuJoCo model from its cameras."""
+
+    def __init__(self, model, size: int = IMAGE_SIZE) -> None:
+        import mujoco
+
+        _gl_context(size)
+        self.model = model
+        self.data = mujoco.MjData(model)
+        self.size = size
+        self._scene = mujoco.MjvScene(model, maxgeom=max(1000, model.ngeom + 10))
+        self._option = mujoco.MjvOption()
+        self._ctx = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_150)
+        mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._ctx)
+        self._rect = mujoco.MjrRect(0, 0, size, size)
+        self._camera = mujoco.MjvCamera()
+        self._camera.type = mujoco.mjtCamera.mjCAMERA_FIXED
+        mujoco.mj_forward(model, self.data)
+
+    def forward(self) -> None:
+        import mujoco
+
+        mujoco.mj_forward(self.model, self.data)
+
+    def _render(self, camera: int | str, segment: bool) -> np.ndarray:
+        import mujoco
+
+        cam_id = camera if isinstance(camera, int) else mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_CAMERA, camera)
+        if not 0 <= cam_id < self.model.ncam:
+            names = [self.model.camera(i).name for i in range(self.model.ncam)]
+            raise RenderError(f"unknown camera {camera!r}; this model has {names}")
+        self._camera.fixedcamid = cam_id
+        mujoco.mjv_updateScene(self.model, self.data, self._option, None, self._camera,
+                               mujoco.mjtCatBit.mjCAT_ALL, self._scene)
+        flags = self._scene.flags
+        flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False
+        flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = False
+        flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = False
+        flags[mujoco.mjtRndFlag.mjRND_SEGMENT] = segment
+        flags[mujoco.mjtRndFlag.mjRND_IDCOLOR] = segment
+        _gl_context(self.size)
+        mujoco.mjr_render(self._rect, self._scene, self._ctx)
+        buf = np.empty((self.size, self.size, 3), dtype=np.uint8)
+        mujoco.mjr_readPixels(buf, None, self._rect, self._ctx)
+        return np.flipud(buf)
+
+    def rgb(self, camera: int | str) -> np.ndarray:
+        """(size, size, 3) uint8 image."""
+        return self._render(camera, segment=False)
+
+    def geom_mask(self, camera: int | str, geom_ids: list[int]) -> np.ndarray:
+        """(size, size) bool: pixels where one of ``geom_ids`` is the nearest surface."""
+        import mujoco
+
+        img = self._render(camera, segment=True).astype(np.int64)
+        segid = img[..., 0] + (img[..., 1] << 8) + (img[..., 2] << 16) - 1  # 0 is background
+        wanted = np.zeros(self._scene.ngeom + 1, dtype=bool)
+        for i in range(self._scene.ngeom):
+            g = self._scene.geoms[i]
+            if g.objtype == mujoco.mjtObj.mjOBJ_GEOM and g.objid in geom_ids and g.segid >= 0:
+                wanted[g.segid] = True
+        valid = (segid >= 0) & (segid < len(wanted))
+        out = np.zeros(segid.shape, dtype=bool)
+        out[valid] = wanted[segid[valid]]
+        return out
+
+    def close(self) -> None:
+        if self._ctx is not None:
+            _gl_context(self.size)
+            self._ctx.free()
+            self._ctx = None
+
+    def __del__(self) -> None:
+        try:
+            self.close()
+        except Exception:
+            pass
+
+
+def compile_mjcf(root) -> object:
+    """Compiles a ``dm_control.mjcf`` model (with its assets) to an ``mujoco.MjModel``."""
+    import mujoco
+
+    return mujoco.MjModel.from_xml_string(root.to_xml_string(), root.get_assets())
+
+
+def render_tool_views(mesh: trimesh.Trimesh, texture: int, size: int = IMAGE_SIZE) -> tuple[np.ndarray, np.ndarray]:
+    """The 12 tool views and the top-down view of a tool mesh (tool frame, metres).
+
+    Returns:
+      rgb: (13, size, size, 3) uint8, views 0..11 then top-down.
+      silhouette: (13, size, size) bool.
+    """
+    import mujoco
+
+    from models.tool_scene import TOOL_GEOM, tool_view_model
+
+    renderer = ModelRenderer(compile_mjcf(tool_view_model(mesh, texture, size)), size)
+    try:
+        gid = mujoco.mj_name2id(renderer.model, mujoco.mjtObj.mjOBJ_GEOM, TOOL_GEOM)
+        n = renderer.model.ncam
+        rgb = np.stack([renderer.rgb(c) for c in range(n)])
+        sil = np.stack([renderer.geom_mask(c, [gid]) for c in range(n)])
+    finally:
+        renderer.close()
+    return rgb, sil
+
+
+#: Obstacle geoms pooled in the task renderer's model; unused ones are parked under the table.
+MAX_OBSTACLES = 8
+
+
+class TaskRenderer:
+    """Renders top-down task images from one pre-compiled model, moving its pooled geoms.
+
+    Re-using the model avoids a compile and an ``MjrContext`` per task (about 1 ms per image).
+    """
+
+    def __init__(self, size: int = IMAGE_SIZE) -> None:
+        import mujoco
+
+        from models.world import task_model
+        from sim.specs import Box, TaskSpec
+
+        template = TaskSpec("A", (0.0, 0.3), tuple(Box(0.0, -5.0, 0.01, 0.01) for _ in range(MAX_OBSTACLES)))
+        self._r = ModelRenderer(compile_mjcf(task_model(template, size)), size)
+        m = self._r.model
+        self._obstacles = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"obstacle{i}") for i in range(MAX_OBSTACLES)]
+        self._button = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "button")
+        self._cap = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "button_cap")
+        self._front = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "boundary_front")
+        self._sides = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"boundary_{s}") for s in ("left", "right")]
+        self._front_y = float(m.geom_pos[self._front][1])
+        self._side_y = [float(m.geom_pos[g][1]) for g in self._sides]
+
+    def render(self, task) -> np.ndarray:
+        """(size, size, 3) uint8 top-down image of ``task`` (a ``TaskSpec``)."""
+        if len(task.obstacles) > MAX_OBSTACLES:
+            raise RenderError(f"a task may have at most {MAX_OBSTACLES} obstacles, got {len(task.obstacles)}")
+        m = self._r.model
+        for i, gid in enumerate(self._obstacles):
+            if i < len(task.obstacles):
+                b = task.obstacles[i]
+                m.geom_size[gid] = (b.hx, b.hy, b.height / 2)
+                m.geom_pos[gid] = (b.cx, b.cy, b.height / 2)
+            else:
+                m.geom_pos[gid] = (0.0, -5.0, -1.0)
+        m.body_pos[self._button] = (task.target[0], task.target[1], 0.0)
+        m.geom_size[self._cap][0] = task.target_radius
+        shift = task.boundary_y  # the template was built with y_b = 0
+        m.geom_pos[self._front][1] = self._front_y + shift
+        for g, y in zip(self._sides, self._side_y):
+            m.geom_pos[g][1] = y + shift
+        self._r.forward()
+        return self._r.rgb("task_top")
+
+    def close(self) -> None:
+        self._r.close()

@@ -1,0 +1,218 @@
+"""Plain records that cross package boundaries (DESIGN §1): tasks, tools, poses, verdicts.
+
+All lengths are in metres [m], angles in radians [rad], in the world frame of DESIGN §3
+(x to the right, y away from the robot, z up, table top at z = 0, front boundary at y = y_b).
+Every record validates itself in ``__post_init__`` and round-trips through plain dicts
+(``to_dict`` / ``from_dict``) so it can be stored with each dataset sample as JSON.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+from sim.errors import SpecError
+
+ScenarioType = Literal["A", "B", "C", "D", "E"]
+SCENARIO_TYPES: tuple[str, ...] = ("A", "B", "C", "D", "E")
+TOOL_KINDS: tuple[str, ...] = ("stick", "hook")
+HOOK_SIDES: tuple[str, ...] = ("left", "right")
+#: Number of texture presets in ``models.tools.TEXTURES`` (kept here so specs need no MuJoCo).
+N_TEXTURES = 8
+
+
+def _positive(owner: str, name: str, value: float, upper: float | None = None) -> None:
+    if not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+        raise SpecError(f"{owner}.{name} must be a finite positive length [m], got {value!r}")
+    if upper is not None and value > upper:
+        raise SpecError(f"{owner}.{name} must be at most {upper} m, got {value!r}")
+
+
+def _finite(owner: str, name: str, value: float) -> None:
+    if not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise SpecError(f"{owner}.{name} must be a finite number, got {value!r}")
+
+
+def _choice(owner: str, name: str, value: object, choices: tuple[str, ...]) -> None:
+    if value not in choices:
+        raise SpecError(f"{owner}.{name} must be one of {list(choices)}, got {value!r}")
+
+
+#: Largest tool dimension accepted [m]: the tool cameras frame 0.75 m (models.cameras).
+MAX_TOOL_EXTENT = 0.7
+
+
+@dataclass(frozen=True)
+class ToolSpec:
+    """A straight stick or an L-shaped hook lying flat on the table (DESIGN §3).
+
+    The handle runs along +y and is ``handle_length`` long; a hook is a bar of the handle's
+    width at the far (+y) end of the handle reaching ``hook_length`` beyond the handle's edge
+    towards -x (``left``) or +x (``right``). The tool frame has its origin at the centre of the
+    tool's bounding box (``models.tools.footprint``), so every tool is centred in its views.
+    """
+
+    kind: str
+    handle_length: float
+    handle_width: float
+    thickness: float
+    hook_length: float = 0.0
+    hook_side: str = "right"
+    texture: int = 0
+
+    def __post_init__(self) -> None:
+        _choice("ToolSpec", "kind", self.kind, TOOL_KINDS)
+        _positive("ToolSpec", "handle_length", self.handle_length, MAX_TOOL_EXTENT)
+        _positive("ToolSpec", "handle_width", self.handle_width, 0.2)
+        _positive("ToolSpec", "thickness", self.thickness, 0.1)
+        _choice("ToolSpec", "hook_side", self.hook_side, HOOK_SIDES)
+        if not isinstance(self.texture, int) or not 0 <= self.texture < N_TEXTURES:
+            raise SpecError(f"ToolSpec.texture must be an int in [0, {N_TEXTURES}), got {self.texture!r}")
+        if self.kind == "hook":
+            _positive("ToolSpec", "hook_length", self.hook_length, MAX_TOOL_EXTENT)
+            if self.handle_width >= self.handle_length:
+                raise SpecError(
+                    f"ToolSpec.handle_width ({self.handle_width}) must be below handle_length "
+                    f"({self.handle_length}) for a hook"
+                )
+        elif self.hook_length != 0.0:
+            raise SpecError(f"ToolSpec.hook_length must be 0 for a stick, got {self.hook_length!r}")
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> ToolSpec:
+        return _from_dict(cls, d)
+
+
+@dataclass(frozen=True)
+class Box:
+    """An axis-aligned obstacle box standing on the table: centre (cx, cy), half sizes [m]."""
+
+    cx: float
+    cy: float
+    hx: float
+    hy: float
+    height: float = 0.12
+
+    def __post_init__(self) -> None:
+        _finite("Box", "cx", self.cx)
+        _finite("Box", "cy", self.cy)
+        _positive("Box", "hx", self.hx)
+        _positive("Box", "hy", self.hy)
+        _positive("Box", "height", self.height)
+
+    @property
+    def bounds(self) -> tuple[float, float, float, float]:
+        """(xmin, ymin, xmax, ymax) [m]."""
+        return (self.cx - self.hx, self.cy - self.hy, self.cx + self.hx, self.cy + self.hy)
+
+    @classmethod
+    def from_bounds(cls, xmin: float, ymin: float, xmax: float, ymax: float, height: float = 0.12) -> Box:
+        if not (xmax > xmin and ymax > ymin):
+            raise SpecError(f"Box bounds must have xmax > xmin and ymax > ymin, got {(xmin, ymin, xmax, ymax)}")
+        return cls((xmin + xmax) / 2, (ymin + ymax) / 2, (xmax - xmin) / 2, (ymax - ymin) / 2, height)
+
+
+@dataclass(frozen=True)
+class TaskSpec:
+    """A reaching task: a target button beyond the front boundary and blue obstacle boxes."""
+
+    scenario: str
+    target: tuple[float, float]
+    obstacles: tuple[Box, ...] = ()
+    boundary_y: float = 0.0
+    target_radius: float = 0.015
+
+    def __post_init__(self) -> None:
+        _choice("TaskSpec", "scenario", self.scenario, SCENARIO_TYPES)
+        if len(self.target) != 2:
+            raise SpecError(f"TaskSpec.target must be (x, y) [m], got {self.target!r}")
+        for v in self.target:
+            _finite("TaskSpec", "target", v)
+        _finite("TaskSpec", "boundary_y", self.boundary_y)
+        _positive("TaskSpec", "target_radius", self.target_radius, 0.1)
+        if self.target[1] <= self.boundary_y:
+            raise SpecError(
+                f"TaskSpec.target y ({self.target[1]}) must lie beyond the boundary y_b = {self.boundary_y}"
+            )
+        for o in self.obstacles:
+            if not isinstance(o, Box):
+                raise SpecError(f"TaskSpec.obstacles must hold Box records, got {type(o).__name__}")
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> TaskSpec:
+        d = dict(d)
+        d["target"] = tuple(d.get("target", ()))
+        d["obstacles"] = tuple(_from_dict(Box, o) for o in d.get("obstacles", ()))
+        return _from_dict(cls, d)
+
+
+@dataclass(frozen=True)
+class Pose:
+    """A planar tool pose: the tool frame's origin (x, y) [m] and yaw ``theta`` [rad] in the world.
+
+    ``contact`` is the tool-frame point [m] placed on the target (DESIGN §5).
+    A tool-frame point q maps to the world as R(theta) q + (x, y).
+    """
+
+    x: float
+    y: float
+    theta: float
+    contact: tuple[float, float] = (0.0, 0.0)
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> Pose:
+        d = dict(d)
+        d["contact"] = tuple(d.get("contact", (0.0, 0.0)))
+        return _from_dict(cls, d)
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """The outcome of a feasibility judgement: feasible or not, the proving pose, the reason."""
+
+    feasible: bool
+    reason: str
+    pose: Pose | None = None
+    stats: dict[str, float] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "feasible": self.feasible,
+            "reason": self.reason,
+            "pose": None if self.pose is None else self.pose.to_dict(),
+            "stats": dict(self.stats),
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> Verdict:
+        pose = d.get("pose")
+        return cls(bool(d["feasible"]), str(d["reason"]), None if pose is None else Pose.from_dict(pose),
+                   dict(d.get("stats", {})))
+
+
+def _from_dict(cls: type, d: dict[str, Any]) -> Any:
+    names = {f.name for f in dataclasses.fields(cls)}
+    unknown = set(d) - names
+    if unknown:
+        raise SpecError(f"{cls.__name__}: unknown field(s) {sorted(unknown)}; valid fields are {sorted(names)}")
+    try:
+        return cls(**d)
+    except TypeError as exc:
+        raise SpecError(f"{cls.__name__}: {exc}") from exc
+
+
+def dumps(obj: TaskSpec | ToolSpec | Pose | Verdict) -> str:
+    """Canonical JSON of a record (sorted keys) for storage and hashing."""
+    return json.dumps(obj.to_dict(), sort_keys=True, separators=(",", ":"))

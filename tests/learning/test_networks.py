@@ -1,0 +1,137 @@
+"""Networks: appendix-B architectures, the decoder's mesh validity, templates, configs, sizes."""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+import pytest
+import torch
+import trimesh
+from torch import nn
+
+from learning.config import add_arguments, from_args, from_dict, to_dict
+from learning.errors import LearningError
+from learning.networks import (Classifier, MeshDecoder, MeshDecoderConfig, ModelConfig, TaskEncoder, ToolEncoder,
+                               ToolEncoderConfig, ToolSynthModel, parameter_counts)
+from learning.template import TemplateConfig, make_template
+from learning.train_config import TrainConfig
+
+
+@pytest.fixture(scope="module")
+def model() -> ToolSynthModel:
+    torch.manual_seed(0)
+    return ToolSynthModel().eval()
+
+
+def test_task_encoder_is_appendix_b():
+    phi = TaskEncoder()
+    convs = [m for m in phi.modules() if isinstance(m, nn.Conv2d)]
+    got = [(c.out_channels, c.kernel_size, c.stride, c.padding) for c in convs]
+    expected = []
+    for c in (16, 32, 64, 64, 128):
+        expected += [(c, (5, 5), (1, 1), (2, 2)), (c, (5, 5), (2, 2), (2, 2))]
+    expected.append((256, (4, 4), (1, 1), (0, 0)))
+    assert got == expected
+    assert sum(isinstance(m, nn.ELU) for m in phi.modules()) == len(convs)
+    z = phi(torch.rand(2, 3, 128, 128))
+    assert z.shape == (2, 256) and torch.isfinite(z).all()
+    with pytest.raises(LearningError, match="128"):
+        phi(torch.rand(2, 3, 64, 64))
+
+
+def test_classifier_is_appendix_b():
+    sigma = Classifier()
+    dims = [(m.in_features, m.out_features) for m in sigma.modules() if isinstance(m, nn.Linear)]
+    assert dims == [(768, 1024), (1024, 512), (512, 2)]
+    assert sum(isinstance(m, nn.ELU) for m in sigma.modules()) == 2
+
+
+def test_model_shapes_and_probability(model):
+    rgb, sil = torch.rand(3, 3, 64, 64), torch.rand(3, 1, 64, 64)
+    z_tool = model.encode_tool(rgb, sil)
+    z_task = model.encode_task(torch.rand(3, 3, 128, 128))
+    assert z_tool.shape == (3, 512) and z_task.shape == (3, 256)
+    assert model.logits(z_task, z_tool).shape == (3, 2)
+    p = model.success_probability(z_task, z_tool)
+    assert p.shape == (3,) and ((p > 0) & (p < 1)).all()
+    with pytest.raises(LearningError, match="RGB \\+ silhouette"):
+        model.tool_encoder(torch.rand(3, 3, 64, 64))
+
+
+@pytest.mark.parametrize("scale", [0.0, 1.0, 30.0, 1e4])
+def test_decoder_gives_finite_meshes_inside_the_bound(model, scale):
+    g = torch.Generator().manual_seed(1)
+    z = torch.randn(8, 512, generator=g) * scale
+    with torch.no_grad():
+        vertices, faces = model.decode(z)
+    n_v = model.decoder.n_vertices
+    assert vertices.shape == (8, n_v, 3) and faces.shape == (1020, 3)
+    assert torch.isfinite(vertices).all()
+    bound = torch.tensor(model.cfg.decoder.bound)
+    assert (vertices.abs() <= bound + 1e-6).all()
+    assert int(faces.min()) == 0 and int(faces.max()) == n_v - 1
+
+
+def test_decoder_keeps_template_octants_around_the_centroid():
+    dec = MeshDecoder(MeshDecoderConfig(hidden=(16,), template=TemplateConfig(segments=(3, 5, 1))))
+    with torch.no_grad():
+        dec.fc_centroid.weight.zero_()
+        dec.fc_centroid.bias.zero_()
+        v = dec(torch.randn(4, 512))
+    assert (torch.sign(v) == dec.base_sign).all()
+
+
+def test_decoder_starts_near_the_template_with_zero_offsets():
+    dec = MeshDecoder(MeshDecoderConfig(hidden=(16,)))
+    with torch.no_grad():
+        for lin in (dec.fc_bias, dec.fc_centroid):
+            lin.weight.zero_()
+            lin.bias.zero_()
+        v = dec(torch.zeros(1, 512))[0]
+    assert torch.allclose(v, dec.template_vertices, atol=1e-6)
+
+
+@pytest.mark.parametrize("cfg", [TemplateConfig(), TemplateConfig(kind="ellipsoid"), TemplateConfig(segments=(1, 3, 1))])
+def test_templates_are_closed_outward_meshes(cfg):
+    v, f = make_template(cfg)
+    mesh = trimesh.Trimesh(v, f, process=False)
+    assert mesh.is_watertight and mesh.is_winding_consistent and mesh.volume > 0
+    assert np.allclose(np.abs(v).max(0), cfg.half_extents, rtol=0.01)
+    if cfg.kind == "ellipsoid" and cfg.subdivisions == 3:
+        assert (len(v), len(f)) == (642, 1280)  # SoftRas' sphere_642
+
+
+def test_template_config_rejects_bad_values():
+    with pytest.raises(LearningError, match="odd"):
+        TemplateConfig(segments=(2, 9, 1))
+    with pytest.raises(LearningError, match="kind"):
+        TemplateConfig(kind="torus")
+    with pytest.raises(LearningError, match="inside the decoder bound"):
+        MeshDecoderConfig(template=TemplateConfig(half_extents=(0.02, 0.5, 0.01)))
+    with pytest.raises(LearningError, match="divisible"):
+        ToolEncoderConfig(image_size=72)
+
+
+def test_default_model_fits_the_checkpoint_budget(model):
+    counts = parameter_counts(model)
+    assert counts["phi"] == 1_543_952 and counts["sigma"] == 1_313_282  # appendix B, exact
+    assert 2 * counts["total"] <= 20e6, counts  # fp16 shipping checkpoint <= 20 MB
+    paper = ToolEncoder(ToolEncoderConfig.paper())
+    assert sum(p.numel() for p in paper.parameters()) == 19_384_384  # SoftRas' encoder, for comparison
+
+
+def test_configs_round_trip_through_dicts_and_flags():
+    cfg = TrainConfig(variant="task-unaware", select_scenarios=(0, 2), model=ModelConfig.paper())
+    assert from_dict(TrainConfig, to_dict(cfg)) == cfg
+    parser = argparse.ArgumentParser()
+    add_arguments(parser, TrainConfig)
+    ns = parser.parse_args(["--variant", "task-driven", "--batch-size", "8", "--no-tensorboard",
+                            "--model-tool-encoder-channels", "16", "32", "64", "64"])
+    got = from_args(TrainConfig, ns)
+    assert got.variant == "task-driven" and got.batch_size == 8 and got.tensorboard is False
+    assert got.model.tool_encoder.channels == (16, 32, 64, 64) and got.lr == 1e-4
+    with pytest.raises(LearningError, match="valid fields"):
+        from_dict(TrainConfig, {"varaint": "both"})
+    with pytest.raises(LearningError, match="variant must be one of"):
+        TrainConfig(variant="all")

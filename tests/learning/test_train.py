@@ -1,0 +1,182 @@
+"""Training: checkpoints (round trip, corrupt / wrong files), overfitting a batch, resume, tiny run.
+
+The data are a small synthetic set in the dataset's batch contract, with tool views rendered
+by MuJoCo from real ToolSpecs; task images hold a green mark whose height encodes a required
+tool length, and the label says whether the tool's handle is that long.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+import torch.nn.functional as F
+from torch.utils.data import Dataset, default_collate
+
+from learning.checkpoint import (Checkpoint, CheckpointError, load_checkpoint, load_model, load_weights,
+                                 save_checkpoint)
+from learning.config import to_dict
+from learning.networks import ToolSynthModel
+from learning.train import TrainConfig, _trainable, train, train_step
+from sim.specs import ToolSpec
+
+VIEW = 32
+TOOLS = (ToolSpec("stick", 0.30, 0.04, 0.02), ToolSpec("stick", 0.60, 0.03, 0.02, texture=3),
+         ToolSpec("hook", 0.40, 0.03, 0.02, 0.12, "right", 1), ToolSpec("hook", 0.55, 0.05, 0.025, 0.15, "left", 2))
+
+
+@pytest.fixture(scope="module")
+def views() -> tuple[torch.Tensor, torch.Tensor]:
+    """(T, 13, 3, S, S) RGB and (T, 13, 1, S, S) silhouettes in [0, 1], rendered at 64 px, area-downsampled."""
+    from models.tools import tool_mesh
+    from sim.render import render_tool_views
+
+    rgb, sil = [], []
+    for t in TOOLS:
+        r, s = render_tool_views(tool_mesh(t), t.texture, size=64)
+        rgb.append(F.avg_pool2d(torch.tensor(r).permute(0, 3, 1, 2).float() / 255, 64 // VIEW))
+        sil.append(F.avg_pool2d(torch.tensor(s).float()[:, None], 64 // VIEW))
+    return torch.stack(rgb), torch.stack(sil)
+
+
+class SyntheticToolData(Dataset):
+    def __init__(self, n: int, views, seed: int = 0, scenarios=(0, 1, 2, 3)) -> None:
+        self.n, (self.rgb, self.sil), self.seed, self.scenarios = n, views, seed, scenarios
+
+    def __len__(self) -> int:
+        return self.n
+
+    def __getitem__(self, i: int) -> dict[str, torch.Tensor]:
+        rng = np.random.default_rng([self.seed, i])
+        t = i % len(TOOLS)
+        v = rng.choice(13, 2, replace=False)
+        need = rng.uniform(0.2, 0.65)  # [m]
+        img = torch.zeros(3, 128, 128)
+        row = int(124 - need / 0.7 * 124)
+        img[1, row:row + 4, 60:68] = 1.0
+        return {"task_image": img, "view_rgb": self.rgb[t, v], "view_sil": self.sil[t, v],
+                "view_index": torch.tensor(v, dtype=torch.int64),
+                "label": torch.tensor(float(TOOLS[t].handle_length >= need)),
+                "scenario": torch.tensor(self.scenarios[i % len(self.scenarios)], dtype=torch.int64)}
+
+
+@pytest.fixture(scope="module")
+def data(views):
+    return SyntheticToolData(48, views), SyntheticToolData(20, views, seed=1, scenarios=(0, 1, 2, 3, 4))
+
+
+def _ckpt(model: ToolSynthModel, cfg: TrainConfig) -> Checkpoint:
+    return Checkpoint(step=7, stage="recon", config=to_dict(cfg), model_config=to_dict(cfg.model), seed=cfg.seed,
+                      data_fingerprint="sha256:test", code_version="test", model=model.state_dict())
+
+
+def test_checkpoint_round_trip_full_and_half(tmp_path):
+    cfg = TrainConfig.tiny(str(tmp_path), view_size=VIEW)
+    model = ToolSynthModel(cfg.model)
+    for half in (False, True):
+        path = save_checkpoint(tmp_path / f"m{half}.pt", _ckpt(model, cfg), half=half)
+        loaded, ck = load_model(path)
+        assert ck.step == 7 and ck.seed == cfg.seed and ck.data_fingerprint == "sha256:test"
+        assert ck.config == to_dict(cfg)
+        for k, v in model.state_dict().items():
+            tol = 1e-3 * (1 + v.abs().max().item()) if half and v.is_floating_point() else 0
+            assert torch.allclose(loaded.state_dict()[k].float(), v.float(), atol=tol), k
+    assert not list(tmp_path.glob("*.tmp"))  # atomic write leaves no temporary file
+
+
+def test_corrupt_or_wrong_checkpoints_fail_clearly(tmp_path):
+    cfg = TrainConfig.tiny(str(tmp_path), view_size=VIEW)
+    model = ToolSynthModel(cfg.model)
+    good = save_checkpoint(tmp_path / "good.pt", _ckpt(model, cfg))
+    truncated = tmp_path / "truncated.pt"
+    truncated.write_bytes(good.read_bytes()[: good.stat().st_size // 2])
+    with pytest.raises(CheckpointError, match="truncated or corrupt"):
+        load_checkpoint(truncated)
+    garbage = tmp_path / "garbage.pt"
+    garbage.write_bytes(b"not a checkpoint at all")
+    with pytest.raises(CheckpointError, match="truncated or corrupt"):
+        load_checkpoint(garbage)
+    foreign = tmp_path / "foreign.pt"
+    torch.save({"state_dict": model.state_dict()}, foreign)
+    with pytest.raises(CheckpointError, match="not a toolsynth checkpoint"):
+        load_checkpoint(foreign)
+    with pytest.raises(CheckpointError, match="no checkpoint file"):
+        load_checkpoint(tmp_path / "missing.pt")
+    other = ToolSynthModel()  # the default (larger) architecture
+    with pytest.raises(CheckpointError, match="does not fit this model"):
+        load_weights(other, load_checkpoint(good).model, "good.pt")
+
+
+def test_loss_falls_on_a_fixed_batch_within_50_steps(data):
+    cfg = TrainConfig.tiny("unused", view_size=VIEW)
+    torch.manual_seed(0)
+    model = ToolSynthModel(cfg.model)
+    batch = default_collate([data[0][i] for i in range(4)])
+    opt = torch.optim.Adam(_trainable(model, "task-driven"), lr=1e-3)
+    history = []
+    for _ in range(50):
+        losses = train_step(model, batch, "task-driven", cfg)
+        opt.zero_grad()
+        losses["total"].backward()
+        opt.step()
+        history.append({k: float(v.detach()) for k, v in losses.items()})
+    first, last = history[0], history[-1]
+    assert last["total"] < 0.7 * first["total"], (first, last)
+    assert last["iou"] < 0.9 * first["iou"], (first, last)
+    assert last["task"] < 0.5 * first["task"], (first, last)
+
+
+def _weights(path) -> dict[str, torch.Tensor]:
+    return load_checkpoint(path).model
+
+
+def test_resume_after_a_kill_continues_where_it_stopped(tmp_path, data):
+    train_set, val_set = data
+    common = dict(view_size=VIEW, variant="task-driven", recon_steps=10, predictor_steps=8, tensorboard=False)
+    straight = TrainConfig.tiny(str(tmp_path / "straight"), **common)
+    train(straight, train_set, val_set)
+
+    killed = TrainConfig.tiny(str(tmp_path / "killed"), **common)
+
+    class Kill(Exception):
+        pass
+
+    def kill(stage: str, step: int) -> None:
+        if stage == "task-driven" and step == 17:  # latest.pt was written at step 15 (checkpoint_every = 5)
+            raise Kill
+
+    with pytest.raises(Kill):
+        train(killed, train_set, val_set, callback=kill)
+    assert load_checkpoint(tmp_path / "killed" / "task-driven" / "latest.pt").step == 15
+    seen: list[tuple[str, int]] = []
+    train(killed, train_set, val_set, callback=lambda s, k: seen.append((s, k)))
+    assert seen[0] == ("task-driven", 16)  # recon was finished and is skipped; steps 16.. re-run
+    for name in ("final.pt", "best.pt"):
+        a, b = _weights(tmp_path / "straight" / "task-driven" / name), _weights(tmp_path / "killed" / "task-driven" / name)
+        assert load_checkpoint(tmp_path / "killed" / "task-driven" / name).step == \
+            load_checkpoint(tmp_path / "straight" / "task-driven" / name).step
+        for k in a:
+            assert torch.equal(a[k], b[k]), (name, k)
+
+
+def test_tiny_preset_trains_both_variants_end_to_end(tmp_path, data):
+    train_set, val_set = data
+    cfg = TrainConfig.tiny(str(tmp_path / "run"), view_size=VIEW)
+    metrics = train(cfg, train_set, val_set)
+    run = tmp_path / "run"
+    for variant in ("task-driven", "task-unaware"):
+        m = metrics[variant]
+        assert 0.0 <= m["iou_heldout"] <= 1.0 and np.isfinite(m["task_loss"])
+        assert {"acc_A", "acc_E", "n_E"} <= set(m)
+        model, ck = load_model(run / variant / "model.pt")
+        assert ck.stage == variant and ck.step == m["best_step"] and ck.data_fingerprint == metrics["data_fingerprint"]
+    # task-unaware froze psi and psi': its shipped encoder equals the reconstruction stage's
+    recon = _weights(run / "recon" / "final.pt")
+    unaware = _weights(run / "task-unaware" / "final.pt")
+    driven = _weights(run / "task-driven" / "final.pt")
+    assert all(torch.equal(recon[k], unaware[k]) for k in recon if k.startswith(("tool_encoder", "decoder")))
+    assert not all(torch.equal(recon[k], driven[k]) for k in recon if k.startswith("tool_encoder"))
+    assert json.loads((run / "metrics.json").read_text())["task-driven"]["best_step"] == metrics["task-driven"]["best_step"]
+    assert list((run / "tensorboard").glob("events.out.tfevents.*"))

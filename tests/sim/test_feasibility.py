@@ -1,0 +1,131 @@
+"""The 2D check on hand-built cases whose answer follows from geometry."""
+
+import math
+
+import pytest
+import shapely
+
+from models.tools import footprint
+from sim.feasibility import (REASON_COLLIDES, REASON_NOT_BEHIND, CheckConfig, check, contact_points, place,
+                             pose_violations)
+from sim.specs import Box, Pose, TaskSpec, ToolSpec
+
+W = 0.45  # workspace half width
+
+
+def stick(length, width=0.03):
+    return footprint(ToolSpec("stick", length, width, 0.02))
+
+
+def hook(side, hook_length=0.24, length=0.55, width=0.025):
+    return footprint(ToolSpec("hook", length, width, 0.02, hook_length, side))
+
+
+def test_stick_length_for_a_task():
+    # The tip touches the target 1 mm inside the polygon; 3 cm must lie behind y_b = 0:
+    # a stick reaching a target at y = 0.30 needs L >= 0.30 + 0.03 + 0.001.
+    task = TaskSpec("A", (0.0, 0.30))
+    short = check(task, stick(0.32))
+    assert not short.feasible and short.reason == REASON_NOT_BEHIND
+    long_ = check(task, stick(0.34))
+    assert long_.feasible
+    assert pose_violations(task, stick(0.34), long_.pose) == []
+
+
+def gap_task(gap, x=0.0):
+    band = (0.15, 0.22)
+    return TaskSpec("B", (x, 0.30), (Box.from_bounds(-W, band[0], x - gap / 2, band[1]),
+                                     Box.from_bounds(x + gap / 2, band[0], W, band[1])))
+
+
+def test_width_for_a_b_gap():
+    task = gap_task(0.05)
+    assert not check(task, stick(0.5, width=0.07)).feasible
+    assert check(task, stick(0.5, width=0.03)).feasible
+
+
+def test_tool_one_mm_too_wide_for_the_gap_fails():
+    # Gap 2 mm narrower than the stick: any pose through it is 1 mm into both obstacles.
+    w = 0.04
+    v = check(gap_task(w - 0.002), stick(0.5, width=w))
+    assert not v.feasible and v.reason == REASON_COLLIDES
+
+
+def test_tool_one_mm_into_an_obstacle_pose():
+    task = TaskSpec("A", (0.0, 0.30), (Box.from_bounds(0.02, 0.1, 0.2, 0.2),))
+    poly = stick(0.5, width=0.04)  # x in [-0.02, 0.02] in the tool frame
+    inside = Pose(0.001, 0.05, 0.0)  # right edge at x = 0.021: 1 mm into the box
+    clear = Pose(-0.001, 0.05, 0.0)
+    assert "overlaps obstacle 0" in pose_violations(task, poly, inside)
+    assert pose_violations(task, poly, clear) == []
+
+
+def wall_task(scenario="C", closed=None, tx=0.0, ty=0.40, half=0.20):
+    y1 = ty - 0.03
+    x0, x1 = tx - half, tx + half
+    if closed == "left":
+        x0 = -W
+    elif closed == "right":
+        x1 = W
+    return TaskSpec(scenario, (tx, ty), (Box.from_bounds(x0, y1 - 0.03, x1, y1),))
+
+
+def test_stick_fails_c_and_hook_passes():
+    task = wall_task()
+    assert not check(task, stick(0.6, width=0.02)).feasible
+    v = check(task, hook("left"))
+    assert v.feasible
+    assert pose_violations(task, hook("left"), v.pose) == []
+
+
+def test_hook_side_must_match_the_open_side_in_d():
+    # Left end closed: the handle must pass right of the wall, the hook reaching back left.
+    task = wall_task("D", closed="left")
+    assert check(task, hook("left")).feasible
+    assert not check(task, hook("right")).feasible
+    mirrored = wall_task("D", closed="right")
+    assert check(mirrored, hook("right")).feasible
+    assert not check(mirrored, hook("left")).feasible
+
+
+def test_tool_that_cannot_reach_behind_the_boundary_fails():
+    v = check(TaskSpec("A", (0.0, 0.50)), stick(0.40))
+    assert not v.feasible and v.reason == REASON_NOT_BEHIND and v.pose is None
+
+
+def test_pose_needing_70_degrees_fails():
+    # A block under the target; a stick clears it only when tilted so that its offset at the
+    # block's top (2 cm below the target) exceeds 5 cm + half width: tan(theta) > 2.75, theta > 70°.
+    task = TaskSpec("A", (0.0, 0.10), (Box.from_bounds(-0.05, -0.2, 0.05, 0.08),))
+    tool = stick(0.62, width=0.01)
+    assert not check(task, tool).feasible
+    wide_range = check(task, tool, CheckConfig(max_angle=math.radians(80), n_angles=81))
+    assert wide_range.feasible
+    assert abs(wide_range.pose.theta) > math.radians(70)
+
+
+def test_contact_points_are_interior_and_deterministic():
+    poly = hook("right")
+    pts = contact_points(poly, 100)
+    assert len(pts) == 100
+    assert shapely.contains_xy(poly, pts[:, 0], pts[:, 1]).all()
+    assert (contact_points(poly, 100) == pts).all()
+
+
+def test_proving_pose_puts_the_contact_point_on_the_target():
+    task = wall_task()
+    poly = hook("left")
+    v = check(task, poly)
+    placed_contact = place(shapely.Point(v.pose.contact), v.pose)
+    assert placed_contact.distance(shapely.Point(task.target)) < 1e-9
+    assert abs(v.pose.theta) <= math.radians(60) + 1e-9
+
+
+def test_empty_polygon_is_infeasible():
+    assert not check(TaskSpec("A", (0.0, 0.3)), shapely.Polygon()).feasible
+
+
+@pytest.mark.parametrize("field,value", [("n_points", 0), ("max_angle", -1.0), ("min_behind", -0.1)])
+def test_bad_config(field, value):
+    with pytest.raises(ValueError, match=field):
+        CheckConfig(**{field: value})

@@ -1,0 +1,164 @@
+"""The ``toolsynth`` console script: one command, one subcommand per job.
+
+    toolsynth demo --out DIR                     the main job on shipped defaults
+    toolsynth data build --split train --out D   build (or resume) a dataset split
+    toolsynth data info D                        counts per type x label and the fingerprint
+    toolsynth data show D --out sheet.png        contact sheet of examples
+    toolsynth doctor                             check the headless renderer and versions
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from pathlib import Path
+
+from toolsynth.cliutil import add_dataclass_args, dataclass_from_args
+
+
+def cmd_data_build(args: argparse.Namespace) -> int:
+    from sim.dataset.build import BuildConfig, build
+
+    cfg = dataclass_from_args(BuildConfig, args)
+    manifest = build(cfg, progress=not args.quiet)
+    stats = manifest.pop("build_stats")
+    print(f"{cfg.split}: {manifest['n_tasks']} tasks, {manifest['library']} tools, "
+          f"{manifest['bytes'] / 1e6:.1f} MB in {cfg.split_dir}")
+    print(f"built {stats['units_built']}/{stats['units_total']} shards in {stats['wall_s']:.1f} s "
+          f"({stats['images'] / max(stats['wall_s'], 1e-9):.0f} images/s)")
+    print(f"fingerprint: {manifest['fingerprint']}")
+    return 0
+
+
+def cmd_data_info(args: argparse.Namespace) -> int:
+    import hashlib
+
+    from sim.dataset.reader import SplitReader, find_splits
+
+    fps = []
+    for d in find_splits(args.dir):
+        r = SplitReader(d)
+        m = r.manifest
+        fp = r.verify() if args.verify else m["fingerprint"]
+        fps.append(fp)
+        print(f"[{m['split']}] {len(r)} tasks ({m['mode']}, {m['tools_per_task']} tool(s) each), "
+              f"library of {m['library']} tools, seed {m['seed']}, {m['bytes'] / 1e6:.1f} MB, code {m['code_version']}")
+        print(f"  {'type':<5}{'feasible':>10}{'infeasible':>12}{'tasks':>8}")
+        counts = r.counts()
+        for t in sorted(counts):
+            c = counts[t]
+            n_tasks = int((r.scenario == "ABCDE".index(t)).sum())
+            print(f"  {t:<5}{c[1]:>10}{c[0]:>12}{n_tasks:>8}")
+        print(f"  {m['split']} fingerprint: {fp}")
+        r.close()
+    total = fps[0] if len(fps) == 1 else hashlib.sha256("".join(fps).encode()).hexdigest()
+    print(f"fingerprint: {total}")
+    return 0
+
+
+def cmd_data_show(args: argparse.Namespace) -> int:
+    from sim.dataset.reader import SplitReader, find_splits
+    from sim.dataset.sheet import contact_sheet
+
+    dirs = find_splits(args.dir)
+    if args.split:
+        dirs = [d for d in dirs if d.name == args.split]
+        if not dirs:
+            raise SystemExit(f"error: no split {args.split!r} under {args.dir}")
+    out = contact_sheet(SplitReader(dirs[0]), args.out, per_cell=args.per_cell)
+    print(f"wrote {out}")
+    return 0
+
+
+def cmd_doctor(args: argparse.Namespace) -> int:
+    from importlib import metadata
+
+    import os
+
+    backend = os.environ.get("MUJOCO_GL", "")
+    from sim.render import TaskRenderer
+    from sim.scenarios import sample_task
+
+    import numpy as np
+
+    img = TaskRenderer().render(sample_task("A", np.random.default_rng(0)))
+    print(f"MUJOCO_GL={backend}: rendered a {img.shape[0]}x{img.shape[1]} task image")
+    for pkg in ("mujoco", "dm-control", "torch", "coacd", "mink", "trimesh", "shapely", "h5py"):
+        try:
+            print(f"{pkg} {metadata.version(pkg)}")
+        except metadata.PackageNotFoundError:
+            print(f"{pkg} not installed")
+    return 0
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    from toolsynth.demo import DemoConfig, run_demo
+
+    report = run_demo(dataclass_from_args(DemoConfig, args))
+    print(f"wrote {report}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from sim.dataset.build import BuildConfig
+    from sim.dataset.splits import SPLITS
+    from toolsynth.demo import DemoConfig
+
+    p = argparse.ArgumentParser(prog="toolsynth", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    demo = sub.add_parser("demo", help="tasks of every type, tools judged by the 2D check, a report with figures")
+    add_dataclass_args(demo, DemoConfig)
+    demo.set_defaults(func=cmd_demo)
+
+    data = sub.add_parser("data", help="build, inspect and draw datasets")
+    dsub = data.add_subparsers(dest="data_command", required=True, metavar="ACTION")
+    b = dsub.add_parser("build", help="build or resume one split (atomic shards, worker processes)")
+    add_dataclass_args(b, BuildConfig, choices={"split": list(SPLITS)})
+    b.add_argument("--quiet", action="store_true", help="no progress bar")
+    b.set_defaults(func=cmd_data_build)
+    i = dsub.add_parser("info", help="counts per type x label and the content fingerprint")
+    i.add_argument("dir", type=Path, help="dataset root or split directory")
+    i.add_argument("--verify", action=argparse.BooleanOptionalAction, default=True,
+                   help="recompute every shard digest from its content (default: on)")
+    i.set_defaults(func=cmd_data_info)
+    s = dsub.add_parser("show", help="contact sheet: feasible and infeasible examples per type")
+    s.add_argument("dir", type=Path, help="dataset root or split directory")
+    s.add_argument("--out", type=Path, required=True, help="PNG file to write")
+    s.add_argument("--split", default=None, help="which split under a root (default: the first found)")
+    s.add_argument("--per-cell", type=int, default=2, help="examples per type and label (default: 2)")
+    s.set_defaults(func=cmd_data_show)
+
+    doc = sub.add_parser("doctor", help="check the headless GL backend and library versions")
+    doc.set_defaults(func=cmd_doctor)
+    return p
+
+
+def _errors() -> tuple[type[BaseException], ...]:
+    from models.errors import ModelError
+    from sim.errors import SimError
+
+    return (SimError, ModelError)
+
+
+def main(argv: list[str] | None = None) -> int:
+    from sim import gl
+
+    gl.configure(strict=False)  # before anything imports mujoco; renders fail later with the reason
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO, format="%(levelname)s %(message)s")
+    try:
+        return int(args.func(args) or 0)
+    except _errors() as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted; re-run the same command to resume", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,85 @@
+"""CLI flags generated from config dataclasses (DESIGN §9: no hand-written parsers).
+
+Each field becomes ``--field-name``; its help text is the field's line in the class docstring's
+``Attributes:`` section; types come from the annotations (bool fields become on/off switches).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import re
+import typing
+from pathlib import Path
+from typing import Any
+
+
+def _field_docs(cls: type) -> dict[str, str]:
+    doc = cls.__doc__ or ""
+    out: dict[str, str] = {}
+    current = None
+    for line in doc.splitlines():
+        m = re.match(r"\s+(\w+(?:, \w+)*): (.*)", line)
+        if m:
+            names = [n.strip() for n in m.group(1).split(",")]
+            for n in names:
+                out[n] = m.group(2).strip()
+            current = names
+        elif current and line.strip() and line.startswith(" " * 8):
+            for n in current:
+                out[n] += " " + line.strip()
+        else:
+            current = None
+    # "a: ...; b: ..." on one line
+    for k, v in list(out.items()):
+        out[k] = re.split(r";\s*\w+: ", v)[0]
+    return out
+
+
+def _scalar_type(tp: Any) -> Any:
+    args = [a for a in typing.get_args(tp) if a is not type(None)]
+    if typing.get_origin(tp) in (typing.Union, getattr(__import__("types"), "UnionType", None)) and args:
+        return _scalar_type(args[0])
+    if typing.get_origin(tp) is tuple:
+        return typing.get_args(tp)[0]
+    return tp
+
+
+def add_dataclass_args(parser: argparse.ArgumentParser, cls: type, exclude: tuple[str, ...] = (),
+                       positional: tuple[str, ...] = (), choices: dict[str, list] | None = None) -> None:
+    """Adds one flag per dataclass field of ``cls``."""
+    docs = _field_docs(cls)
+    hints = typing.get_type_hints(cls)
+    choices = choices or {}
+    for f in dataclasses.fields(cls):
+        if f.name in exclude or not f.init:
+            continue
+        tp = _scalar_type(hints[f.name])
+        required = f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
+        default = None if required else (f.default if f.default is not dataclasses.MISSING else f.default_factory())
+        help_ = docs.get(f.name, "")
+        if not required and default is not None:
+            help_ += f" (default: {default})"
+        kwargs: dict[str, Any] = {"help": help_}
+        if f.name in choices:
+            kwargs["choices"] = choices[f.name]
+        if f.name in positional:
+            parser.add_argument(f.name, type=tp if tp in (int, float, str, Path) else str, **kwargs)
+            continue
+        flag = "--" + f.name.replace("_", "-")
+        if tp is bool:
+            parser.add_argument(flag, action=argparse.BooleanOptionalAction, default=default, **kwargs)
+        elif typing.get_origin(hints[f.name]) is tuple:
+            parser.add_argument(flag, type=tp, nargs="+", default=default, required=required, **kwargs)
+        else:
+            conv = tp if tp in (int, float, str, Path) else str
+            parser.add_argument(flag, type=conv, default=default, required=required, dest=f.name, **kwargs)
+
+
+def dataclass_from_args(cls: type, args: argparse.Namespace, **overrides: Any) -> Any:
+    values = {f.name: getattr(args, f.name) for f in dataclasses.fields(cls) if f.init and hasattr(args, f.name)}
+    for k, v in values.items():
+        if isinstance(v, list):
+            values[k] = tuple(v)
+    values.update(overrides)
+    return cls(**values)

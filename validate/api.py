@@ -1,0 +1,169 @@
+"""Validate one tool on one task: mesh intake, CoACD hulls, JACO scene, mink plan, MuJoCo rollout, verdict."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from shapely.geometry import Polygon
+
+from sim.specs import Pose, TaskSpec
+from validate.errors import ConfigError
+from validate.grasp import GraspConfig, choose_grasp, footprint_of_hulls
+from validate.hulls import HullConfig, convex_hulls
+from validate.intake import IntakeConfig, intake
+from validate.plan import Plan, PlanConfig, plan_press
+from validate.poses import PoseSearchConfig, ranked_poses
+from validate.rollout import RolloutConfig, RolloutResult, rollout
+from validate.scene import Scene, SceneConfig, build_scene
+from validate.verdict import BOUNDARY, SUCCESS, SimVerdict
+from validate.video import VideoConfig, VideoRecorder
+
+
+@dataclass(frozen=True)
+class ValidateConfig:
+    """Every component's config; each validates itself."""
+
+    intake: IntakeConfig = field(default_factory=IntakeConfig)
+    hulls: HullConfig = field(default_factory=HullConfig)
+    grasp: GraspConfig = field(default_factory=GraspConfig)
+    scene: SceneConfig = field(default_factory=SceneConfig)
+    plan: PlanConfig = field(default_factory=PlanConfig)
+    rollout: RolloutConfig = field(default_factory=RolloutConfig)
+    search: PoseSearchConfig = field(default_factory=PoseSearchConfig)
+    video: VideoConfig = field(default_factory=VideoConfig)
+
+    def __post_init__(self) -> None:
+        expected = {"intake": IntakeConfig, "hulls": HullConfig, "grasp": GraspConfig, "scene": SceneConfig,
+                    "plan": PlanConfig, "rollout": RolloutConfig, "search": PoseSearchConfig, "video": VideoConfig}
+        for name, cls in expected.items():
+            if not isinstance(getattr(self, name), cls):
+                raise ConfigError(f"ValidateConfig.{name} must be a {cls.__name__}, got "
+                                  f"{type(getattr(self, name)).__name__}")
+
+
+@dataclass
+class _Attempt:
+    pose: Pose
+    plan: Plan
+    result: RolloutResult | None
+    setback: float
+
+    @property
+    def reason(self) -> str:
+        return self.plan.reason if self.result is None else self.result.reason
+
+    @property
+    def detail(self) -> str:
+        return self.plan.detail if self.result is None else self.result.detail
+
+
+def run_tool(task: TaskSpec, mesh: Any, pose: Pose | None = None, cfg: ValidateConfig = ValidateConfig(),
+             video: str | None = None, footprint: Polygon | None = None) -> SimVerdict:
+    """Validates a tool mesh (tool frame, metres; see ``validate.intake.load_mesh``) on ``task``.
+
+    Args:
+      task: the task.
+      mesh: a trimesh, an OBJ/STL/PLY path, or (vertices, faces).
+      pose: the planar pose to try, typically the 2D check's proving pose; None searches the
+        2D check's pose set (``validate.poses``).
+      cfg: the configs of every stage.
+      video: write the reported attempt's rollout to this MP4 path.
+      footprint: the tool's top-down polygon for the pose search (default: from the hulls).
+
+    Returns:
+      The verdict of the first successful attempt, else of the first attempt.
+
+    Raises:
+      MeshError: the mesh is empty, non-finite, degenerate, or CoACD failed on it.
+      SceneError: the scene did not compile.
+    """
+    clock = _Clock()
+    tool = intake(mesh, cfg.intake)
+    clock.lap("intake")
+    hulls = convex_hulls(tool, cfg.hulls)
+    clock.lap("hulls")
+    fp = footprint if footprint is not None else footprint_of_hulls(hulls.parts)
+    z_min = float(min(p[:, 2].min() for p in hulls.parts))
+    scene = build_scene(task, hulls.parts, tool.mesh, cfg.scene)
+    clock.lap("scene")
+    poses = [pose] if pose is not None else []
+    if pose is None or cfg.search.retry_given_pose:
+        need = cfg.grasp.boundary_clearance + cfg.grasp.inset
+        poses += ranked_poses(task, fp, need, cfg.search.attempts, cfg.search.min_spacing)
+    poses = poses[:cfg.search.attempts] if pose is None or cfg.search.retry_given_pose else poses[:1]
+    clock.lap("search")
+    if not poses:
+        return SimVerdict(False, "unreachable", "the tool footprint gives no pose on the target", None,
+                          clock.stats)
+    attempts = []
+    for p in poses:
+        attempts.append(_attempt(scene, task, fp, p, z_min, cfg, clock))
+        if attempts[-1].reason == SUCCESS:
+            break
+    chosen = attempts[-1] if attempts[-1].reason == SUCCESS else attempts[0]
+    stats = {**clock.stats, "attempts": float(len(attempts)), "hulls": float(len(hulls.parts)),
+             "hull_cache_hit": float(hulls.cached), "grasp_setback": chosen.setback,
+             "ik_error": chosen.plan.ik_error, "ik_iterations": float(chosen.plan.iterations)}
+    if chosen.result is not None:
+        stats.update(press_depth=chosen.result.press_depth, sim_time=chosen.result.sim_time,
+                     tracking_error=chosen.result.tracking_error)
+    detail = chosen.detail
+    if len(attempts) > 1 and chosen.reason != SUCCESS:
+        detail += "; other poses: " + ", ".join(a.reason for a in attempts[1:])
+    path = _record(scene, task, fp, chosen, z_min, cfg, video) if video else None
+    stats["total"] = clock.total()
+    return SimVerdict(chosen.reason == SUCCESS, chosen.reason, detail, chosen.pose, stats, path)
+
+
+def _attempt(scene: Scene, task: TaskSpec, fp: Polygon, pose: Pose, z_min: float, cfg: ValidateConfig,
+             clock: _Clock) -> _Attempt:
+    grasp = choose_grasp(fp, pose, task.boundary_y, z_min, cfg.scene.arm.base_xy, cfg.scene.arm.finger_close,
+                         cfg.grasp)
+    scene.set_grasp(grasp)
+    if grasp.setback <= 0:  # no part of the tool behind y_b: the hand would have to cross it
+        plan = Plan(False, BOUNDARY, f"no part of the tool at this pose lies behind the boundary for the hand "
+                    f"(its rearmost grasp point is {-grasp.setback * 1000:.0f} mm in front of y_b)")
+    else:
+        plan = plan_press(scene, task, pose, z_min, cfg.plan)
+    clock.lap("plan")
+    result = rollout(scene, plan, cfg.rollout) if plan.ok else None
+    clock.lap("rollout")
+    return _Attempt(pose, plan, result, grasp.setback)
+
+
+def _record(scene: Scene, task: TaskSpec, fp: Polygon, attempt: _Attempt, z_min: float, cfg: ValidateConfig,
+            path: str) -> str:
+    """Renders the attempt again (the physics is deterministic) with a video recorder attached."""
+    grasp = choose_grasp(fp, attempt.pose, task.boundary_y, z_min, cfg.scene.arm.base_xy,
+                         cfg.scene.arm.finger_close, cfg.grasp)
+    scene.set_grasp(grasp)
+    recorder = VideoRecorder(scene, cfg.scene.video_size, cfg.video)
+    try:
+        if attempt.plan.ok:
+            rollout(scene, attempt.plan, cfg.rollout, on_step=recorder)
+        else:
+            q = attempt.plan.q_best if attempt.plan.q_best is not None else scene.model.qpos0
+            recorder.still(np.asarray(q))
+        text = f"{attempt.reason}: {attempt.detail}"
+        return recorder.write(path, text[:90], attempt.reason == SUCCESS)
+    finally:
+        recorder.close()
+
+
+class _Clock:
+    """Wall-clock laps [s] per stage, summed over attempts."""
+
+    def __init__(self) -> None:
+        self._start = self._last = time.perf_counter()
+        self.stats: dict[str, float] = {}
+
+    def lap(self, name: str) -> None:
+        now = time.perf_counter()
+        self.stats[f"t_{name}"] = self.stats.get(f"t_{name}", 0.0) + now - self._last
+        self._last = now
+
+    def total(self) -> float:
+        return time.perf_counter() - self._start

@@ -1,0 +1,133 @@
+"""Validate many (task, mesh, pose) items in worker processes; a bad item never stops the batch.
+
+Each item runs ``validate.run_tool`` in a worker; a ``ValidateError`` (bad mesh, scene that does not
+compile) or any other exception becomes an ``error`` verdict for that item. A worker that dies
+outright (a crash in native code) is replaced, and the items it may have held are retried one at
+a time, so the one that kills a worker is the only one marked. Any ``concurrent.futures``
+executor can be passed in (a distributed one included); items and configs are plain, picklable
+records.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+import traceback
+from collections.abc import Callable, Iterable
+from concurrent.futures import Executor, Future, ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import dataclass
+from typing import Any
+
+from sim.specs import Pose, TaskSpec
+from validate.api import ValidateConfig, run_tool
+from validate.errors import ConfigError, ValidateError
+from validate.verdict import ERROR, SimVerdict
+
+
+@dataclass(frozen=True)
+class BatchItem:
+    """One tool to validate.
+
+    Attributes:
+      key: a unique name (used for the video file name and in reports).
+      task: the task.
+      mesh: a mesh file path or (vertices, faces) arrays (tool frame, metres).
+      pose: the pose to try (the 2D check's proving pose), or None to search.
+    """
+
+    key: str
+    task: TaskSpec
+    mesh: Any
+    pose: Pose | None = None
+
+
+@dataclass(frozen=True)
+class BatchResult:
+    """The verdict of one item."""
+
+    key: str
+    verdict: SimVerdict
+
+
+def validate_item(item: BatchItem, cfg: ValidateConfig, video_dir: str | None = None) -> BatchResult:
+    """Runs one item; every exception becomes an ``error`` verdict naming it."""
+    video = None if video_dir is None else os.path.join(video_dir, f"{_safe(item.key)}.mp4")
+    try:
+        verdict = run_tool(item.task, item.mesh, item.pose, cfg, video=video)
+    except ValidateError as exc:
+        verdict = SimVerdict(False, ERROR, f"{type(exc).__name__}: {exc}", item.pose)
+    except Exception as exc:  # a batch must finish: report the failure with where it happened
+        where = traceback.extract_tb(exc.__traceback__)[-1]
+        verdict = SimVerdict(False, ERROR, f"internal {type(exc).__name__}: {exc} ({where.filename}:{where.lineno})",
+                             item.pose)
+    return BatchResult(item.key, verdict)
+
+
+def run_batch(items: Iterable[BatchItem], workers: int = 1, cfg: ValidateConfig = ValidateConfig(),
+              video_dir: str | None = None, progress: Callable[[BatchResult], None] | None = None,
+              executor: Executor | None = None) -> list[BatchResult]:
+    """Validates every item; returns the results in the order of ``items``.
+
+    Args:
+      items: the items (keys must be unique).
+      workers: worker processes; 1 runs in this process (no crash isolation).
+      cfg: the validation config shared by all items.
+      video_dir: write one MP4 per item there.
+      progress: called with each result as it arrives (e.g. to advance a progress bar).
+      executor: use this executor instead of a process pool of ``workers``.
+    """
+    items = list(items)
+    keys = [it.key for it in items]
+    if len(set(keys)) != len(keys):
+        raise ConfigError("BatchItem keys must be unique")
+    if workers < 1:
+        raise ConfigError(f"workers must be >= 1, got {workers}")
+    results: dict[str, BatchResult] = {}
+
+    def done(result: BatchResult) -> None:
+        results[result.key] = result
+        if progress is not None:
+            progress(result)
+
+    if executor is None and workers == 1:
+        for it in items:
+            done(validate_item(it, cfg, video_dir))
+    else:
+        _run_pool(items, workers, cfg, video_dir, done, executor)
+    return [results[k] for k in keys]
+
+
+def _run_pool(items: list[BatchItem], workers: int, cfg: ValidateConfig, video_dir: str | None,
+              done: Callable[[BatchResult], None], executor: Executor | None) -> None:
+    pool = executor if executor is not None else _new_pool(workers)
+    suspects: list[BatchItem] = []
+    try:
+        futures: dict[Future, BatchItem] = {pool.submit(validate_item, it, cfg, video_dir): it for it in items}
+        for fut, it in futures.items():
+            try:
+                done(fut.result())
+            except BrokenProcessPool:
+                suspects.append(it)
+    finally:
+        if executor is None:
+            pool.shutdown(wait=True, cancel_futures=True)
+    # A dead worker breaks every pending future: retry each alone, so only the culprit is marked.
+    for it in suspects:
+        solo = _new_pool(1)
+        try:
+            done(solo.submit(validate_item, it, cfg, video_dir).result())
+        except BrokenProcessPool:
+            done(BatchResult(it.key, SimVerdict(False, ERROR, "the worker process died (a crash in native code)",
+                                                it.pose)))
+        finally:
+            solo.shutdown(wait=True, cancel_futures=True)
+
+
+def _new_pool(workers: int) -> ProcessPoolExecutor:
+    # spawn: a worker must not inherit the parent's OpenGL context or MuJoCo threads.
+    return ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"))
+
+
+def _safe(key: str) -> str:
+    return "".join(c if c.isalnum() or c in "-_." else "_" for c in key)

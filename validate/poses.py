@@ -1,0 +1,101 @@
+"""Candidate tool poses for the robot, drawn from the 2D check's own pose set (``sim.feasibility``).
+
+The 2D check proves feasibility with *a* pose: the most upright one with some obstacle clearance,
+which may leave only its 3 cm minimum behind the boundary, too little for the JACO's hand. When
+no pose is given, or when the given one fails and a retry is asked for, the same pose set (the
+check's contact points times its rotations) is ranked for the robot and the best few are tried:
+
+1. no overlap with an obstacle;
+2. enough tool behind the boundary for the hand (``GraspConfig`` clearance plus inset);
+3. the most tool behind the boundary, up to that need;
+4. the largest obstacle clearance, capped as in the 2D check;
+5. the smallest rotation.
+
+A tool the 2D check rejects still gets its best-ranked pose tried, so the simulator says why it
+fails (a collision, or no grasp behind the boundary).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import shapely
+from shapely.geometry import Polygon
+
+from sim.specs import Pose, TaskSpec
+from validate.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class PoseSearchConfig:
+    """How many poses are tried.
+
+    Attributes:
+      attempts: poses tried when none is given (the best-ranked first).
+      retry_given_pose: after a given pose fails, also try ``attempts - 1`` ranked ones.
+      min_spacing: two tried poses differ by at least this in contact point [m] or 10 degrees.
+    """
+
+    attempts: int = 3
+    retry_given_pose: bool = False
+    min_spacing: float = 0.03
+
+    def __post_init__(self) -> None:
+        if self.attempts < 1:
+            raise ConfigError(f"PoseSearchConfig.attempts must be >= 1, got {self.attempts}")
+        if self.min_spacing < 0:
+            raise ConfigError(f"PoseSearchConfig.min_spacing must be >= 0 [m], got {self.min_spacing}")
+
+
+def ranked_poses(task: TaskSpec, footprint: Polygon, need_behind: float, n: int,
+                 min_spacing: float = 0.03) -> list[Pose]:
+    """Up to ``n`` poses of ``footprint`` (tool frame) on ``task``'s target, best first (see module doc).
+
+    ``need_behind`` is the tool length [m] the hand needs behind the boundary.
+    """
+    from sim.feasibility import CheckConfig, contact_points
+
+    check = CheckConfig()
+    pts = contact_points(footprint, check.n_points, check.inset)
+    if len(pts) == 0:
+        return []
+    thetas = np.linspace(-check.max_angle, check.max_angle, check.n_angles)
+    c, s = np.cos(thetas), np.sin(thetas)
+    rots = np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)  # (A, 2, 2)
+    target = np.asarray(task.target, dtype=float)
+    a_idx, p_idx = np.meshgrid(np.arange(len(thetas)), np.arange(len(pts)), indexing="ij")
+    a_idx, p_idx = a_idx.ravel(), p_idx.ravel()
+    offsets = target[None, :] - np.einsum("nij,nj->ni", rots[a_idx], pts[p_idx])
+    coords = shapely.get_coordinates(footprint)
+    min_y = (np.einsum("nj,vj->nv", rots[a_idx, 1, :], coords)).min(axis=1) + offsets[:, 1]
+    behind = task.boundary_y - min_y
+    overlap = np.zeros(len(a_idx))
+    clearance = np.full(len(a_idx), check.clearance_cap)
+    if task.obstacles:
+        obstacles = shapely.union_all([shapely.box(*b.bounds) for b in task.obstacles])
+        n_coords = len(coords)
+
+        def move(xy: np.ndarray) -> np.ndarray:
+            xy = xy.reshape(len(a_idx), n_coords, 2)
+            return (np.einsum("nij,nvj->nvi", rots[a_idx], xy) + offsets[:, None, :]).reshape(-1, 2)
+
+        placed = shapely.transform(np.full(len(a_idx), footprint, dtype=object), move)
+        overlap = shapely.area(shapely.intersection(placed, obstacles))
+        clearance = np.minimum(shapely.distance(placed, obstacles), check.clearance_cap)
+    keys = (np.abs(thetas[a_idx]), -clearance, -np.minimum(behind, need_behind), behind < need_behind, overlap > 0)
+    order = np.lexsort(keys)
+    chosen: list[Pose] = []
+    for k in order:
+        pose = Pose(float(offsets[k, 0]), float(offsets[k, 1]), float(thetas[a_idx[k]]),
+                    (float(pts[p_idx[k], 0]), float(pts[p_idx[k], 1])))
+        if all(_distinct(pose, other, min_spacing) for other in chosen):
+            chosen.append(pose)
+        if len(chosen) == n:
+            break
+    return chosen
+
+
+def _distinct(a: Pose, b: Pose, spacing: float) -> bool:
+    return (math.dist(a.contact, b.contact) >= spacing or abs(a.theta - b.theta) >= math.radians(10.0))
