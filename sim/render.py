@@ -81,6 +81,9 @@ class ModelRenderer:
         flags[mujoco.mjtRndFlag.mjRND_SEGMENT] = segment
         flags[mujoco.mjtRndFlag.mjRND_IDCOLOR] = segment
         _gl_context(self.size)
+        # Every MjrContext has its own offscreen framebuffer: bind ours, another renderer may have
+        # bound (or freed) its own since our last frame.
+        mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._ctx)
         mujoco.mjr_render(self._rect, self._scene, self._ctx)
         buf = np.empty((self.size, self.size, 3), dtype=np.uint8)
         mujoco.mjr_readPixels(buf, None, self._rect, self._ctx)

@@ -1,0 +1,178 @@
+"""Dataset builds: determinism, exact balance, resume after a kill, corrupt files, the torch Dataset."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from models.tools import footprint
+from sim.dataset.build import BuildConfig, build
+from sim.dataset.reader import SplitReader
+from sim.dataset.torch_data import ToolTaskDataset
+from sim.errors import DatasetError, SpecError
+from sim.feasibility import check
+from toolsynth.cli import main
+
+SMALL = {"library": 40, "shard_size": 4, "tool_shard_size": 10}
+
+
+def small(split, out, n=8, seed=0, workers=1):
+    return BuildConfig(split, out, n=n, seed=seed, workers=workers, **SMALL)
+
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory):
+    root = tmp_path_factory.mktemp("ds")
+    sizes = {"train": 8, "val": 10, "test-selection": 15, "test-imagination": 10}
+    manifests = {s: build(small(s, root, n=sizes[s]), progress=False)
+                 for s in ("train", "val", "test-selection", "test-imagination")}
+    return root, manifests
+
+
+def test_same_seed_same_fingerprint_any_worker_count(built, tmp_path):
+    root, manifests = built
+    again = build(small("train", tmp_path / "again", workers=2), progress=False)
+    assert again["fingerprint"] == manifests["train"]["fingerprint"]
+    assert SplitReader(root / "train").verify() == manifests["train"]["fingerprint"]
+
+
+def test_different_seed_different_fingerprint(built, tmp_path):
+    root, manifests = built
+    other = build(small("train", tmp_path / "other", seed=1), progress=False)
+    assert other["fingerprint"] != manifests["train"]["fingerprint"]
+
+
+def test_exact_balance_per_type(built):
+    root, _ = built
+    for split in ("train", "val"):
+        r = SplitReader(root / split)
+        counts = r.counts()
+        assert set(counts) == set(r.manifest["types"])
+        for t, c in counts.items():
+            assert c[1] == c[0] > 0, (split, t, c)
+
+
+def test_selection_has_exactly_one_feasible_tool(built):
+    r = SplitReader(built[0] / "test-selection")
+    assert r.labels.shape == (len(r), 3)
+    assert (r.labels.sum(axis=1) == 1).all()
+    assert len(set(r.labels.argmax(axis=1))) == 3  # the feasible tool is not always in the same slot
+
+
+def test_imagination_warm_starts_are_infeasible_and_tasks_solvable(built):
+    r = SplitReader(built[0] / "test-imagination")
+    assert (r.labels == 0).all()
+    for i in range(len(r)):
+        j = int(r.solvable_with[i])
+        assert check(r.task(i), footprint(r.tool_spec(j))).feasible
+        assert not check(r.task(i), footprint(r.tool_spec(int(r.tool_ids[i][0])))).feasible
+
+
+def test_labels_and_poses_agree_with_the_check(built):
+    r = SplitReader(built[0] / "val")
+    for i in range(len(r)):
+        j = int(r.tool_ids[i][0])
+        v = check(r.task(i), footprint(r.tool_spec(j)))
+        assert v.feasible == bool(r.labels[i][0])
+        assert v.pose == r.verdicts(i)[0].pose
+
+
+def test_build_killed_midway_resumes_without_duplicates(built, tmp_path):
+    out = tmp_path / "killed"
+    cmd = [sys.executable, "-m", "toolsynth.cli", "data", "build", "--split", "train", "--out", str(out),
+           "--n", "8", "--library", "40", "--shard-size", "4", "--tool-shard-size", "10", "--workers", "1",
+           "--quiet"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    deadline = time.time() + 120
+    while time.time() < deadline and len(list((out / "train").glob("*.h5"))) < 2:
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    split = out / "train"
+    assert not (split / "manifest.json").exists(), "a killed build must not look finished"
+    with pytest.raises(DatasetError, match="manifest"):
+        SplitReader(split)
+    done = list(split.glob("*.h5"))
+    assert 0 < len(done) < 6
+    # A half-written shard left behind as .tmp, and a truncated shard, are both rebuilt.
+    (split / "tasks-0001.h5.tmp").write_bytes(b"half a file")
+    victim = sorted(done)[0]
+    victim.write_bytes(victim.read_bytes()[:1000])
+    m = build(small("train", out), progress=False)
+    assert m["fingerprint"] == built[1]["train"]["fingerprint"]
+    assert not list(split.glob("*.tmp"))
+    r = SplitReader(split)
+    assert sorted(int(i) for i in np.concatenate([r._open(s["file"])["index"][()] for s in r.manifest["shards"]
+                                                  if s["kind"] == "tasks"])) == list(range(8))
+
+
+def test_corrupt_shard_is_named(built, tmp_path, capsys):
+    import shutil
+
+    bad = tmp_path / "bad"
+    shutil.copytree(built[0] / "val", bad / "val")
+    shard = bad / "val" / "tasks-0000.h5"
+    data = bytearray(shard.read_bytes())
+    data[len(data) // 2: len(data) // 2 + 64] = b"\x00" * 64
+    shard.write_bytes(bytes(data))
+    assert main(["data", "info", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert "tasks-0000.h5" in err
+    shard.write_bytes(bytes(data[:500]))  # truncated
+    assert main(["data", "info", str(bad)]) == 2
+    assert "tasks-0000.h5" in capsys.readouterr().err
+
+
+def test_changed_settings_in_the_same_directory_are_refused(built):
+    with pytest.raises(DatasetError, match="different settings"):
+        build(small("train", built[0], seed=5), progress=False)
+
+
+def test_bad_build_options(tmp_path):
+    with pytest.raises(SpecError, match="--n"):
+        BuildConfig("train", tmp_path, n=-3)
+    with pytest.raises(SpecError, match="multiple of 8"):
+        BuildConfig("train", tmp_path, n=10)
+    with pytest.raises(SpecError, match="valid splits"):
+        BuildConfig("training", tmp_path)
+    blocker = tmp_path / "a-file"
+    blocker.write_text("x")
+    with pytest.raises(DatasetError, match="cannot write"):
+        build(small("train", blocker / "sub"), progress=False)
+
+
+def test_cli_reports_bad_input(tmp_path, capsys):
+    assert main(["data", "build", "--split", "train", "--out", str(tmp_path), "--n", "-8"]) == 2
+    assert "--n" in capsys.readouterr().err
+    assert main(["data", "info", str(tmp_path / "missing")]) == 2
+    assert "missing" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["data", "build", "--split", "nope", "--out", str(tmp_path)])
+
+
+def test_torch_dataset_items(built):
+    ds = ToolTaskDataset(built[0] / "train", tool_size=64, seed=0)
+    item = ds[0]
+    assert item["task_image"].shape == (3, 128, 128) and item["task_image"].max() <= 1.0
+    assert item["view_rgb"].shape == (2, 3, 64, 64) and item["view_sil"].shape == (2, 1, 64, 64)
+    assert item["view_index"][0] != item["view_index"][1]
+    assert item["label"].item() in (0.0, 1.0)
+    again = ToolTaskDataset(built[0] / "train", tool_size=64, seed=0)[0]
+    assert (again["view_index"] == item["view_index"]).all()
+    sel = ToolTaskDataset(built[0] / "test-selection")[0]
+    assert sel["view_rgb"].shape == (3, 2, 3, 64, 64) and sel["label"].shape == (3,)
+    import torch
+
+    batch = next(iter(torch.utils.data.DataLoader(ds, batch_size=4, num_workers=1)))
+    assert batch["view_rgb"].shape == (4, 2, 3, 64, 64)
+
+
+def test_contact_sheet(built, tmp_path):
+    out = tmp_path / "sheet.png"
+    assert main(["data", "show", str(built[0]), "--split", "val", "--out", str(out)]) == 0
+    assert out.stat().st_size > 10_000

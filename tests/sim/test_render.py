@@ -1,0 +1,69 @@
+"""Renders from the real MuJoCo renderer: colours where the world puts them, metric scale."""
+
+import numpy as np
+
+from models.cameras import task_camera, tool_topdown_camera
+from models.tools import footprint, tool_mesh
+from sim.render import TaskRenderer, render_tool_views
+from sim.specs import Box, TaskSpec, ToolSpec
+
+
+def _pixel(cam, x, y):
+    u, v, _ = cam.project(np.array([x, y, 0.0]))
+    return int(v), int(u)
+
+
+def dominant(rgb, channel, margin=60):
+    others = [c for c in range(3) if c != channel]
+    return all(rgb[channel] > rgb[c] + margin for c in others)
+
+
+def test_task_image_shows_button_boundary_and_obstacles():
+    task = TaskSpec("B", (0.1, 0.4), (Box.from_bounds(-0.3, 0.2, 0.0, 0.3),))
+    r = TaskRenderer()
+    img = r.render(task).astype(int)
+    cam = task_camera()
+    assert dominant(img[_pixel(cam, 0.1, 0.4)], 1)  # green button
+    assert dominant(img[_pixel(cam, 0.2, 0.0)], 0)  # red front boundary line at y = 0
+    assert dominant(img[_pixel(cam, -0.15, 0.25)], 2)  # blue obstacle
+    assert (img[_pixel(cam, 0.3, 0.5)] > 180).all()  # bright table
+    # A second task re-uses the pooled model: the button and the obstacle really move.
+    img2 = r.render(TaskSpec("A", (-0.2, 0.3))).astype(int)
+    assert dominant(img2[_pixel(cam, -0.2, 0.3)], 1)
+    assert not dominant(img2[_pixel(cam, 0.1, 0.4)], 1)
+    assert not dominant(img2[_pixel(cam, -0.15, 0.25)], 2)
+    r.close()
+
+
+def test_tool_silhouette_has_metric_scale():
+    tool = ToolSpec("stick", 0.5, 0.05, 0.02)
+    rgb, sil = render_tool_views(tool_mesh(tool), 0)
+    assert rgb.shape == (13, 128, 128, 3) and sil.shape == (13, 128, 128)
+    top = sil[12]
+    mpp = tool_topdown_camera().metres_per_pixel()
+    rows, cols = np.nonzero(top)
+    assert abs((rows.max() - rows.min() + 1) * mpp - 0.5) <= 1.5 * mpp
+    assert abs((cols.max() - cols.min() + 1) * mpp - 0.05) <= 1.5 * mpp
+    assert abs(top.sum() * mpp**2 - footprint(tool).area) / footprint(tool).area < 0.15
+    for k in range(12):
+        assert sil[k].any() and not sil[k][0].any()  # in frame, not touching the border
+
+
+def test_hook_side_is_visible_from_above():
+    left = render_tool_views(tool_mesh(ToolSpec("hook", 0.4, 0.03, 0.02, 0.2, "left")), 0)[1][12]
+    right = render_tool_views(tool_mesh(ToolSpec("hook", 0.4, 0.03, 0.02, 0.2, "right")), 0)[1][12]
+    assert (left == right[:, ::-1]).mean() > 0.99  # mirror images about the image's vertical axis
+    top_rows = slice(0, 64)
+    cols = np.nonzero(left[top_rows].any(axis=0))[0]
+    assert cols.mean() < 64  # the left hook's bar reaches to -x (image left) at the far (+y, top) end
+
+
+def test_renderers_in_one_process_do_not_share_framebuffers():
+    # A task renderer used after a tool renderer was created and freed must still draw its own frame.
+    r = TaskRenderer()
+    plain = TaskSpec("A", (0.0, 0.3))
+    first = r.render(plain)
+    r.render(TaskSpec("B", (0.1, 0.4), (Box.from_bounds(-0.3, 0.2, 0.0, 0.3),)))
+    render_tool_views(tool_mesh(ToolSpec("stick", 0.3, 0.02, 0.02)), 0)
+    assert (r.render(plain) == first).all()
+    r.close()

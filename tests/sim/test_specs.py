@@ -1,0 +1,75 @@
+"""Specs validate their fields and round-trip through JSON."""
+
+import json
+
+import numpy as np
+import pytest
+
+from sim.errors import SpecError
+from sim.scenarios import sample_task, sample_tool
+from sim.specs import Box, Pose, TaskSpec, ToolSpec, Verdict, dumps
+
+
+@pytest.mark.parametrize("kwargs,field", [
+    ({"kind": "spoon"}, "kind"),
+    ({"handle_length": -0.1}, "handle_length"),
+    ({"handle_length": 2.0}, "handle_length"),
+    ({"handle_width": 0.0}, "handle_width"),
+    ({"thickness": float("nan")}, "thickness"),
+    ({"hook_side": "up"}, "hook_side"),
+    ({"texture": 99}, "texture"),
+])
+def test_bad_tool_fields_name_the_field(kwargs, field):
+    base = {"kind": "hook", "handle_length": 0.4, "handle_width": 0.03, "thickness": 0.02, "hook_length": 0.1}
+    with pytest.raises(SpecError, match=field):
+        ToolSpec(**{**base, **kwargs})
+
+
+def test_stick_with_a_hook_length_is_rejected():
+    with pytest.raises(SpecError, match="hook_length"):
+        ToolSpec("stick", 0.4, 0.03, 0.02, hook_length=0.1)
+
+
+def test_bad_task_fields():
+    with pytest.raises(SpecError, match="scenario"):
+        TaskSpec("F", (0.0, 0.3))
+    with pytest.raises(SpecError, match="beyond the boundary"):
+        TaskSpec("A", (0.0, -0.1))
+    with pytest.raises(SpecError, match="hx"):
+        Box(0.0, 0.2, -0.1, 0.1)
+
+
+def test_unknown_scenario_type_lists_the_valid_ones():
+    with pytest.raises(SpecError, match=r"valid types are \['A', 'B', 'C', 'D', 'E'\]"):
+        sample_task("Z", np.random.default_rng(0))
+
+
+def test_unknown_field_in_json():
+    with pytest.raises(SpecError, match="unknown field"):
+        ToolSpec.from_dict({"kind": "stick", "handle_length": 0.3, "handle_width": 0.02, "thickness": 0.02,
+                            "colour": "red"})
+
+
+def test_round_trip():
+    rng = np.random.default_rng(3)
+    for s in "ABCDE":
+        t = sample_task(s, rng)
+        assert TaskSpec.from_dict(json.loads(dumps(t))) == t
+    tool = sample_tool(rng)
+    assert ToolSpec.from_dict(json.loads(dumps(tool))) == tool
+    v = Verdict(True, "feasible", Pose(0.1, 0.2, 0.3, (0.0, 0.1)), {"poses": 3.0})
+    assert Verdict.from_dict(json.loads(dumps(v))) == v
+
+
+def test_samplers_stay_in_the_workspace():
+    rng = np.random.default_rng(0)
+    for s in "ABCDE":
+        for _ in range(50):
+            t = sample_task(s, rng)
+            assert t.scenario == s
+            assert -0.45 < t.target[0] < 0.45 and 0.0 < t.target[1] < 0.6
+            for b in t.obstacles:
+                x0, y0, x1, y1 = b.bounds
+                assert -0.45 - 1e-9 <= x0 < x1 <= 0.45 + 1e-9 and 0.0 < y0 < y1 < 0.6
+                # no obstacle covers the target
+                assert not (x0 <= t.target[0] <= x1 and y0 <= t.target[1] <= y1)
