@@ -32,7 +32,9 @@ def add_tool_assets(root: mjcf.RootElement, mesh: trimesh.Trimesh, texture: int,
                                 random=0.08, width=64, height=64)
     material = root.asset.add("material", name=f"{prefix}_mat", texture=texture_el, texuniform=True,
                               texrepeat=(8, 8), specular=0.2)
-    mesh_el = root.asset.add("mesh", name=f"{prefix}_mesh", vertex=v.ravel().tolist(), face=f.ravel().tolist())
+    # Shell inertia: decoded meshes need not be closed, and the tool-view scene never simulates them.
+    mesh_el = root.asset.add("mesh", name=f"{prefix}_mesh", vertex=v.ravel().tolist(), face=f.ravel().tolist(),
+                             inertia="shell")
     return mesh_el, material
 
 

@@ -64,19 +64,29 @@ def add_boundary(root: mjcf.RootElement, boundary_y: float) -> None:
                            pos=(x, boundary_y + WORKSPACE_DEPTH / 2, z), rgba=RED, contype=0, conaffinity=0)
 
 
+#: Collision bit of the button cap: it collides only with geoms whose conaffinity has this bit
+#: (the tool's hulls in ``validate``), never with the table it stands in.
+BUTTON_CONTYPE = 4
+#: Sprung button [N/m, m]: preloaded against its upper stop (springref above it), so its own
+#: 10 g never sags it and a press of 4 mm takes 200 * (0.003 + 0.004) = 1.4 N.
+BUTTON_STIFFNESS = 200.0
+BUTTON_PRELOAD = 0.003
+BUTTON_TRAVEL = 0.8 * BUTTON_HEIGHT
+
+
 def add_button(root: mjcf.RootElement, task: TaskSpec, sprung: bool = False) -> mjcf.Element:
     """The green target button at ``task.target``.
 
-    With ``sprung`` the cap sits on a vertical slide joint with a spring (``validate`` presses it);
-    otherwise it is a fixed disc (dataset renders).
+    With ``sprung`` the cap sits on a vertical slide joint with a preloaded spring
+    (``validate`` presses it); otherwise it is a fixed disc (dataset renders).
     """
     x, y = task.target
     body = root.worldbody.add("body", name="button", pos=(x, y, 0.0))
     if sprung:
-        body.add("joint", name="button_slide", type="slide", axis=(0, 0, 1), range=(-BUTTON_HEIGHT * 0.8, 0),
-                 limited=True, stiffness=20.0, damping=2.0, springref=0.0)
+        body.add("joint", name="button_slide", type="slide", axis=(0, 0, 1), range=(-BUTTON_TRAVEL, 0),
+                 limited=True, stiffness=BUTTON_STIFFNESS, damping=2.0, springref=BUTTON_PRELOAD)
     body.add("geom", name="button_cap", type="cylinder", size=(task.target_radius, BUTTON_HEIGHT / 2),
-             pos=(0, 0, BUTTON_HEIGHT / 2), rgba=GREEN, mass=0.01)
+             pos=(0, 0, BUTTON_HEIGHT / 2), rgba=GREEN, mass=0.01, contype=BUTTON_CONTYPE, conaffinity=0)
     return body
 
 

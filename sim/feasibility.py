@@ -12,12 +12,14 @@ Departures from the paper, each for a stated reason:
   draw different points. We use the polygon's vertices pulled 1 mm inside (the tips, where
   reaching tools touch) plus a regular grid filling the rest of the 100: deterministic and
   stable under small changes of the polygon.
-- "Behind the boundary" needs at least ``min_behind`` (3 cm) of tool behind the line: the
-  robot needs something to hold (the JACO fingers are ~4 cm long, dm_control's jaco_hand.xml),
-  and a tool that grazes the line by a millimetre could not be grasped in simulation.
-- Among the feasible poses the proving pose is the one with the largest obstacle clearance
-  (capped at ``clearance_cap``), then the smallest rotation, so the simulator starts from a
-  pose with some slack.
+- "Behind the boundary" needs at least ``min_behind`` (6.5 cm) of tool behind the line: the
+  robot needs something to hold. The JACO hand of dm_control's jaco_hand.xml is about 5 cm in
+  radius around its grasp point and may not cross the line itself, so a tool that grazes the
+  line could be held by no robot; 6.5 cm is what the simulated hand needs (``validate``).
+- Among the feasible poses the proving pose maximises the sum of its obstacle clearance (up to
+  ``clearance_cap``) and its extra length behind the line (up to ``behind_cap``), each as a
+  fraction of its cap; ties go to the smallest rotation. The simulator starts from that pose,
+  so it should have slack both around the obstacles and for the hand.
 """
 
 from __future__ import annotations
@@ -45,9 +47,10 @@ class CheckConfig:
     n_points: int = 100  # paper appendix A
     max_angle: float = math.radians(60.0)  # paper appendix A: -60° .. +60° from the y-axis
     n_angles: int = 49  # 2.5° steps; the paper does not give the step
-    min_behind: float = 0.03  # [m] tool length that must lie behind the boundary (see module doc)
+    min_behind: float = 0.065  # [m] tool length that must lie behind the boundary (see module doc)
     inset: float = 0.001  # [m] how far inside the polygon the vertex points are taken
     clearance_cap: float = 0.02  # [m] clearance beyond which poses are considered equally good
+    behind_cap: float = 0.04  # [m] extra length behind the line beyond which poses are equally good
     chunk: int = 1024  # poses tested per vectorised shapely call (early exit between chunks)
 
     def __post_init__(self) -> None:
@@ -57,8 +60,9 @@ class CheckConfig:
             raise SpecError(f"CheckConfig.max_angle must be in [0, pi] rad, got {self.max_angle}")
         if self.n_angles < 1:
             raise SpecError(f"CheckConfig.n_angles must be >= 1, got {self.n_angles}")
-        if self.min_behind < 0 or self.inset < 0 or self.clearance_cap < 0:
-            raise SpecError("CheckConfig.min_behind, inset and clearance_cap must be >= 0 [m]")
+        if min(self.min_behind, self.inset) < 0 or min(self.clearance_cap, self.behind_cap) <= 0:
+            raise SpecError("CheckConfig.min_behind and inset must be >= 0 [m], the caps > 0 [m]; got "
+                            f"{self.min_behind}, {self.inset}, {self.clearance_cap}, {self.behind_cap}")
 
 
 def contact_points(polygon: BaseGeometry, n: int = 100, inset: float = 0.001) -> np.ndarray:
@@ -122,8 +126,10 @@ def check(task: TaskSpec, polygon: BaseGeometry, cfg: CheckConfig = CheckConfig(
     order = np.argsort(np.abs(thetas[a_idx]), kind="stable")
     a_idx, p_idx = a_idx[order], p_idx[order]
     offsets = target[None, :] - np.einsum("nij,nj->ni", rots[a_idx], pts[p_idx])  # (N, 2) tool origin
+    # Extra length behind the line, as a fraction of its cap: part of the proving pose's score.
+    extra = np.clip((task.boundary_y - cfg.min_behind - min_y[a_idx, p_idx]) / cfg.behind_cap, 0.0, 1.0)
     if not task.obstacles:
-        k = 0
+        k = int(np.argmax(extra))
         return Verdict(True, REASON_FEASIBLE, _pose(thetas, pts, offsets, a_idx, p_idx, k), stats)
     obstacles = shapely.union_all([shapely.box(*b.bounds) for b in task.obstacles])
     shapely.prepare(obstacles)
@@ -134,8 +140,10 @@ def check(task: TaskSpec, polygon: BaseGeometry, cfg: CheckConfig = CheckConfig(
         if free.any():
             idx = np.nonzero(free)[0]
             clearance = np.minimum(shapely.distance(obstacles, geoms[idx]), cfg.clearance_cap)
-            best = idx[np.argmax(clearance)]  # argmax keeps the first (most upright) among ties
-            stats["clearance"] = float(clearance.max())
+            score = clearance / cfg.clearance_cap + extra[start + idx]
+            k = int(np.argmax(score))  # argmax keeps the first (most upright) among ties
+            best = idx[k]
+            stats["clearance"] = float(clearance[k])
             return Verdict(True, REASON_FEASIBLE, _pose(thetas, pts, offsets, a_idx, p_idx, start + best), stats)
     return Verdict(False, REASON_COLLIDES, stats=stats)
 

@@ -201,3 +201,17 @@ class TaskRenderer:
 
     def close(self) -> None:
         self._r.close()
+
+
+def render_topdown_silhouette(mesh: trimesh.Trimesh, size: int = IMAGE_SIZE) -> np.ndarray:
+    """(size, size) bool top-down silhouette of a mesh in the tool frame (``tool_top`` camera)."""
+    import mujoco
+
+    from models.tool_scene import TOOL_GEOM, tool_view_model
+
+    renderer = ModelRenderer(compile_mjcf(tool_view_model(mesh, 0, size)), size)
+    try:
+        gid = mujoco.mj_name2id(renderer.model, mujoco.mjtObj.mjOBJ_GEOM, TOOL_GEOM)
+        return renderer.geom_mask("tool_top", [gid])
+    finally:
+        renderer.close()

@@ -22,14 +22,18 @@ def hook(side, hook_length=0.24, length=0.55, width=0.025):
 
 
 def test_stick_length_for_a_task():
-    # The tip touches the target 1 mm inside the polygon; 3 cm must lie behind y_b = 0:
-    # a stick reaching a target at y = 0.30 needs L >= 0.30 + 0.03 + 0.001.
+    # The tip touches the target 1 mm inside the polygon; 6.5 cm must lie behind y_b = 0:
+    # a stick reaching a target at y = 0.30 needs L >= 0.30 + 0.065 + 0.001.
     task = TaskSpec("A", (0.0, 0.30))
-    short = check(task, stick(0.32))
+    short = check(task, stick(0.36))
     assert not short.feasible and short.reason == REASON_NOT_BEHIND
-    long_ = check(task, stick(0.34))
+    long_ = check(task, stick(0.37))
     assert long_.feasible
-    assert pose_violations(task, stick(0.34), long_.pose) == []
+    assert pose_violations(task, stick(0.37), long_.pose) == []
+    # The proving pose keeps as much of the tool behind the line as it can (up to 4 cm extra).
+    longer = check(task, stick(0.5))
+    placed = place(stick(0.5), longer.pose)
+    assert placed.bounds[1] <= -0.065 - 0.04 + 1e-6
 
 
 def gap_task(gap, x=0.0):
@@ -96,8 +100,9 @@ def test_tool_that_cannot_reach_behind_the_boundary_fails():
 def test_pose_needing_70_degrees_fails():
     # A block under the target; a stick clears it only when tilted so that its offset at the
     # block's top (2 cm below the target) exceeds 5 cm + half width: tan(theta) > 2.75, theta > 70°.
+    # At 75° a 0.65 m stick still reaches 0.65 cos 75° - 0.1 = 6.8 cm behind the line.
     task = TaskSpec("A", (0.0, 0.10), (Box.from_bounds(-0.05, -0.2, 0.05, 0.08),))
-    tool = stick(0.62, width=0.01)
+    tool = stick(0.65, width=0.01)
     assert not check(task, tool).feasible
     wide_range = check(task, tool, CheckConfig(max_angle=math.radians(80), n_angles=81))
     assert wide_range.feasible

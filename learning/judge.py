@@ -1,0 +1,75 @@
+"""Judging a decoded mesh as the paper does: render it top-down at metric scale, check the silhouette.
+
+A decoded mesh is first screened for defects that make it no tool at all (non-finite vertices,
+collapse to a point or a sliver, folded-over faces, i.e. self-intersection of the deformed
+template); such a mesh is infeasible with that reason. Otherwise MuJoCo's renderer draws it
+from the top-down tool camera (0.75 m across, ``JUDGE_SIZE`` px), the silhouette becomes a
+polygon (``sim.silhouette``) and the 2D check of ``sim.feasibility`` judges it, exactly as the
+dataset's tools are judged. No exception escapes: a failure becomes an infeasible verdict
+with its reason, so one bad mesh never stops a batch.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import trimesh
+
+from sim.feasibility import CheckConfig, check
+from sim.specs import TaskSpec, Verdict
+
+#: Judge resolution [px]: 2.9 mm per pixel over 0.75 m (the dataset's 128 px is 5.9 mm; the
+#: silhouette judge agrees better with exact polygons at 256, docs/results/silhouette_agreement.json).
+JUDGE_SIZE = 256
+MIN_EXTENT = 0.01  # [m] a tool smaller than 1 cm in its largest dimension has collapsed
+MAX_FOLDED = 0.10  # share of faces whose normal flipped relative to the template
+
+
+def mesh_defect(vertices: np.ndarray, faces: np.ndarray, template_vertices: np.ndarray | None = None) -> str | None:
+    """Why the mesh is no usable tool, or None.
+
+    Folding is measured against the template: a face whose normal turns by more than 90° from
+    the template's has folded over its neighbours (a local self-intersection).
+    """
+    v = np.asarray(vertices, dtype=float)
+    f = np.asarray(faces)
+    if v.ndim != 2 or v.shape[1] != 3 or len(v) < 4 or f.ndim != 2 or f.shape[1] != 3 or len(f) < 4:
+        return f"not a triangle mesh (vertices {v.shape}, faces {f.shape})"
+    if not np.isfinite(v).all():
+        return "non-finite vertices"
+    extent = v.max(axis=0) - v.min(axis=0)
+    if extent.max() < MIN_EXTENT:
+        return f"collapsed (largest extent {extent.max() * 1000:.1f} mm)"
+    if np.sort(extent)[1] < 1e-4:
+        return "collapsed to a line"
+    if template_vertices is not None:
+        t = np.asarray(template_vertices, dtype=float)
+        n_now = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+        n_tpl = np.cross(t[f[:, 1]] - t[f[:, 0]], t[f[:, 2]] - t[f[:, 0]])
+        folded = float(((n_now * n_tpl).sum(axis=1) < 0).mean())
+        if folded > MAX_FOLDED:
+            return f"self-intersecting ({100 * folded:.0f}% of faces folded over)"
+    return None
+
+
+def topdown_polygon(vertices: np.ndarray, faces: np.ndarray, size: int = JUDGE_SIZE):
+    """The mesh's top-down silhouette as a polygon in the tool frame [m] (MuJoCo render)."""
+    from sim.render import render_topdown_silhouette
+    from sim.silhouette import mask_to_polygon
+
+    mesh = trimesh.Trimesh(np.asarray(vertices, dtype=float), np.asarray(faces), process=False)
+    return mask_to_polygon(render_topdown_silhouette(mesh, size))
+
+
+def judge_mesh(task: TaskSpec, vertices: np.ndarray, faces: np.ndarray, template_vertices: np.ndarray | None = None,
+               size: int = JUDGE_SIZE, cfg: CheckConfig = CheckConfig()) -> tuple[Verdict, object]:
+    """(verdict, polygon or None) for a decoded mesh on a task; never raises."""
+    defect = mesh_defect(vertices, faces, template_vertices)
+    if defect is not None:
+        return Verdict(False, f"degenerate mesh: {defect}"), None
+    try:
+        poly = topdown_polygon(vertices, faces, size)
+    except Exception as exc:  # a render failure judges this mesh, not the batch
+        return Verdict(False, f"could not render the mesh: {exc}"), None
+    if poly.is_empty:
+        return Verdict(False, "empty top-down silhouette"), poly
+    return check(task, poly, cfg), poly

@@ -1,0 +1,37 @@
+"""Tool selection (paper §4): score each of three tools with σ and pick the most likely to succeed."""
+
+from __future__ import annotations
+
+import torch
+from torch.utils.data import DataLoader
+
+from learning.networks import ToolSynthModel
+from sim.specs import SCENARIO_TYPES
+
+
+@torch.no_grad()
+def select_tools(model: ToolSynthModel, dataset, batch_size: int = 32, device: str | torch.device = "cpu",
+                 num_workers: int = 0) -> dict[str, list]:
+    """Runs selection over a ``test-selection`` dataset (items with 3 tools).
+
+    The input view of each tool is the first of its two dataset views (a seeded random view).
+
+    Returns:
+      {"chosen": [int], "correct": [bool], "types": [str], "probs": [[p0, p1, p2]]} per task.
+    """
+    model.eval().to(device)
+    out: dict[str, list] = {"chosen": [], "correct": [], "types": [], "probs": []}
+    for batch in DataLoader(dataset, batch_size=batch_size, num_workers=num_workers):
+        rgb = batch["view_rgb"][:, :, 0].to(device)  # (B, 3 tools, 3, S, S)
+        sil = batch["view_sil"][:, :, 0].to(device)
+        B, T = rgb.shape[:2]
+        z_tool = model.encode_tool(rgb.flatten(0, 1), sil.flatten(0, 1))  # (B*T, D)
+        z_task = model.encode_task(batch["task_image"].to(device))  # (B, 256)
+        p = model.success_probability(z_task.repeat_interleave(T, 0), z_tool).view(B, T).cpu()
+        chosen = p.argmax(dim=1)
+        labels = batch["label"]
+        out["chosen"] += chosen.tolist()
+        out["correct"] += (labels[torch.arange(B), chosen] == 1).tolist()
+        out["types"] += [SCENARIO_TYPES[int(s)] for s in batch["scenario"]]
+        out["probs"] += p.tolist()
+    return out

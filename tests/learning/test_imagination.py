@@ -1,0 +1,128 @@
+"""Imagination, its random-walk baseline, confidence intervals and the mesh judge."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+import trimesh
+
+from learning.errors import LearningError
+from learning.imagination import ImagineConfig, imagine, random_walk_step
+from learning.judge import judge_mesh, mesh_defect
+from learning.oracle import oracle
+from learning.stats import Rate, rates_by_type, separated, wald_halfwidth
+from models.tools import tool_mesh
+from sim.specs import Box, TaskSpec, ToolSpec
+
+
+def linear_predictor(w):
+    """logits = [0, w . z]: success probability sigmoid(w . z), gradient of -log p is -(1 - p) w."""
+
+    def fn(z, idx):
+        return torch.stack([torch.zeros(len(z)), z @ w], dim=1)
+
+    return fn
+
+
+def test_imagination_moves_along_the_gradient_and_stops_at_gamma():
+    torch.manual_seed(0)
+    w = torch.randn(16)
+    z0 = torch.randn(5, 16) * 0.1 - 0.5 * w / w.norm()  # start on the failure side
+    cfg = ImagineConfig(lr=0.5, max_steps=5000, threshold=0.997)
+    res = imagine(linear_predictor(w), z0, cfg)
+    assert res.reached.all()
+    logit_gamma = math.log(0.997 / 0.003)
+    assert ((res.z @ w) >= logit_gamma - 1e-5).all()
+    # Moved only along w: the displacement is parallel to w.
+    d = res.z - z0
+    cos = (d @ w) / (d.norm(dim=1) * w.norm())
+    assert (cos > 0.9999).all()
+    # Stopped at the first step that reached gamma: one step earlier it was below.
+    for b in range(5):
+        s = int(res.steps[b])
+        assert res.trajectory[s, b] >= 0.997 and res.trajectory[s - 1, b] < 0.997
+
+
+def test_instances_stop_independently():
+    w = torch.ones(4)
+    z0 = torch.stack([torch.full((4,), 2.0), torch.full((4,), -1.0)])  # first already at gamma
+    res = imagine(linear_predictor(w), z0, ImagineConfig(lr=1.0, max_steps=1000))
+    assert res.steps[0] == 0 and torch.equal(res.z[0], z0[0])
+    assert res.steps[1] > 0 and res.reached[1]
+
+
+def test_budget_exhausted_is_not_reached():
+    w = torch.ones(4) * 1e-3
+    res = imagine(linear_predictor(w), torch.zeros(2, 4), ImagineConfig(lr=0.01, max_steps=20))
+    assert not res.reached.any() and (res.steps == 20).all() and res.trajectory.shape == (21, 2)
+
+
+def test_random_walk_step_scale_follows_the_gradient_magnitude():
+    g = torch.tensor([[0.0, 0.1, -2.0, 5.0]]).repeat(20000, 1)
+    gen = torch.Generator().manual_seed(0)
+    steps = random_walk_step(g, lr=0.01, generator=gen)
+    std = steps.std(dim=0)
+    expected = 0.01 * g[0].abs()
+    assert torch.allclose(std, expected, rtol=0.03, atol=1e-12)
+    assert steps.mean(dim=0).abs().max() < 0.05 * 0.01 * 5.0 + 1e-12  # isotropic, zero mean
+    assert (steps[:, 0] == 0).all()
+
+
+def test_random_walk_is_seeded():
+    w = torch.randn(8)
+    cfg = ImagineConfig(method="random-walk", lr=0.1, max_steps=50, seed=3)
+    a = imagine(linear_predictor(w), torch.zeros(3, 8), cfg)
+    b = imagine(linear_predictor(w), torch.zeros(3, 8), cfg)
+    assert torch.equal(a.z, b.z) and not torch.equal(a.z, torch.zeros(3, 8))
+
+
+def test_bad_config():
+    with pytest.raises(LearningError, match="method"):
+        ImagineConfig(method="adam")
+    with pytest.raises(LearningError, match="threshold"):
+        ImagineConfig(threshold=1.5)
+
+
+def test_wald_interval_matches_the_paper():
+    # Table 1, A, task-driven imagination: 96.4 +- 2.3 with N = 250 (241 successes).
+    assert round(100 * wald_halfwidth(241, 250), 1) == 2.3
+    # Tool selection total, task-driven: 94.3 +- 1.3 with N = 1250.
+    assert round(100 * wald_halfwidth(round(0.943 * 1250), 1250), 1) == 1.3
+    r = Rate(25, 100)
+    assert r.ci95 == pytest.approx(1.959963984540054 * math.sqrt(0.25 * 0.75 / 100))
+    assert r.percent() == "25.0 ± 8.5"
+    assert Rate(0, 10).ci95 == 0.0
+
+
+def test_rates_by_type_and_separation():
+    rates = rates_by_type([True, False, True, True], ["A", "A", "B", "B"])
+    assert rates["A"].mean == 0.5 and rates["B"].mean == 1.0 and rates["total"].n == 4
+    assert separated(Rate(10, 250), Rate(200, 250))
+    assert not separated(Rate(120, 250), Rate(125, 250))
+
+
+def test_degenerate_meshes_are_infeasible_with_a_reason():
+    task = TaskSpec("A", (0.0, 0.2))
+    good = tool_mesh(ToolSpec("stick", 0.4, 0.03, 0.02))
+    v, f = np.asarray(good.vertices), np.asarray(good.faces)
+    nan = v.copy()
+    nan[0, 0] = np.nan
+    verdict, _ = judge_mesh(task, nan, f)
+    assert not verdict.feasible and "non-finite" in verdict.reason
+    verdict, _ = judge_mesh(task, v * 1e-3, f)
+    assert not verdict.feasible and "collapsed" in verdict.reason
+    folded = v.copy()
+    folded[:, 2] *= -1  # mirror through the plane: every face flips orientation
+    assert "self-intersecting" in mesh_defect(folded, f, template_vertices=v)
+    verdict, poly = judge_mesh(task, v, f, template_vertices=v)
+    assert verdict.feasible and poly.area == pytest.approx(0.4 * 0.03, rel=0.1)
+
+
+def test_oracle_solves_what_the_family_can():
+    assert oracle(TaskSpec("A", (0.0, 0.3)))[0] is not None
+    wall = TaskSpec("C", (0.0, 0.4), (Box.from_bounds(-0.2, 0.34, 0.2, 0.37),))
+    tool, verdict, tried = oracle(wall)
+    assert tool.kind == "hook" and verdict.feasible
+    unreachable = TaskSpec("A", (0.0, 0.59), (Box.from_bounds(-0.45, 0.3, 0.45, 0.4),))
+    assert oracle(unreachable)[0] is None
