@@ -4,6 +4,9 @@
     toolsynth data build --split train --out D   build (or resume) a dataset split
     toolsynth data info D                        counts per type x label and the fingerprint
     toolsynth data show D --out sheet.png        contact sheet of examples
+    toolsynth train --data D --variant both --out RUN   train the model (paper protocol)
+    toolsynth eval --checkpoints TD.pt TU.pt --data D --out DIR   Table 1 and figures
+    toolsynth validate --mesh tool.obj --task task.json   try a tool with the JACO arm in MuJoCo
     toolsynth doctor                             check the headless renderer and versions
 """
 
@@ -100,8 +103,37 @@ def cmd_demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def _open_split(root: Path, split: str):
+    from sim.dataset.torch_data import ToolTaskDataset
+
+    return ToolTaskDataset(Path(root) / split)
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    import json
+
+    from learning.train_cli import train_from_args
+
+    metrics = train_from_args(args, _open_split)
+    print(json.dumps(metrics, indent=2))
+    return 0
+
+
+def cmd_eval(args: argparse.Namespace) -> int:
+    from learning.experiments import EvalConfig, run_eval
+
+    cfg = dataclass_from_args(EvalConfig, args)
+    results = run_eval(cfg)
+    print((Path(cfg.out) / "table1.md").read_text())
+    print(f"evaluation took {results['timings']['total_s']:.0f} s; wrote {cfg.out}/table1.md and table1.json")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     from sim.dataset.build import BuildConfig
+    import validate
+    from learning.experiments import EvalConfig
+    from learning.train_cli import add_train_arguments
     from sim.dataset.splits import SPLITS
     from toolsynth.demo import DemoConfig
 
@@ -132,23 +164,42 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--per-cell", type=int, default=2, help="examples per type and label (default: 2)")
     s.set_defaults(func=cmd_data_show)
 
+    tr = sub.add_parser("train", help="train psi, psi', phi and sigma with the paper's curriculum")
+    add_train_arguments(tr)
+    tr.set_defaults(func=cmd_train)
+
+    ev = sub.add_parser("eval", help="tool selection and tool imagination: Table 1, figures, meshes")
+    add_dataclass_args(ev, EvalConfig)
+    ev.set_defaults(func=cmd_eval)
+
+    va = sub.add_parser("validate", help="try tools with the JACO arm in MuJoCo (coacd hulls, mink IK)")
+    validate.build_parser(va)
+    va.set_defaults(func=None)
+
     doc = sub.add_parser("doctor", help="check the headless GL backend and library versions")
     doc.set_defaults(func=cmd_doctor)
     return p
 
 
 def _errors() -> tuple[type[BaseException], ...]:
+    from learning.errors import LearningError
     from models.errors import ModelError
     from sim.errors import SimError
+    from validate.errors import ValidateError
 
-    return (SimError, ModelError)
+    return (SimError, ModelError, LearningError, ValidateError)
 
 
 def main(argv: list[str] | None = None) -> int:
     from sim import gl
 
     gl.configure(strict=False)  # before anything imports mujoco; renders fail later with the reason
+    argv = list(sys.argv[1:] if argv is None else argv)
     args = build_parser().parse_args(argv)
+    if args.command == "validate":
+        import validate
+
+        return validate.cli_main(argv[argv.index("validate") + 1:])
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO, format="%(levelname)s %(message)s")
     try:
         return int(args.func(args) or 0)

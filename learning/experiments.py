@@ -1,0 +1,219 @@
+"""The paper's two experiments (§4) from trained checkpoints: tool selection and tool imagination.
+
+``run_eval`` reproduces Table 1: selection accuracy per type for both variants; imagination
+success per type for the task-driven and task-unaware models, the random walk (in the
+task-driven latent space, as in the paper) and the oracle that searches the parametric
+family with the same 2D check (the ceiling). Every learned method starts from the same
+infeasible tool of each instance, encoded from the same input view.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import Tensor
+from torch.utils.data import DataLoader, Subset
+
+from learning.errors import LearningError
+from learning.imagination import ImagineConfig, ImagineResult, imagine
+from learning.judge import judge_mesh
+from learning.stats import rates_by_type
+from sim.specs import SCENARIO_TYPES
+
+log = logging.getLogger(__name__)
+VARIANTS = ("task-driven", "task-unaware")
+
+
+@dataclass(frozen=True)
+class EvalConfig:
+    """``toolsynth eval`` options.
+
+    Attributes:
+      checkpoints: the task-driven and the task-unaware checkpoint (each file names its variant).
+      data: dataset root holding ``test-selection`` and ``test-imagination``.
+      out: directory for table1.md, table1.json, figures and the imagined meshes.
+      n: instances per experiment, spread evenly over the types (0 = the whole split).
+      max_steps: imagination step budget S (paper §4: 10,000).
+      lr: imagination step size η (paper §4: 0.01).
+      threshold: success threshold γ (paper §4: 0.997).
+      device: auto (CUDA when present), cpu or cuda.
+      strips: tool-evolution strips drawn per method.
+      seed: seed of the input views and the random walk.
+    """
+
+    checkpoints: tuple[Path, ...]
+    data: Path
+    out: Path
+    n: int = 0
+    max_steps: int = 10_000
+    lr: float = 0.01
+    threshold: float = 0.997
+    device: str = "auto"
+    strips: int = 10
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if len(self.checkpoints) != 2:
+            raise LearningError(f"--checkpoints needs the two variants' files, got {len(self.checkpoints)}")
+        if self.n < 0 or self.strips < 0:
+            raise LearningError(f"--n and --strips must be >= 0, got {self.n}, {self.strips}")
+
+
+def balanced_subset(scenarios: np.ndarray, n: int) -> list[int]:
+    """The first n / types indices of every type (all when n = 0)."""
+    if n <= 0:
+        return list(range(len(scenarios)))
+    types = sorted(set(int(s) for s in scenarios))
+    per = max(1, n // len(types))
+    out = []
+    for t in types:
+        out += [int(i) for i in np.nonzero(scenarios == t)[0][:per]]
+    return sorted(out)
+
+
+def task_bound_logits(model, z_task: Tensor):
+    """σ's logits as a function of z_T alone, the task's share of the first layer computed once.
+
+    h_cat = [z_G, z_T] enters a Linear layer, so W h_cat + b = W_G z_G + b + W_T z_T.
+    """
+    first = model.classifier.net[0]
+    d_task = z_task.shape[1]
+    const = (z_task @ first.weight[:, :d_task].T + first.bias).detach()
+    w_tool = first.weight[:, d_task:].detach()
+    rest = model.classifier.net[1:]
+
+    def fn(z: Tensor, idx: Tensor) -> Tensor:
+        return rest(z @ w_tool.T + const[idx])
+
+    return fn
+
+
+@torch.no_grad()
+def encode_instances(model, dataset, device, batch_size: int = 64) -> tuple[Tensor, Tensor]:
+    """(z_T of each instance's input view, z_G of its task)."""
+    zt, zg = [], []
+    for b in DataLoader(dataset, batch_size=batch_size):
+        zt.append(model.encode_tool(b["view_rgb"][:, 0].to(device), b["view_sil"][:, 0].to(device)))
+        zg.append(model.encode_task(b["task_image"].to(device)))
+    return torch.cat(zt), torch.cat(zg)
+
+
+@torch.no_grad()
+def decode(model, z: Tensor, batch_size: int = 256) -> np.ndarray:
+    """(B, V, 3) vertices [m] of decoded latents."""
+    out = [model.decode(z[i:i + batch_size])[0].cpu().numpy() for i in range(0, len(z), batch_size)]
+    return np.concatenate(out)
+
+
+def judge_all(reader, indices: list[int], vertices: np.ndarray, faces: np.ndarray, template: np.ndarray) -> list:
+    """Verdicts (and silhouette polygons) of every decoded mesh on its task."""
+    return [judge_mesh(reader.task(i), v, faces, template) for i, v in zip(indices, vertices)]
+
+
+def export_meshes(out: Path, reader, indices: list[int], vertices: np.ndarray, faces: np.ndarray, verdicts) -> None:
+    """OBJ per imagined tool with a JSON sidecar holding its task and verdict."""
+    import trimesh
+
+    out.mkdir(parents=True, exist_ok=True)
+    for i, v, (verdict, _) in zip(indices, vertices, verdicts):
+        stem = out / f"{i:04d}_{SCENARIO_TYPES[int(reader.scenario[i])]}"
+        if np.isfinite(v).all():
+            trimesh.Trimesh(v, faces, process=False).export(stem.with_suffix(".obj"))
+        stem.with_suffix(".json").write_text(json.dumps({"task": reader.task(i).to_dict(), "index": i,
+                                                         "verdict": verdict.to_dict()}, indent=2))
+
+
+def run_eval(cfg: EvalConfig) -> dict:
+    """Runs both experiments and writes Table 1, the figures and the meshes into ``cfg.out``."""
+    from learning.checkpoint import load_model
+    from learning.figures import draw_evolution, draw_trajectories
+    from learning.oracle import oracle
+    from learning.selection import select_tools
+    from learning.tables import write_table1
+    from learning.train_config import resolve_device
+    from sim.dataset.reader import SplitReader
+    from sim.dataset.torch_data import ToolTaskDataset
+
+    device = resolve_device(cfg.device)
+    out = Path(cfg.out)
+    out.mkdir(parents=True, exist_ok=True)
+    timings: dict[str, float] = {}
+    models = {}
+    meta = {}
+    for path in cfg.checkpoints:
+        model, ck = load_model(path, device)
+        if ck.stage not in VARIANTS:
+            raise LearningError(f"{path}: a {ck.stage!r} checkpoint; expected one of {list(VARIANTS)}")
+        model.requires_grad_(False)
+        models[ck.stage] = model
+        meta[ck.stage] = {"path": str(path), "step": ck.step, "data_fingerprint": ck.data_fingerprint,
+                          "code_version": ck.code_version}
+    if set(models) != set(VARIANTS):
+        raise LearningError(f"--checkpoints must hold one task-driven and one task-unaware model, got {list(models)}")
+    results: dict = {"config": {k: str(v) if isinstance(v, Path) else v for k, v in asdict(cfg).items()},
+                     "checkpoints": meta, "selection": {}, "imagination": {}}
+    results["config"]["checkpoints"] = [str(p) for p in cfg.checkpoints]
+
+    t0 = time.perf_counter()
+    sel = SplitReader(Path(cfg.data) / "test-selection")
+    sel_idx = balanced_subset(sel.scenario, cfg.n)
+    sel_ds = Subset(ToolTaskDataset(sel, seed=cfg.seed), sel_idx)
+    for variant, model in models.items():
+        r = select_tools(model, sel_ds, device=device)
+        results["selection"][variant] = {k: v.to_dict() for k, v in rates_by_type(r["correct"], r["types"]).items()}
+    timings["selection_s"] = time.perf_counter() - t0
+
+    img = SplitReader(Path(cfg.data) / "test-imagination")
+    idx = balanced_subset(img.scenario, cfg.n)
+    types = [SCENARIO_TYPES[int(img.scenario[i])] for i in idx]
+    img_ds = Subset(ToolTaskDataset(img, seed=cfg.seed), idx)
+    runs: dict[str, tuple[object, ImagineResult]] = {}
+    for method, variant, kind in (("task-driven", "task-driven", "gradient"),
+                                  ("task-unaware", "task-unaware", "gradient"),
+                                  ("random-walk", "task-driven", "random-walk")):
+        t1 = time.perf_counter()
+        model = models[variant]
+        z0, zg = encode_instances(model, img_ds, device)
+        icfg = ImagineConfig(kind, cfg.lr, cfg.max_steps, cfg.threshold, seed=cfg.seed,
+                             snapshots=tuple(s for s in ImagineConfig().snapshots if s <= cfg.max_steps))
+        res = imagine(task_bound_logits(model, zg), z0, icfg)
+        timings[f"{method}_imagine_s"] = time.perf_counter() - t1
+        t2 = time.perf_counter()
+        faces = model.faces.cpu().numpy()
+        template = model.decoder.template_vertices.cpu().numpy()
+        verts = decode(model, res.z.to(device))
+        verdicts = judge_all(img, idx, verts, faces, template)
+        timings[f"{method}_judge_s"] = time.perf_counter() - t2
+        success = [v.feasible for v, _ in verdicts]
+        results["imagination"][method] = {k: v.to_dict() for k, v in rates_by_type(success, types).items()}
+        results["imagination"][method]["sigma_reached"] = float(res.reached.float().mean())
+        results["imagination"][method]["median_steps"] = float(res.steps.float().median())
+        results["imagination"][method]["reasons"] = _reason_counts(verdicts)
+        export_meshes(out / "meshes" / method, img, idx, verts, faces, verdicts)
+        runs[method] = (model, res)
+        draw_trajectories(res, types, out / f"sigma_{method}.png", title=f"σ during imagination: {method}")
+        draw_evolution(model, img, idx, res, out / f"evolution_{method}.png", n=cfg.strips, title=method)
+    t3 = time.perf_counter()
+    found = [oracle(img.task(i))[0] is not None for i in idx]
+    results["imagination"]["oracle"] = {k: v.to_dict() for k, v in rates_by_type(found, types).items()}
+    timings["oracle_s"] = time.perf_counter() - t3
+    timings["total_s"] = time.perf_counter() - t0
+    results["timings"] = timings
+    results["n_selection"], results["n_imagination"] = len(sel_idx), len(idx)
+    (out / "table1.json").write_text(json.dumps(results, indent=2) + "\n")
+    write_table1(results, out / "table1.md")
+    return results
+
+
+def _reason_counts(verdicts) -> dict[str, int]:
+    out: dict[str, int] = {}
+    for v, _ in verdicts:
+        key = v.reason.split(" (")[0]
+        out[key] = out.get(key, 0) + 1
+    return out

@@ -1,0 +1,57 @@
+"""Table 1 as Markdown, in the paper's layout, next to the paper's own numbers."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from learning.stats import Rate
+
+#: Table 1 of the paper (percent), for comparison.
+PAPER = {
+    "selection": {"task-unaware": {"A": 88.8, "B": 96.4, "C": 96.4, "D": 96.8, "E": 87.2, "total": 93.1},
+                  "task-driven": {"A": 90.8, "B": 97.6, "C": 97.2, "D": 98.4, "E": 87.6, "total": 94.3}},
+    "imagination": {"random-walk": {"A": 3.6, "B": 5.6, "C": 23.6, "D": 2.4, "E": 13.6, "total": 9.8},
+                    "task-unaware": {"A": 55.6, "B": 42.0, "C": 56.8, "D": 75.2, "E": 88.4, "total": 63.6},
+                    "task-driven": {"A": 96.4, "B": 78.8, "C": 76.4, "D": 81.2, "E": 86.4, "total": 83.8}},
+}
+COLUMNS = (("selection", "task-unaware", "Sel. task-unaware"), ("selection", "task-driven", "Sel. task-driven"),
+           ("imagination", "random-walk", "Img. random walk"), ("imagination", "task-unaware", "Img. task-unaware"),
+           ("imagination", "task-driven", "Img. task-driven"), ("imagination", "oracle", "Img. oracle"))
+
+
+def _rate(d: dict) -> Rate:
+    return Rate(int(d["successes"]), int(d["n"]))
+
+
+def table1_markdown(results: dict) -> str:
+    rows = [k for k in ("A", "B", "C", "D", "E") if k in results["imagination"]["task-driven"]] + ["total"]
+    head = "| type | N sel. | N img. | " + " | ".join(c[2] for c in COLUMNS) + " |"
+    lines = [head, "|" + "---|" * (len(COLUMNS) + 3)]
+    for r in rows:
+        n_sel = results["selection"]["task-driven"].get(r, {}).get("n", 0)
+        n_img = results["imagination"]["task-driven"].get(r, {}).get("n", 0)
+        cells = []
+        for exp, method, _ in COLUMNS:
+            d = results[exp].get(method, {}).get(r)
+            cells.append(_rate(d).percent() if d else "n/a")
+        name = "**total**" if r == "total" else r
+        lines.append(f"| {name} | {n_sel} | {n_img} | " + " | ".join(cells) + " |")
+    lines += ["", "The paper's Table 1 (percent) for comparison:", "", head.replace("N sel. | N img. | ", ""),
+              "|" + "---|" * (len(COLUMNS) + 1)]
+    for r in ("A", "B", "C", "D", "E", "total"):
+        cells = [f"{PAPER[exp][m][r]:.1f}" if m in PAPER[exp] else "–" for exp, m, _ in COLUMNS]
+        lines.append(f"| {r} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def write_table1(results: dict, path: Path) -> None:
+    cfg = results["config"]
+    t = results.get("timings", {})
+    text = ["# Table 1: tool selection and tool imagination", "",
+            f"Success in percent, mean ± 95% confidence interval (normal approximation, as the paper). "
+            f"Imagination: lr {cfg['lr']}, up to {cfg['max_steps']} steps, stop at σ ≥ {cfg['threshold']}; "
+            "imagined meshes judged by the 2D check on their top-down silhouette.", "",
+            table1_markdown(results), "",
+            f"Checkpoints: " + ", ".join(f"{k} step {v['step']} ({v['path']})" for k, v in results["checkpoints"].items()),
+            f"Evaluation wall time {t.get('total_s', float('nan')):.0f} s.", ""]
+    Path(path).write_text("\n".join(text))
