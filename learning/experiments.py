@@ -198,7 +198,13 @@ def run_eval(cfg: EvalConfig) -> dict:
         export_meshes(out / "meshes" / method, img, idx, verts, faces, verdicts)
         runs[method] = (model, res)
         draw_trajectories(res, types, out / f"sigma_{method}.png", title=f"σ during imagination: {method}")
-        draw_evolution(model, img, idx, res, out / f"evolution_{method}.png", n=cfg.strips, title=method)
+        picks = idx[:: max(1, len(idx) // max(1, cfg.strips))]
+        keep = [idx.index(i) for i in picks]
+        sub = ImagineResult(res.z[keep], res.prob[keep], res.steps[keep], res.reached[keep], res.trajectory[:, keep],
+                            {s: z[keep] for s, z in res.snapshots.items()})
+        draw_evolution(model, [img.task(i) for i in picks], [img.task_image(i) for i in picks], sub,
+                       out / f"evolution_{method}.png", n=cfg.strips, title=method,
+                       names=[f"#{i} {SCENARIO_TYPES[int(img.scenario[i])]}" for i in picks])
     t3 = time.perf_counter()
     found = [oracle(img.task(i))[0] is not None for i in idx]
     results["imagination"]["oracle"] = {k: v.to_dict() for k, v in rates_by_type(found, types).items()}

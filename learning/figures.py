@@ -7,8 +7,6 @@ from pathlib import Path
 import numpy as np
 import shapely
 
-from sim.specs import SCENARIO_TYPES
-
 TYPE_COLOURS = {"A": "tab:blue", "B": "tab:orange", "C": "tab:green", "D": "tab:red", "E": "tab:purple"}
 
 
@@ -55,9 +53,13 @@ def _fallback_pose(task, poly):
     return Pose(task.target[0] - top[0], task.target[1] - top[1], 0.0, (float(top[0]), float(top[1])))
 
 
-def draw_evolution(model, reader, indices: list[int], res, path: Path, n: int = 10, title: str = "") -> Path:
+def draw_evolution(model, tasks: list, images: list, res, path: Path, n: int = 10, title: str = "",
+                   names: list[str] | None = None) -> Path:
     """Rows: instances (spread over types); columns: decoded top-down silhouettes at recorded steps,
-    over the task image, at the proving pose when feasible; overlap with obstacles in red."""
+    over the task image, at the proving pose when feasible; overlap with obstacles in red.
+
+    ``tasks``, ``images`` and ``names`` hold the TaskSpec, task image and row label of every
+    instance of ``res``."""
     import torch
 
     from learning.judge import judge_mesh
@@ -65,11 +67,11 @@ def draw_evolution(model, reader, indices: list[int], res, path: Path, n: int = 
     from sim.feasibility import place
 
     plt = _plt()
-    by_type: dict[int, list[int]] = {}
-    for k, i in enumerate(indices):
-        by_type.setdefault(int(reader.scenario[i]), []).append(k)
+    by_type: dict[str, list[int]] = {}
+    for k, t in enumerate(tasks):
+        by_type.setdefault(t.scenario, []).append(k)
     picks: list[int] = []
-    while len(picks) < min(n, len(indices)):
+    while len(picks) < min(n, len(tasks)):
         for t in sorted(by_type):
             if by_type[t] and len(picks) < n:
                 picks.append(by_type[t].pop(0))
@@ -80,9 +82,7 @@ def draw_evolution(model, reader, indices: list[int], res, path: Path, n: int = 
     faces = model.faces.cpu().numpy()
     template = model.decoder.template_vertices.cpu().numpy()
     for r, k in enumerate(picks):
-        i = indices[k]
-        task = reader.task(i)
-        image = reader.task_image(i)
+        task, image = tasks[k], images[k]
         obstacles = shapely.union_all([shapely.box(*b.bounds) for b in task.obstacles]) if task.obstacles else None
         for c, s in enumerate(steps):
             ax = axes[r, c]
@@ -110,7 +110,7 @@ def draw_evolution(model, reader, indices: list[int], res, path: Path, n: int = 
             p_s = float(res.trajectory[min(s, res.trajectory.shape[0] - 1), k])
             mark = "✓" if verdict.feasible else "✗"
             ax.set_title(f"step {s} σ={p_s:.2f} {mark}", fontsize=6)
-        axes[r, 0].set_ylabel(f"#{i} {SCENARIO_TYPES[int(reader.scenario[i])]}", fontsize=7)
+        axes[r, 0].set_ylabel(names[k] if names else task.scenario, fontsize=7)
     fig.suptitle(f"tool evolution: {title}", fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=100)

@@ -52,6 +52,7 @@ def write_table1(results: dict, path: Path) -> None:
             f"Imagination: lr {cfg['lr']}, up to {cfg['max_steps']} steps, stop at σ ≥ {cfg['threshold']}; "
             "imagined meshes judged by the 2D check on their top-down silhouette.", "",
             table1_markdown(results), "",
-            f"Checkpoints: " + ", ".join(f"{k} step {v['step']} ({v['path']})" for k, v in results["checkpoints"].items()),
+            "Checkpoints: " + ", ".join(f"{k} step {v['step']} ({v['path']})"
+                                        for k, v in results["checkpoints"].items()),
             f"Evaluation wall time {t.get('total_s', float('nan')):.0f} s.", ""]
     Path(path).write_text("\n".join(text))

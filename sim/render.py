@@ -67,7 +67,8 @@ class ModelRenderer:
     def _render(self, camera: int | str, segment: bool) -> np.ndarray:
         import mujoco
 
-        cam_id = camera if isinstance(camera, int) else mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_CAMERA, camera)
+        cam_id = (camera if isinstance(camera, int)
+                  else mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_CAMERA, camera))
         if not 0 <= cam_id < self.model.ncam:
             names = [self.model.camera(i).name for i in range(self.model.ncam)]
             raise RenderError(f"unknown camera {camera!r}; this model has {names}")

@@ -4,13 +4,16 @@ Every sampler takes a ``numpy.random.Generator`` and returns a spec, so a task i
 function of its seed. Ranges are in metres in the world frame of DESIGN §3 (front boundary
 y_b = 0, workspace x in [-0.45, 0.45], y in [0, 0.6]).
 
-| type | layout | ranges |
-|---|---|---|
-| A | target alone beyond the boundary | target x ∈ [-0.25, 0.25], y ∈ [0.08, 0.55] |
-| B | target behind a gap in an obstacle band spanning the workspace | gap centre x ∈ [-0.2, 0.2], gap width ∈ [0.03, 0.09], band front y ∈ [0.10, 0.30], band depth ∈ [0.03, 0.08], target 0.03–0.12 behind the band |
-| C | target directly behind a wall, both ends open | target x ∈ [-0.1, 0.1], y ∈ [0.25, 0.50]; wall width ∈ [0.36, 0.44], depth ∈ [0.02, 0.04], target centre 0.02–0.035 behind it |
-| D | as C, the wall reaching one side line (closed side left or right) | as C |
-| E | as D with the open side narrowed to a passage by a second box, or as C with both ends narrowed | passage width ∈ [0.045, 0.09] |
+- A: the target alone beyond the boundary; target x ∈ [-0.25, 0.25], y ∈ [0.08, 0.55].
+- B: the target behind a gap in an obstacle band spanning the workspace; gap centre
+  x ∈ [-0.2, 0.2], gap width ∈ [0.03, 0.09], band front y ∈ [0.10, 0.30], band depth
+  ∈ [0.03, 0.08], target 0.03–0.12 behind the band.
+- C: the target directly behind a wall, both ends open; target x ∈ [-0.1, 0.1],
+  y ∈ [0.25, 0.50]; wall width ∈ [0.36, 0.44], depth ∈ [0.02, 0.04], target centre
+  0.02–0.035 behind it.
+- D: as C, the wall reaching one side line (closed side left or right, equally likely).
+- E: as D with the open side narrowed to a passage by a second box, or as C with both
+  ends narrowed; passage width ∈ [0.045, 0.09].
 
 The C/D wall is wide enough that no stick can pass around it within ±60°: the stick would have
 to clear half the wall (>= 0.18 m) over at most (0.035 + 0.04) · tan 60° ≈ 0.13 m, so a hook is needed.

@@ -1,5 +1,31 @@
-"""Test-suite set-up: choose the headless GL backend before anything imports mujoco."""
+"""Test-suite set-up: the headless GL backend (before anything imports mujoco) and shared fixtures."""
+
+import pytest
 
 from sim import gl
 
 gl.configure()
+
+#: A small build of every split: 40-tool libraries, tiny shards (so resume has shards to skip).
+SMALL = {"library": 40, "shard_size": 4, "tool_shard_size": 10}
+SMALL_SIZES = {"train": 8, "val": 10, "test-selection": 15, "test-imagination": 10}
+
+
+@pytest.fixture(scope="session")
+def small_dataset(tmp_path_factory):
+    """(root, {split: manifest}) of a small dataset holding all four splits."""
+    from sim.dataset.build import BuildConfig, build
+
+    root = tmp_path_factory.mktemp("dataset")
+    manifests = {s: build(BuildConfig(s, root, n=n, **SMALL), progress=False) for s, n in SMALL_SIZES.items()}
+    return root, manifests
+
+
+@pytest.fixture(scope="session")
+def tiny_run(small_dataset, tmp_path_factory):
+    """A run directory trained with ``toolsynth train --tiny`` on ``small_dataset``."""
+    from toolsynth.cli import main
+
+    out = tmp_path_factory.mktemp("run")
+    assert main(["train", "--data", str(small_dataset[0]), "--tiny", "--out", str(out)]) == 0
+    return out

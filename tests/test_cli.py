@@ -36,3 +36,39 @@ def test_help_lists_every_command(capsys):
 def test_doctor(capsys):
     assert main(["doctor"]) == 0
     assert "rendered" in capsys.readouterr().out
+
+
+def test_train_eval_imagine_end_to_end(small_dataset, tiny_run, tmp_path):
+    root = small_dataset[0]
+    td, tu = tiny_run / "task-driven" / "best.pt", tiny_run / "task-unaware" / "best.pt"
+    assert td.exists() and tu.exists()
+    out = tmp_path / "eval"
+    assert main(["eval", "--checkpoints", str(td), str(tu), "--data", str(root), "--out", str(out),
+                 "--n", "5", "--max-steps", "20", "--strips", "2"]) == 0
+    table = json.loads((out / "table1.json").read_text())
+    for method in ("task-driven", "task-unaware", "random-walk", "oracle"):
+        assert table["imagination"][method]["total"]["n"] == 5
+    for variant in ("task-driven", "task-unaware"):
+        assert table["selection"][variant]["total"]["n"] == 5
+    assert table["imagination"]["oracle"]["total"]["mean"] == 1.0  # every imagination task is solvable
+    assert "Img. task-driven" in (out / "table1.md").read_text()
+    assert len(list((out / "meshes" / "task-driven").glob("*.json"))) == 5
+    assert (out / "evolution_task-driven.png").exists() and (out / "sigma_random-walk.png").exists()
+    im = tmp_path / "imagine"
+    assert main(["imagine", "--checkpoint", str(td), "--data", str(root / "test-imagination"), "--index", "1",
+                 "--out", str(im), "--max-steps", "10"]) == 0
+    verdict = json.loads((im / "verdict.json").read_text())
+    assert verdict["steps"] <= 10 and "reason" in verdict["verdict"]
+    assert (im / "imagined.obj").stat().st_size > 1000
+
+
+def test_eval_rejects_wrong_checkpoints(tiny_run, small_dataset, tmp_path, capsys):
+    recon = tiny_run / "recon" / "final.pt"
+    assert main(["eval", "--checkpoints", str(recon), str(recon), "--data", str(small_dataset[0]),
+                 "--out", str(tmp_path)]) == 2
+    assert "recon" in capsys.readouterr().err
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"not a checkpoint")
+    assert main(["eval", "--checkpoints", str(bad), str(bad), "--data", str(small_dataset[0]),
+                 "--out", str(tmp_path)]) == 2
+    assert "bad.pt" in capsys.readouterr().err

@@ -6,6 +6,7 @@
     toolsynth data show D --out sheet.png        contact sheet of examples
     toolsynth train --data D --variant both --out RUN   train the model (paper protocol)
     toolsynth eval --checkpoints TD.pt TU.pt --data D --out DIR   Table 1 and figures
+    toolsynth imagine --checkpoint TD.pt --data D/test-imagination --index 0 --out DIR
     toolsynth validate --mesh tool.obj --task task.json   try a tool with the JACO arm in MuJoCo
     toolsynth doctor                             check the headless renderer and versions
 """
@@ -129,6 +130,19 @@ def cmd_eval(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_imagine(args: argparse.Namespace) -> int:
+    import json
+
+    from toolsynth.imagine import ImagineArgs, imagine_one
+
+    summary = imagine_one(dataclass_from_args(ImagineArgs, args))
+    v = summary["verdict"]
+    print(json.dumps({k: summary[k] for k in ("steps", "sigma", "sigma_reached")} | {"feasible": v["feasible"],
+                     "reason": v["reason"]}, indent=2))
+    print(f"wrote {args.out}/evolution.png, imagined.obj, verdict.json")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     from sim.dataset.build import BuildConfig
     import validate
@@ -136,6 +150,7 @@ def build_parser() -> argparse.ArgumentParser:
     from learning.train_cli import add_train_arguments
     from sim.dataset.splits import SPLITS
     from toolsynth.demo import DemoConfig
+    from toolsynth.imagine import ImagineArgs
 
     p = argparse.ArgumentParser(prog="toolsynth", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -171,6 +186,10 @@ def build_parser() -> argparse.ArgumentParser:
     ev = sub.add_parser("eval", help="tool selection and tool imagination: Table 1, figures, meshes")
     add_dataclass_args(ev, EvalConfig)
     ev.set_defaults(func=cmd_eval)
+
+    im = sub.add_parser("imagine", help="imagine a tool for one task from one warm-start tool")
+    add_dataclass_args(im, ImagineArgs, choices={"method": ["gradient", "random-walk"]})
+    im.set_defaults(func=cmd_imagine)
 
     va = sub.add_parser("validate", help="try tools with the JACO arm in MuJoCo (coacd hulls, mink IK)")
     validate.build_parser(va)

@@ -26,6 +26,10 @@ DEMO_TOOLS: tuple[tuple[str, ToolSpec], ...] = (
 )
 
 
+#: Shipped checkpoints (``assets/checkpoints/README.md`` is their model card).
+CHECKPOINTS = Path(__file__).resolve().parent.parent / "assets" / "checkpoints"
+
+
 @dataclass(frozen=True)
 class DemoConfig:
     """``toolsynth demo`` options.
@@ -33,10 +37,58 @@ class DemoConfig:
     Attributes:
       out: directory for the report and its figures.
       seed: seed of the sampled tasks.
+      checkpoint: task-driven checkpoint used to imagine tools (skipped if the file is absent).
+      max_steps: imagination step budget (paper §4: 10,000).
     """
 
     out: Path = Path("toolsynth-demo")
     seed: int = 0
+    checkpoint: Path = CHECKPOINTS / "task-driven.pt"
+    max_steps: int = 10_000
+
+
+def imagine_for_tasks(cfg: DemoConfig, tasks: list, images: list, warm: list[ToolSpec], out: Path) -> list[dict]:
+    """Imagines one tool per task from its warm-start tool with the task-driven checkpoint."""
+    import torch
+    import trimesh
+
+    from learning.checkpoint import load_model
+    from learning.experiments import task_bound_logits
+    from learning.figures import draw_evolution, draw_trajectories
+    from learning.imagination import ImagineConfig, imagine
+    from learning.judge import judge_mesh
+    from models.tools import tool_mesh
+    from sim.dataset.torch_data import pool
+    from sim.render import render_tool_views
+
+    model, ck = load_model(cfg.checkpoint)
+    model.requires_grad_(False)
+    size = model.cfg.view_size
+    rgb, sil = [], []
+    for tool in warm:
+        r, s = render_tool_views(tool_mesh(tool), tool.texture)
+        rgb.append(pool(r[0], size) / 255.0)
+        sil.append(pool(s[0].astype(np.float32), size))
+    rgb_t = torch.from_numpy(np.stack(rgb)).permute(0, 3, 1, 2).float()
+    sil_t = torch.from_numpy(np.stack(sil))[:, None]
+    task_t = torch.from_numpy(np.stack(images).astype(np.float32) / 255.0).permute(0, 3, 1, 2)
+    with torch.no_grad():
+        z0, zg = model.encode_tool(rgb_t, sil_t), model.encode_task(task_t)
+    res = imagine(task_bound_logits(model, zg), z0, ImagineConfig(max_steps=cfg.max_steps))
+    with torch.no_grad():
+        verts = model.decode(res.z)[0].numpy()
+    faces = model.faces.numpy()
+    template = model.decoder.template_vertices.numpy()
+    draw_evolution(model, tasks, images, res, out / "evolution.png", n=len(tasks), title="task-driven")
+    draw_trajectories(res, [t.scenario for t in tasks], out / "sigma.png", title="σ during imagination")
+    results = []
+    for k, task in enumerate(tasks):
+        verdict, _ = judge_mesh(task, verts[k], faces, template)
+        path = out / f"imagined_{task.scenario}.obj"
+        trimesh.Trimesh(verts[k], faces, process=False).export(path)
+        results.append({"scenario": task.scenario, "steps": int(res.steps[k]), "sigma": float(res.prob[k]),
+                        "verdict": verdict.to_dict(), "mesh": path.name, "vertices": verts[k]})
+    return results
 
 
 def demo_tasks(seed: int) -> list:
@@ -106,6 +158,13 @@ def run_demo(cfg: DemoConfig) -> Path:
     fig.savefig(out / "tool_views.png", dpi=100)
     plt.close(fig)
 
+    imagined: list[dict] = []
+    warm_names: list[str] = []
+    if Path(cfg.checkpoint).exists():
+        warm_idx = [next(c for c, v in enumerate(vs) if not v.feasible) for vs in verdicts]
+        warm_names = [DEMO_TOOLS[c][0] for c in warm_idx]
+        imagined = imagine_for_tasks(cfg, tasks, images, [DEMO_TOOLS[c][1] for c in warm_idx], out)
+
     rows = []
     for task, vs in zip(tasks, verdicts):
         cells = " | ".join("yes" if v.feasible else "no" for v in vs)
@@ -118,11 +177,25 @@ def run_demo(cfg: DemoConfig) -> Path:
         header, "|" + "---|" * (len(DEMO_TOOLS) + 1), *rows, "",
         "![verdicts](verdicts.png)", "", "The left hook in the 12 tool views and from the top:", "",
         "![tool views](tool_views.png)", "",
-        f"Code {code_version()}, {time.perf_counter() - t0:.1f} s.", "",
     ]
+    if imagined:
+        lines += ["## Imagined tools", "",
+                  f"From each task's first infeasible toolkit tool, the task-driven model ({cfg.checkpoint.name}) "
+                  f"imagines a tool by activation maximisation (lr 0.01, up to {cfg.max_steps} steps, stop at "
+                  "σ ≥ 0.997); the decoded mesh is judged by the 2D check on its top-down silhouette.", "",
+                  "| type | warm start | steps | σ | 2D verdict | mesh |", "|---|---|---|---|---|---|"]
+        for name, r in zip(warm_names, imagined):
+            v = r["verdict"]
+            lines.append(f"| {r['scenario']} | {name} | {r['steps']} | {r['sigma']:.3f} | "
+                         f"{'feasible' if v['feasible'] else 'infeasible: ' + v['reason']} | {r['mesh']} |")
+        lines += ["", "![evolution](evolution.png)", "", "![sigma](sigma.png)", ""]
+    else:
+        lines += [f"No checkpoint at {cfg.checkpoint}: imagination skipped.", ""]
+    lines += [f"Code {code_version()}, {time.perf_counter() - t0:.1f} s.", ""]
     report = out / "report.md"
     report.write_text("\n".join(lines))
     summary = {"tasks": [t.to_dict() for t in tasks], "tools": {n: t.to_dict() for n, t in DEMO_TOOLS},
-               "verdicts": [[v.to_dict() for v in vs] for vs in verdicts], "code_version": code_version()}
+               "verdicts": [[v.to_dict() for v in vs] for vs in verdicts], "code_version": code_version(),
+               "imagined": [{k: v for k, v in r.items() if k != "vertices"} for r in imagined]}
     (out / "report.json").write_text(json.dumps(summary, indent=2))
     return report

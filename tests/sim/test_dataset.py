@@ -5,7 +5,6 @@ import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -18,7 +17,7 @@ from sim.errors import DatasetError, SpecError
 from sim.feasibility import check
 from toolsynth.cli import main
 
-SMALL = {"library": 40, "shard_size": 4, "tool_shard_size": 10}
+from tests.conftest import SMALL
 
 
 def small(split, out, n=8, seed=0, workers=1):
@@ -26,12 +25,8 @@ def small(split, out, n=8, seed=0, workers=1):
 
 
 @pytest.fixture(scope="module")
-def built(tmp_path_factory):
-    root = tmp_path_factory.mktemp("ds")
-    sizes = {"train": 8, "val": 10, "test-selection": 15, "test-imagination": 10}
-    manifests = {s: build(small(s, root, n=sizes[s]), progress=False)
-                 for s in ("train", "val", "test-selection", "test-imagination")}
-    return root, manifests
+def built(small_dataset):
+    return small_dataset
 
 
 def test_same_seed_same_fingerprint_any_worker_count(built, tmp_path):
@@ -128,9 +123,12 @@ def test_corrupt_shard_is_named(built, tmp_path, capsys):
     assert "tasks-0000.h5" in capsys.readouterr().err
 
 
-def test_changed_settings_in_the_same_directory_are_refused(built):
+def test_changed_settings_in_the_same_directory_are_refused(built, tmp_path):
+    import shutil
+
+    shutil.copytree(built[0] / "train", tmp_path / "train")  # the shared dataset stays untouched
     with pytest.raises(DatasetError, match="different settings"):
-        build(small("train", built[0], seed=5), progress=False)
+        build(small("train", tmp_path, seed=5), progress=False)
 
 
 def test_bad_build_options(tmp_path):

@@ -1,0 +1,139 @@
+"""``toolsynth imagine``: imagine a tool for one task from one warm-start tool.
+
+The task and tool come from a dataset (``--data DIR/SPLIT --index I``: the task and its first
+tool), or from specs (``--task`` and ``--tool``: JSON text or files; the tool is rendered
+like the dataset's). Writes the evolution figure, the σ trajectory, the imagined mesh (OBJ)
+and ``verdict.json`` into ``--out``.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from sim.errors import SpecError
+from sim.specs import TaskSpec, ToolSpec
+
+N_VIEWS = 12
+
+
+@dataclass(frozen=True)
+class ImagineArgs:
+    """``toolsynth imagine`` options.
+
+    Attributes:
+      checkpoint: a trained checkpoint (task-driven for the paper's method).
+      out: directory for the figure, the mesh and the verdict.
+      data: a split directory (e.g. data/test-imagination) to take the task and tool from.
+      index: task index in ``--data``.
+      task: TaskSpec as JSON text or a .json file (instead of --data).
+      tool: ToolSpec as JSON text or a .json file (instead of --data).
+      view: which of the 12 tool views is the input view.
+      max_steps: imagination step budget (paper §4: 10,000).
+      lr: step size (paper §4: 0.01).
+      threshold: stop at σ >= threshold (paper §4: 0.997).
+      method: gradient or random-walk.
+      device: auto, cpu or cuda.
+      seed: random-walk seed.
+    """
+
+    checkpoint: Path
+    out: Path
+    data: Path | None = None
+    index: int = 0
+    task: str | None = None
+    tool: str | None = None
+    view: int = 0
+    max_steps: int = 10_000
+    lr: float = 0.01
+    threshold: float = 0.997
+    method: str = "gradient"
+    device: str = "auto"
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if (self.data is None) == (self.task is None or self.tool is None):
+            raise SpecError("give either --data (with --index) or both --task and --tool")
+        if not 0 <= self.view < N_VIEWS:
+            raise SpecError(f"--view must be in [0, {N_VIEWS}), got {self.view}")
+
+
+def _json(text: str, what: str) -> dict:
+    p = Path(text)
+    try:
+        return json.loads(p.read_text() if p.suffix == ".json" and p.exists() else text)
+    except json.JSONDecodeError as exc:
+        raise SpecError(f"{what}: not valid JSON ({exc}); give a JSON object or a .json file") from exc
+
+
+def load_inputs(args: ImagineArgs) -> tuple[TaskSpec, np.ndarray, np.ndarray, np.ndarray]:
+    """(task, task image (128,128,3) uint8, tool view RGB (128,128,3) uint8, silhouette (128,128) bool)."""
+    if args.data is not None:
+        from sim.dataset.reader import SplitReader
+
+        r = SplitReader(args.data)
+        if not 0 <= args.index < len(r):
+            raise SpecError(f"--index {args.index} out of range for {args.data} ({len(r)} tasks)")
+        rgb, sil = r.tool_views(int(r.tool_ids[args.index][0]), [args.view])
+        return r.task(args.index), r.task_image(args.index), rgb[0], sil[0]
+    from models.tools import tool_mesh
+    from sim.render import TaskRenderer, render_tool_views
+
+    task = TaskSpec.from_dict(_json(args.task, "--task"))
+    tool = ToolSpec.from_dict(_json(args.tool, "--tool"))
+    renderer = TaskRenderer()
+    image = renderer.render(task)
+    renderer.close()
+    rgb, sil = render_tool_views(tool_mesh(tool), tool.texture)
+    return task, image, rgb[args.view], sil[args.view]
+
+
+def imagine_one(args: ImagineArgs, model=None) -> dict:
+    """Runs imagination for one instance; returns the verdict summary (also written to verdict.json)."""
+    import trimesh
+
+    from learning.checkpoint import load_model
+    from learning.experiments import task_bound_logits
+    from learning.figures import draw_evolution, draw_trajectories
+    from learning.imagination import ImagineConfig, imagine
+    from learning.judge import judge_mesh
+    from learning.train_config import resolve_device
+    from sim.dataset.torch_data import pool
+
+    device = resolve_device(args.device)
+    if model is None:
+        model, _ = load_model(args.checkpoint, device)
+    model.requires_grad_(False)
+    task, image, rgb, sil = load_inputs(args)
+    size = model.cfg.view_size
+    rgb_t = torch.from_numpy(pool(rgb, size) / 255.0).permute(2, 0, 1)[None].float().to(device)
+    sil_t = torch.from_numpy(pool(sil.astype(np.float32), size))[None, None].to(device)
+    task_t = torch.from_numpy(image.astype(np.float32) / 255.0).permute(2, 0, 1)[None].to(device)
+    with torch.no_grad():
+        z0 = model.encode_tool(rgb_t, sil_t)
+        zg = model.encode_task(task_t)
+    cfg = ImagineConfig(args.method, args.lr, args.max_steps, args.threshold, seed=args.seed,
+                        snapshots=tuple(s for s in ImagineConfig().snapshots if s <= args.max_steps))
+    res = imagine(task_bound_logits(model, zg), z0, cfg)
+    with torch.no_grad():
+        start = model.decode(z0)[0][0].cpu().numpy()
+        final = model.decode(res.z.to(device))[0][0].cpu().numpy()
+    faces = model.faces.cpu().numpy()
+    template = model.decoder.template_vertices.cpu().numpy()
+    before, _ = judge_mesh(task, start, faces, template)
+    after, _ = judge_mesh(task, final, faces, template)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    trimesh.Trimesh(final, faces, process=False).export(out / "imagined.obj")
+    trimesh.Trimesh(start, faces, process=False).export(out / "warm_start.obj")
+    draw_evolution(model, [task], [image], res, out / "evolution.png", n=1, title=f"{task.scenario} ({args.method})")
+    draw_trajectories(res, [task.scenario], out / "sigma.png", title="σ during imagination")
+    summary = {"task": task.to_dict(), "steps": int(res.steps[0]), "sigma": float(res.prob[0]),
+               "sigma_reached": bool(res.reached[0]), "warm_start_verdict": before.to_dict(),
+               "verdict": after.to_dict(), "method": args.method}
+    (out / "verdict.json").write_text(json.dumps(summary, indent=2))
+    return summary
