@@ -2,12 +2,14 @@
 projected wall time of the full protocol (paper §4: 10,000 reconstruction steps, then 5,000
 predictor steps per variant, both variants), with its validation passes.
 
-    python benchmarks/bench_train.py --out docs/benchmarks/train.json [--device cuda]
+    OMP_WAIT_POLICY=PASSIVE python benchmarks/bench_train.py --out docs/benchmarks/train.json [--data data] [--device cuda]
 
 Data are random tensors of the dataset's shapes; the meshes are the decoder's own outputs, so
 the rasterizer sees stick-sized triangles as in training. Each figure is the median of
 ``--steps`` timed repetitions after ``--warmup``; the machine's load average is recorded
-because the CPU machines are shared.
+because the CPU machines are shared. Run it with ``OMP_WAIT_POLICY=PASSIVE`` on a shared machine:
+with OpenMP's default spin-waiting, two threads competing with another busy process ran a
+training step 5-10x slower.
 """
 
 from __future__ import annotations
@@ -28,7 +30,7 @@ from learning.config import to_dict
 from learning.evaluate import evaluate
 from learning.losses import multiview_iou_loss
 from learning.networks import ModelConfig, ToolSynthModel, parameter_counts
-from learning.train import TrainConfig, _set_mode, _trainable, train_step
+from learning.train import TrainConfig, _set_mode, _trainable, adam, train_step
 
 
 def _batch(b: int, s: int, device: torch.device, seed: int = 0) -> dict[str, torch.Tensor]:
@@ -45,22 +47,35 @@ def _sync(device: torch.device) -> None:
         torch.cuda.synchronize()
 
 
+CPU_TIMES: dict[int, float] = {}
+
+
 def _time(fn, device: torch.device, steps: int, warmup: int) -> float:
-    """Median seconds of ``fn()``."""
+    """Median wall seconds of ``fn()``; the median process CPU seconds (all threads) go to
+    ``CPU_TIMES[id(fn)]``: on a shared machine, CPU time / threads bounds the wall time the
+    step would take with the cores to itself."""
     for _ in range(warmup):
         fn()
     _sync(device)
-    times = []
+    times, cpu = [], []
     for _ in range(steps):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         fn()
         _sync(device)
         times.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
+    CPU_TIMES[id(fn)] = statistics.median(cpu)
     return statistics.median(times)
 
 
+def _timed(fn, device: torch.device, steps: int, warmup: int) -> dict[str, float]:
+    """{"wall": median wall seconds, "cpu": median process CPU seconds}."""
+    wall = _time(fn, device, steps, warmup)
+    return {"wall": wall, "cpu": CPU_TIMES.pop(id(fn))}
+
+
 def _step_fn(model: ToolSynthModel, stage: str, cfg: TrainConfig, batch):
-    opt = torch.optim.Adam(_trainable(model, stage), lr=cfg.lr)
+    opt = adam(_trainable(model, stage), cfg.lr)
 
     def fn() -> None:
         _set_mode(model, stage)
@@ -71,7 +86,24 @@ def _step_fn(model: ToolSynthModel, stage: str, cfg: TrainConfig, batch):
     return fn
 
 
-def bench(device: torch.device, steps: int, warmup: int, batch_size: int = 16) -> dict:
+def bench_data(data: Path, batch_size: int, n_batches: int) -> dict[str, float]:
+    """Seconds per training batch read from a dataset split (``num_workers=0``: in the training process)."""
+    from torch.utils.data import DataLoader
+
+    from learning.data import EpochIndexed, StepBatchSampler
+    from sim.dataset.torch_data import ToolTaskDataset
+
+    ds = ToolTaskDataset(data / "train")
+    loader = DataLoader(EpochIndexed(ds), batch_sampler=StepBatchSampler(len(ds), batch_size, 0, 0, n_batches + 2))
+    it = iter(loader)
+    next(it), next(it)  # open the shards
+    t0, c0 = time.perf_counter(), time.process_time()
+    for _ in it:
+        pass
+    return {"wall": (time.perf_counter() - t0) / n_batches, "cpu": (time.process_time() - c0) / n_batches}
+
+
+def bench(device: torch.device, steps: int, warmup: int, batch_size: int = 16, data: Path | None = None) -> dict:
     cfg = TrainConfig(device=str(device))
     torch.manual_seed(0)
     model = ToolSynthModel(cfg.model).to(device)
@@ -87,55 +119,72 @@ def bench(device: torch.device, steps: int, warmup: int, batch_size: int = 16) -
         out["checkpoint_bytes_fp16"] = save_checkpoint(Path(tmp) / "m.pt", ck, half=True).stat().st_size
         out["checkpoint_bytes_fp32"] = save_checkpoint(Path(tmp) / "f.pt", ck).stat().st_size
 
-    step = {st: _time(_step_fn(model, st, cfg, batch), device, steps, warmup) for st in ("recon", "task-driven", "task-unaware")}
-    out["seconds_per_step"] = step
+    out["seconds_per_step"] = {st: _timed(_step_fn(model, st, cfg, batch), device, steps, warmup)
+                               for st in ("recon", "task-driven", "task-unaware")}
 
     # components, forward + backward at batch 16
+    model.train()
+    for prm in model.parameters():
+        prm.requires_grad_(True)
     rgb, sil = batch["view_rgb"][:, 0], batch["view_sil"][:, 0]
     x = torch.cat([rgb, sil], 1)
     with torch.no_grad():
         vertices = model.decoder(model.encode_tool(rgb, sil))
-    comp = {}
-    comp["psi"] = _time(lambda: model.tool_encoder(x).sum().backward(), device, steps, warmup)
-    z = torch.randn(batch_size, cfg.model.tool_encoder.latent, device=device)
-    comp["psi_prime"] = _time(lambda: model.decoder(z).sum().backward(), device, steps, warmup)
     v = vertices.clone().requires_grad_()
-    comp["rasterizer_32_silhouettes"] = _time(
-        lambda: multiview_iou_loss(model.silhouettes(v, batch["view_index"]), batch["view_sil"]).backward(), device,
-        steps, warmup)
-    comp["phi"] = _time(lambda: model.task_encoder(batch["task_image"]).sum().backward(), device, steps, warmup)
+    z = torch.randn(batch_size, cfg.model.tool_encoder.latent, device=device)
     zz = torch.randn(batch_size, 768, device=device)
-    comp["sigma"] = _time(lambda: model.classifier(zz).sum().backward(), device, steps, warmup)
     xp = torch.rand(2 * batch_size, 4, s, s, device=device)
     paper_psi = paper.tool_encoder.to(device)
-    comp["psi_paper_sized_both_views"] = _time(lambda: paper_psi(xp).sum().backward(), device, max(2, steps // 2), warmup)
-    comp["psi_paper_sized_one_view"] = _time(lambda: paper_psi(xp[:batch_size]).sum().backward(), device,
-                                             max(2, steps // 2), warmup)
-    out["seconds_forward_backward"] = comp
+    parts = {
+        "psi": lambda: model.tool_encoder(x).sum().backward(),
+        "psi_prime": lambda: model.decoder(z).sum().backward(),
+        "rasterizer_32_silhouettes": lambda: multiview_iou_loss(model.silhouettes(v, batch["view_index"]),
+                                                                batch["view_sil"]).backward(),
+        "phi": lambda: model.task_encoder(batch["task_image"]).sum().backward(),
+        "sigma": lambda: model.classifier(zz).sum().backward(),
+        "psi_paper_sized_one_view": lambda: paper_psi(xp[:batch_size]).sum().backward(),
+        "psi_paper_sized_both_views": lambda: paper_psi(xp).sum().backward(),
+    }
+    out["seconds_forward_backward"] = {k: _timed(fn, device, steps, warmup) for k, fn in parts.items()}
 
-    # validation: one item of the predictor validation (psi, psi', 2 silhouettes, phi, sigma), forward only
+    # validation, forward only, per item: reconstruction stage (psi, psi', 3 silhouettes) and predictor stages (+ phi, sigma)
     vb = _batch(cfg.val_batch_size, s, device, seed=1)
-    per_batch = _time(lambda: evaluate(model, [vb], device), device, max(2, steps // 3), 1)
-    per_item = per_batch / cfg.val_batch_size
-    out["validation_seconds_per_item"] = per_item
+    reps = max(2, steps // 3)
+    val = {"recon": _timed(lambda: evaluate(model, [vb], device, task=False), device, reps, 1),
+           "predictor": _timed(lambda: evaluate(model, [vb], device), device, reps, 1)}
+    out["validation_seconds_per_item"] = {k: {m: t / cfg.val_batch_size for m, t in v.items()} for k, v in val.items()}
 
-    n_val_recon = cfg.recon_steps // cfg.recon_val_every
-    n_val_pred = cfg.predictor_steps // cfg.val_every
-    n_val_items = 2500  # paper: validation split of 500 per type A-E
+    n_val_items = 2500  # validation split: 500 per type A-E (DESIGN §4)
     recon_items = cfg.recon_val_items or n_val_items
     pred_items = cfg.val_items or n_val_items
-    proj = {
-        "recon_training": cfg.recon_steps * step["recon"],
-        "task_driven_training": cfg.predictor_steps * step["task-driven"],
-        "task_unaware_training": cfg.predictor_steps * step["task-unaware"],
-        "validation": per_item * (n_val_recon * recon_items + 2 * (n_val_pred * pred_items + n_val_items) + n_val_items),
+    n_recon_items = (cfg.recon_steps // cfg.recon_val_every) * recon_items + n_val_items  # + final full pass
+    n_pred_items = 2 * ((cfg.predictor_steps // cfg.val_every) * pred_items + n_val_items)  # + best.pt on all items
+
+    if data is not None:
+        out["data_seconds_per_batch"] = bench_data(data, batch_size, 3 * steps)
+    n_steps = cfg.recon_steps + 2 * cfg.predictor_steps
+
+    def project(kind: str, scale: float) -> dict[str, float]:
+        st, vi = out["seconds_per_step"], out["validation_seconds_per_item"]
+        proj = {"recon_training": cfg.recon_steps * st["recon"][kind] * scale,
+                "task_driven_training": cfg.predictor_steps * st["task-driven"][kind] * scale,
+                "task_unaware_training": cfg.predictor_steps * st["task-unaware"][kind] * scale,
+                "validation": (n_recon_items * vi["recon"][kind] + n_pred_items * vi["predictor"][kind]) * scale}
+        if "data_seconds_per_batch" in out:  # single-threaded, so not divided by the threads
+            per_item = out["data_seconds_per_batch"][kind] / batch_size
+            proj["data_loading"] = (n_steps * batch_size + n_recon_items + n_pred_items) * per_item
+        proj["total_minutes"] = sum(proj.values()) / 60
+        return proj
+
+    out["projected_protocol_seconds"] = {
+        "from_wall_time": project("wall", 1.0),
+        # lower bound for the same machine with no other load: CPU seconds spread over the threads
+        "from_cpu_time_over_threads": project("cpu", 1.0 / torch.get_num_threads()),
     }
-    proj["total"] = sum(proj.values())
-    out["projected_protocol_seconds"] = proj
-    out["projected_protocol_minutes"] = proj["total"] / 60
     out["protocol"] = {"recon_steps": cfg.recon_steps, "predictor_steps": cfg.predictor_steps,
                        "recon_val_every": cfg.recon_val_every, "recon_val_items": recon_items,
-                       "val_every": cfg.val_every, "val_items": pred_items, "variants": 2}
+                       "val_every": cfg.val_every, "val_items": pred_items, "val_split_items": n_val_items,
+                       "variants": 2}
     return out
 
 
@@ -145,15 +194,17 @@ def main() -> None:
     p.add_argument("--device", default="cpu")
     p.add_argument("--steps", type=int, default=7)
     p.add_argument("--warmup", type=int, default=2)
+    p.add_argument("--data", type=Path, default=None, help="dataset directory: also time reading training batches")
     args = p.parse_args()
     device = torch.device(args.device)
     load0 = os.getloadavg()
     result = {"device": str(device), "torch": torch.__version__, "threads": torch.get_num_threads(),
               "cpu_count": os.cpu_count(), "machine": platform.processor() or platform.machine(),
-              "load_average_start": load0, "code_version": code_version()}
+              "load_average_start": load0, "code_version": code_version(),
+              "omp_wait_policy": os.environ.get("OMP_WAIT_POLICY")}
     if device.type == "cuda":
         result["gpu"] = torch.cuda.get_device_name(device)
-    result.update(bench(device, args.steps, args.warmup))
+    result.update(bench(device, args.steps, args.warmup, data=args.data))
     result["load_average_end"] = os.getloadavg()
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=2))

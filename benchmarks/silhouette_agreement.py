@@ -4,9 +4,9 @@
 
 Imagined tools are judged from silhouettes, so the silhouette judge must agree with the exact
 one. For each task-tool pair of a split (labels balanced per type) it judges the exact
-footprint and the polygon traced from the stored 128 px top-down silhouette, and from a
-fresh 256 px render of the same mesh; it reports the agreement overall and per type, and
-lists the disagreements.
+footprint and the polygon traced from the stored 128 px top-down silhouette, and from fresh
+renders of the same mesh at ``--sizes`` px; it reports the agreement overall and per type,
+and lists the disagreements.
 """
 
 from __future__ import annotations
@@ -26,20 +26,21 @@ def main() -> int:
     from models.tools import footprint, tool_mesh
     from sim.dataset.reader import SplitReader
     from sim.feasibility import check
-    from sim.render import render_tool_views
+    from sim.render import render_topdown_silhouette
     from sim.silhouette import mask_to_polygon
     from sim.specs import SCENARIO_TYPES
 
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--data", type=Path, required=True, help="a split directory, e.g. data/val")
     p.add_argument("--pairs", type=int, default=2000)
+    p.add_argument("--sizes", type=int, nargs="+", default=[256, 512], help="fresh render sizes [px]")
     p.add_argument("--json", type=Path, default=Path("docs/results/silhouette_agreement.json"))
     args = p.parse_args()
     r = SplitReader(args.data)
     n = min(args.pairs, len(r))
     t0 = time.perf_counter()
-    hi_res: dict[int, object] = {}
-    agree = {128: defaultdict(int), 256: defaultdict(int)}
+    hi_res: dict[tuple[int, int], object] = {}
+    agree = {s: defaultdict(int) for s in (128, *args.sizes)}
     total = defaultdict(int)
     disagreements = []
     for i in range(n):
@@ -48,17 +49,18 @@ def main() -> int:
         spec = r.tool_spec(j)
         exact = check(task, footprint(spec)).feasible
         _, sil = r.tool_views(j, [12])
-        from_128 = check(task, mask_to_polygon(sil[0])).feasible
-        if j not in hi_res:
-            hi_res[j] = mask_to_polygon(render_tool_views(tool_mesh(spec), spec.texture, size=256)[1][12])
-        from_256 = check(task, hi_res[j]).feasible
+        verdicts = {128: check(task, mask_to_polygon(sil[0])).feasible}
+        for s in args.sizes:
+            if (j, s) not in hi_res:
+                hi_res[(j, s)] = mask_to_polygon(render_topdown_silhouette(tool_mesh(spec), s))
+            verdicts[s] = check(task, hi_res[(j, s)]).feasible
         t = SCENARIO_TYPES[int(r.scenario[i])]
         total[t] += 1
-        agree[128][t] += exact == from_128
-        agree[256][t] += exact == from_256
-        if exact != from_128 or exact != from_256:
-            disagreements.append({"index": i, "type": t, "exact": exact, "silhouette_128": from_128,
-                                  "silhouette_256": from_256, "tool": spec.to_dict()})
+        for s, v in verdicts.items():
+            agree[s][t] += exact == v
+        if any(v != exact for v in verdicts.values()):
+            disagreements.append({"index": i, "type": t, "exact": exact, "tool": spec.to_dict(),
+                                  **{f"silhouette_{s}": v for s, v in verdicts.items()}})
     report = {
         "command": " ".join(["python", *sys.argv]), "split": r.split, "pairs": n,
         "fingerprint": r.manifest["fingerprint"],

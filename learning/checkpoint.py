@@ -63,7 +63,7 @@ def code_version() -> str:
     root = Path(__file__).resolve().parent.parent
     try:
         out = subprocess.run(["git", "describe", "--always", "--dirty"], cwd=root, capture_output=True, text=True,
-                             timeout=10)
+                             timeout=10, check=False)
         if out.returncode == 0 and out.stdout.strip():
             return out.stdout.strip()
     except (OSError, subprocess.SubprocessError):
@@ -72,7 +72,7 @@ def code_version() -> str:
         from importlib.metadata import version
 
         return f"toolsynth {version('toolsynth')}"
-    except Exception:
+    except (ImportError, ValueError):  # PackageNotFoundError is an ImportError
         return "toolsynth unknown"
 
 

@@ -22,15 +22,16 @@ BATCH_KEYS = ("task_image", "view_rgb", "view_sil", "view_index", "label", "scen
 SCENARIO_NAMES = ("A", "B", "C", "D", "E")
 
 
-class StepBatchSampler(Sampler[list[int]]):
-    """Batch indices as a pure function of (seed, step): epoch e is a permutation seeded by
-    (seed, e) and step s takes positions s B .. s B + B - 1 of the concatenated epochs, so a
-    run resumed at step s sees exactly the batches an uninterrupted run would have seen.
+class StepBatchSampler(Sampler[list[tuple[int, int]]]):
+    """Batches of (epoch, index) keys as a pure function of (seed, step): epoch e is a
+    permutation seeded by (seed, e) and step s takes positions s B .. s B + B - 1 of the
+    concatenated epochs, so a run resumed at step s sees exactly the batches an uninterrupted
+    run would have seen. Read the keys through ``EpochIndexed``.
     """
 
     def __init__(self, n_items: int, batch_size: int, seed: int, start_step: int, stop_step: int) -> None:
         if n_items < 1:
-            raise LearningError(f"the training set is empty; expected at least one item")
+            raise LearningError("the training set is empty; expected at least one item")
         self.n, self.batch_size, self.seed = n_items, batch_size, seed
         self.start, self.stop = start_step, stop_step
         self._perm: dict[int, np.ndarray] = {}
@@ -40,19 +41,36 @@ class StepBatchSampler(Sampler[list[int]]):
             self._perm = {epoch: np.random.default_rng([self.seed, epoch]).permutation(self.n)}
         return self._perm[epoch]
 
-    def batch(self, step: int) -> list[int]:
+    def batch(self, step: int) -> list[tuple[int, int]]:
+        """The (epoch, index) keys of ``step``."""
         pos = np.arange(step * self.batch_size, (step + 1) * self.batch_size)
-        out = []
-        for p in pos:
-            out.append(int(self._permutation(int(p // self.n))[p % self.n]))
-        return out
+        return [(int(p // self.n), int(self._permutation(int(p // self.n))[p % self.n])) for p in pos]
 
-    def __iter__(self) -> Iterator[list[int]]:
+    def __iter__(self) -> Iterator[list[tuple[int, int]]]:
         for s in range(self.start, self.stop):
             yield self.batch(s)
 
     def __len__(self) -> int:
         return max(0, self.stop - self.start)
+
+
+class EpochIndexed(Dataset):
+    """Reads ``dataset[i]`` for a key (epoch, i), first calling ``dataset.set_epoch(epoch)`` when
+    the dataset has it (the sim dataset draws each item's two views per epoch). The call runs
+    where the item is read, so it also reaches the dataset's copies in DataLoader workers."""
+
+    def __init__(self, dataset: Dataset) -> None:
+        self.dataset = dataset
+        self._set_epoch = getattr(dataset, "set_epoch", None)
+
+    def __len__(self) -> int:
+        return len(self.dataset)  # type: ignore[arg-type]
+
+    def __getitem__(self, key: tuple[int, int]) -> Mapping[str, Tensor]:
+        epoch, i = key
+        if self._set_epoch is not None:
+            self._set_epoch(epoch)
+        return self.dataset[i]
 
 
 def check_item(item: Mapping[str, Tensor], view_size: int) -> None:

@@ -12,6 +12,13 @@ from learning.data import SCENARIO_NAMES, to_device
 from learning.losses import silhouette_iou
 from learning.networks import ToolSynthModel
 
+#: Sharpness of the rasterizer for the hard IoU [px^2]: the sigma -> 0 limit (cutoff 0.1 px), i.e.
+#: the mesh's exact coverage of pixel centres, as MuJoCo renders the ground truth. At the
+#: training sigma (SoftRas' 1e-4 NDC^2 = 0.1 px^2 at 64 px) silhouettes bleed by about a pixel
+#: where faces overlap, which alone drops the IoU of the *exact* tool mesh to 0.6-0.8 on thin
+#: tools; at 1e-3 px^2 the exact mesh scores 0.97-0.99 against MuJoCo's segmentation.
+EVAL_SIGMA = 1e-3
+
 
 def hard_iou(pred: Tensor, target: Tensor, threshold: float = 0.5) -> Tensor:
     """(N, ...) -> (N,) IoU of the binarised silhouettes (pred > threshold vs target > threshold);
@@ -33,8 +40,9 @@ def evaluate(model: ToolSynthModel, batches: Iterable[Mapping[str, Tensor]], dev
     (``iou_input``) and in the other view j, never shown to psi (``iou_heldout``).
 
     Returns:
-      metrics: ``iou_heldout`` / ``iou_input`` (hard IoU at 0.5, mean over items),
-        ``soft_iou_heldout``; with ``task``: ``task_loss`` (mean cross entropy over items of
+      metrics: ``iou_heldout`` / ``iou_input`` (hard IoU of the mesh's sharp silhouette,
+        ``EVAL_SIGMA``, and the ground truth, both at 0.5; mean over items), ``soft_iou_heldout``
+        (SoftRas' soft IoU at the training sigma); with ``task``: ``task_loss`` (mean cross entropy over items of
         ``select_scenarios``: the checkpoint-selection criterion), ``task_loss_all``, ``acc``
         (over ``select_scenarios``), ``acc_A`` .. ``acc_E`` and ``n_A`` .. ``n_E`` for the types present.
       images: first ``n_images`` items' ``input`` (n, 3, S, S), ``pred`` and ``target`` (n, 1, S, S) in view j.
@@ -52,17 +60,18 @@ def evaluate(model: ToolSynthModel, batches: Iterable[Mapping[str, Tensor]], dev
             b = to_device(raw, device)
             z_tool = model.encode_tool(b["view_rgb"][:, 0], b["view_sil"][:, 0])
             vertices, _ = model.decode(z_tool)
-            pred = model.silhouettes(vertices, b["view_index"])  # (B, 2, S, S)
+            pred = model.silhouettes(vertices, b["view_index"], sigma=EVAL_SIGMA)  # (B, 2, S, S)
+            soft = model.silhouettes(vertices, b["view_index"][:, 1:])[:, 0]  # training sigma, view j
             target = b["view_sil"][:, :, 0]
             n = pred.shape[0]
             n_total += n
             for name, v in (("iou_input", hard_iou(pred[:, 0], target[:, 0])),
                             ("iou_heldout", hard_iou(pred[:, 1], target[:, 1])),
-                            ("soft_iou_heldout", silhouette_iou(pred[:, 1], target[:, 1]))):
+                            ("soft_iou_heldout", silhouette_iou(soft, target[:, 1]))):
                 sums[name] = sums.get(name, 0.0) + float(v.sum())
             if not images:
                 k = min(n_images, n)
-                images = {"input": b["view_rgb"][:k, 0].cpu(), "pred": pred[:k, 1:2].cpu(),
+                images = {"input": b["view_rgb"][:k, 0].cpu(), "pred": soft[:k, None].cpu(),
                           "target": target[:k, 1:2].cpu()}
             if task:
                 logits = model.logits(model.encode_task(b["task_image"]), z_tool)

@@ -37,8 +37,11 @@ class ToolEncoderConfig:
     """psi. SoftRas' encoder is 3 convs (64, 128, 256; 5x5, stride 2, BN, ReLU) then FC
     16,384 -> 1,024 -> 1,024 -> 512 (19.4 M parameters, ``paper()``). Our default departs:
 
-    - half the conv channels (32, 64, 128) and a 4th stride-2 conv (128): the FC input drops
-      from 16,384 to 2,048 (its 16.8 M weights were 87% of psi);
+    - a quarter of the conv channels (16, 32, 64) and a 4th stride-2 conv (128): the FC input
+      drops from 16,384 to 2,048 (those 16.8 M weights were 87% of psi). Forward + backward at
+      batch 16 on the 2 CPU cores: 0.45 CPU-s for SoftRas' encoder on one view, 0.12 with
+      channels (32, 64, 128, 128), 0.05 with ours (``benchmarks/bench_train.py``); tool views
+      are plain textured sticks on an empty background, far simpler than ShapeNet renders;
     - one hidden FC layer (1,024) instead of two, which keeps the shipped checkpoint (psi, psi',
       phi, sigma in fp16) under 20 MB;
     - no ReLU on z_T: z_T is optimised freely by activation maximisation (paper §3.2, eq. 5), so
@@ -46,7 +49,7 @@ class ToolEncoderConfig:
     """
 
     image_size: int = 64
-    channels: tuple[int, ...] = (32, 64, 128, 128)
+    channels: tuple[int, ...] = (16, 32, 64, 128)
     hidden: tuple[int, ...] = (1024,)
     latent: int = TOOL_LATENT
     relu_latent: bool = False
@@ -71,7 +74,8 @@ class ToolEncoderConfig:
 class MeshDecoderConfig:
     """psi'. SoftRas' decoder: FC 512 -> 1,024 -> 2,048 -> (3 V + 3), NMR's octant
     parametrisation. Departures: hidden (1,024, 1,024), which with the 512-vertex box template
-    takes the decoder from 6.6 M to 3.1 M parameters (checkpoint budget); the output box is
+    makes the decoder 3.2 M parameters instead of 6.6 M (SoftRas' sizes on its 642-vertex
+    sphere, ``paper()``) or 5.7 M (SoftRas' sizes on our template): the checkpoint budget; the output box is
     anisotropic and metric (``bound``, half sizes [m]) instead of SoftRas' [-0.5, 0.5]^3.
 
     Attributes:
@@ -288,13 +292,15 @@ class ToolSynthModel(nn.Module):
         """(B,) softmax probability that the tool solves the task."""
         return torch.softmax(self.logits(z_task, z_tool), dim=1)[:, 1]
 
-    def silhouettes(self, vertices: Tensor, view_index: Tensor, size: int | None = None) -> Tensor:
+    def silhouettes(self, vertices: Tensor, view_index: Tensor, size: int | None = None,
+                    sigma: float | None = None) -> Tensor:
         """Soft silhouettes of decoded meshes.
 
         Args:
           vertices: (B, V, 3) [m].
           view_index: (B, K) long indices into the 13 cameras (0..11 tool views, 12 top-down).
           size: image size [px], default the encoder's view size.
+          sigma: sharpness [px^2]; default ``cfg.sigma_ndc`` converted to pixels at ``size``.
 
         Returns:
           (B, K, size, size) in [0, 1].
@@ -307,7 +313,8 @@ class ToolSynthModel(nn.Module):
         if view_index.numel() and not (0 <= int(view_index.min()) and int(view_index.max()) < N_CAMERAS):
             raise LearningError(f"view_index must index the {N_CAMERAS} cameras (0..{N_CAMERAS - 1}), got {view_index.tolist()}")
         idx = view_index.to(self.cam_rotation.device)
-        sigma = self.cfg.sigma_ndc * (size / 2.0) ** 2  # NDC^2 -> px^2 (learning.rasterizer.sigma_from_ndc)
+        if sigma is None:
+            sigma = self.cfg.sigma_ndc * (size / 2.0) ** 2  # NDC^2 -> px^2 (learning.rasterizer.sigma_from_ndc)
         return rasterizer.soft_silhouette(vertices, self.faces, self.cam_rotation[idx], self.cam_lookat[idx],
                                           self.cam_extent[idx], size, sigma)
 

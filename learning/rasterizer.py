@@ -23,32 +23,40 @@ touches its bounding box dilated by about a pixel. Each skipped factor changes I
 eps. (SoftRas' reconstruction example uses dist_eps = 1e-10, a 1.5 px cutoff; ``eps`` is a
 parameter for that.)
 
-Algorithm (pure, vectorised torch; same code on CPU and CUDA):
-  1. project the vertices (autograd), one triangle per (image, face) "item";
-  2. each item's window = its bounding box dilated by the cutoff, clamped to the image;
-  3. windows are cut into square tiles of T x T pixels, T chosen per call to minimise the
-     padded work; every tile is one row of a dense (tiles, 3 edges, T, T) computation in which
-     the pixel coordinates broadcast along rows and columns, so nothing per pixel is gathered;
-  4. log(1 - D) = -softplus(delta d^2 / sigma) (stable inside the face) is summed into pixels
-     with ``index_add_``, I = -expm1(sum).
-  The backward pass is hand-written (``_SoftSilhouetteFn``): dI/dx = (1 - I) * D for the logit
-  x = delta d^2 / sigma, and by the envelope theorem d(d^2)/da = -2 r (1 - t),
-  d(d^2)/db = -2 r t for the nearest edge a -> b, nearest point a + t (b - a), r = c(p) - that
-  point; the projection's backward stays with autograd.
+Algorithm (pure, vectorised torch; the same code on CPU and CUDA):
+  1. project the vertices (autograd); one triangle per (image, face) "item";
+  2. an item's window is its bounding box dilated by the cutoff and clamped to the image;
+     windows are cut into tiles of at most 8 x 8 pixels and the tiles grouped by shape (a
+     group of few tiles is computed padded to a larger shape, see ``_merge_shapes``);
+  3. a group is computed in chunks as dense (3 edges, tile pixels, tiles) tensors in which
+     the per-tile triangle broadcasts over the pixels, so nothing is gathered per pixel and a
+     chunk's working set stays in the CPU's cache;
+  4. 1 - D = sigmoid(-delta d^2 / sigma) is multiplied into the pixels with
+     ``scatter_reduce_(prod)``, I = 1 - prod.
+  The backward pass is hand-written (``_SoftSilhouetteFn``): for the logit x = delta d^2 /
+  sigma, dI/dx = (1 - I) D, and by the envelope theorem d(d^2)/da = -2 r (1 - t),
+  d(d^2)/db = -2 r t for the nearest edge a -> b, nearest point a + t (b - a) and r = c(p) -
+  that point. The forward pass keeps these per-pixel factors, so the backward pass is one
+  gather and one weighted sum per chunk; the projection's backward stays with autograd.
 
-Measured (``benchmarks/bench_rasterizer.py``, 2 CPU cores, torch 2.13): 32 silhouettes of a
-1,280-face mesh at 64 x 64, forward + backward, see ``docs/benchmarks/rasterizer.json``;
-against ~110 s for the dense F x pixels form. Pure torch meets the budget, so there is no
-compiled extension.
+Why pure torch. The dense form costs F x pixels (about 110 s for 32 silhouettes of a
+1,280-face mesh at 64 x 64 on the 2-core machine); the tiled form computes about 0.8 M
+(face, pixel) pairs instead of 168 M and meets the 0.1 s budget (``benchmarks/
+bench_rasterizer.py``, ``docs/benchmarks/rasterizer.json``), so there is no compiled
+extension to build. What remains is bound by the number of tensor operations (~45 per chunk)
+and memory traffic, which is why masks are float (bool tensors and ``torch.where`` ran 4-10x
+slower), gathers use ``index_select`` / ``take`` and sort keys are int16.
 """
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 
 import torch
 from torch import Tensor
+from torch.autograd.function import once_differentiable
 
 from learning.errors import LearningError
 from models.cameras import OrthoCamera
@@ -59,9 +67,12 @@ DEFAULT_SIZE = 64
 DEFAULT_SIGMA_NDC = 1e-4
 #: SoftRas' ``dist_eps`` default (``SoftRasterizer``): pairs with D below it are skipped.
 DEFAULT_EPS = 1e-4
-#: Tile sizes tried per call [px]; the cost model is tiles * (T^2 + _TILE_OVERHEAD).
-_TILE_SIZES = (2, 3, 4, 5, 6, 7, 8, 10, 12, 16)
-_TILE_OVERHEAD = 8
+#: Largest tile side [px]: windows up to this size are computed whole (at the default sigma a
+#: 1,280-face, 0.5 m mesh has windows of 2-6 px at 64 px); at most 2 * _TILE_MAX^2 groups.
+_TILE_MAX = 8
+#: Fixed cost of one chunk in pixel-equivalents (measured: ~0.5 ms of op overhead against
+#: ~45 ns per tile pixel, forward + backward, on the 2-core machine).
+_CHUNK_COST_PX = 10_000
 #: Cap of d^2 / sigma (exp(-60) = 9e-27 is a normal float32; subnormals slow CPUs down ~10x).
 _Z_MAX = 60.0
 
@@ -126,6 +137,7 @@ def project(vertices: Tensor, rotation: Tensor, lookat: Tensor, extent: Tensor, 
       (B, K, V, 2): column u and row v [px] (v grows downwards, pixel centres at +0.5).
     """
     _check_cameras(vertices, rotation, lookat, extent, size)
+    rotation, lookat, extent = (x.to(dtype=vertices.dtype, device=vertices.device) for x in (rotation, lookat, extent))
     rel = vertices[:, None, :, :] - lookat[:, :, None, :]  # (B, K, V, 3)
     cam = rel @ rotation[:, :, :2, :].transpose(-1, -2)  # (B, K, V, 2): right, up [m]
     scale = (size / extent)[:, :, None]  # [px / m]
@@ -139,31 +151,94 @@ _CHUNK_ELEMENTS = {"cpu": 2**17}
 _CHUNK_ELEMENTS_DEFAULT = 2**26
 
 
-class _Plan:
-    """The tiles covering every (image, face) window, built once per forward pass.
-
-    A window is the face's bounding box dilated by the cutoff and clamped to the image; it is
-    cut into T x T tiles from its top-left corner. Tile pixels past the window are computed
-    too (they hold the exact, small D of that face); those past the image's right or bottom
-    edge land in the padding of a (size + T) x (size + T) accumulator and are dropped.
+class _Group:
+    """Tiles of one shape (``width`` x ``height`` pixels) as a slice of the plan's tiles.
 
     Attributes:
-      tile: T [px]; m: number of tiles; pitch: accumulator row length size + T.
-      params: (NF, 8 * 3) per item and edge e (vertex e -> e + 1): start x, y [px];
-        direction x, y [px]; direction / |direction|^2 x, y [1/px]; edge-function coefficients
-        of (pixel - start) x, y, signed so that the inside is positive (0 for a degenerate face,
-        which has no inside).
-      item: (M,) item (image * F + face) of each tile.
-      col0, row0: (M,) pixel centre of the tile's top-left pixel [px].
-      base: (M,) flat accumulator index of the tile's top-left pixel.
-      offx, offy, offpix: (T^2, 1) column, row and flat offsets of the pixels in a tile.
+      offx, offy: (P, 1) column and row offsets [px] of the P = width * height tile pixels.
+      offpix: (P, 1) their flat offsets in the accumulator (row length ``pitch``).
       chunks: (start, stop) tile ranges processed together.
+    """
+
+    def __init__(self, width: int, height: int, start: int, stop: int, pitch: int, like: Tensor) -> None:
+        self.offx, self.offy, self.offpix = _tile_offsets(width, height, pitch, like.device, like.dtype)
+        step = _chunk_tiles(width * height, like.device)
+        self.chunks = [(i, min(i + step, stop)) for i in range(start, stop, step)]
+
+
+def _chunk_tiles(pixels: int, device: torch.device) -> int:
+    """Tiles of ``pixels`` pixels per chunk."""
+    return max(_CHUNK_ELEMENTS.get(device.type, _CHUNK_ELEMENTS_DEFAULT) // (3 * pixels), 1)
+
+
+def _merge_shapes(counts: list[int], device: torch.device) -> list[int]:
+    """Shape key each tile shape is computed as: small groups join a larger shape.
+
+    Every chunk costs a fixed ~45 tensor operations, about as much as _CHUNK_COST_PX pixels,
+    so a group of few tiles is computed padded to a larger shape that exists anyway when the
+    padding pixels cost less than the chunks saved. Keys are (width - 1) * _TILE_MAX + height - 1.
+    """
+    n = list(counts)
+    target = list(range(len(counts)))
+
+    def chunks(c: int, k: int) -> int:
+        return -(-c // _chunk_tiles((k // _TILE_MAX + 1) * (k % _TILE_MAX + 1), device)) if c else 0
+
+    present = sorted((k for k in range(len(n)) if n[k]), key=lambda k: n[k])
+    for k in present:
+        w, h = k // _TILE_MAX + 1, k % _TILE_MAX + 1
+        best, best_gain = -1, 0.0
+        for k2 in present:
+            w2, h2 = k2 // _TILE_MAX + 1, k2 % _TILE_MAX + 1
+            if k2 == k or not n[k2] or w2 < w or h2 < h:
+                continue
+            saved = chunks(n[k], k) + chunks(n[k2], k2) - chunks(n[k] + n[k2], k2)
+            gain = saved * _CHUNK_COST_PX - n[k] * (w2 * h2 - w * h)
+            if gain > best_gain:
+                best, best_gain = k2, gain
+        if best >= 0:
+            n[best] += n[k]
+            n[k] = 0
+            target = [best if t == k else t for t in target]
+    return target
+
+
+@functools.lru_cache(maxsize=1024)
+def _tile_offsets(width: int, height: int, pitch: int, device: torch.device, dtype: torch.dtype):
+    offset = torch.arange(width * height, device=device)
+    offx, offy = offset % width, torch.div(offset, width, rounding_mode="floor")
+    return offx.to(dtype)[:, None], offy.to(dtype)[:, None], (offy * pitch + offx)[:, None]
+
+
+class _Plan:
+    """The pixels each (image, face) item can touch, as tiles grouped by shape.
+
+    An item's window is its face's bounding box dilated by the cutoff and clamped to the
+    image. Windows up to ``_TILE_MAX`` pixels wide and high are one tile; larger ones are cut
+    into near-equal tiles no larger than that. Tiles of equal shape form a ``_Group`` that is
+    computed as dense (3 edges, pixels, tiles) tensors, so no per-pixel index is gathered. A
+    tile padded to a larger shape (``_merge_shapes``) also computes the exact, small D of its
+    face just outside its window.
+
+    Attributes:
+      m: number of tiles; groups: list of ``_Group``.
+      corner: (3, NF) vertex index (image * V + vertex) of corner k of every item.
+      params: (8 * 3, NF) per edge k (corner k -> k + 1) and item: start x, y [px]; direction
+        x, y [px]; direction / |direction|^2 x, y [1/px]; edge-function coefficients of
+        (pixel - start) x, y, signed so that the inside is positive (0 for a degenerate face,
+        which has no inside).
+      item: (M,) item (image * F + face) of each tile, tiles sorted by group.
+      vertex: (3, M) vertex index of corner k of every tile.
+      col0, row0: (M,) centre of the tile's top-left pixel [px].
+      pitch: row length and rows per image of the accumulator, size + _TILE_MAX: the pixels of
+        a padded tile that fall past the image land in this margin.
+      base: (M,) flat accumulator index (image * pitch^2 + row * pitch + column) of that pixel.
     """
 
     def __init__(self, uv: Tensor, faces: Tensor, size: int, cutoff: float) -> None:
         n, nv, nf, dev, dt = uv.shape[0], uv.shape[1], faces.shape[0], uv.device, uv.dtype
-        # Corner k of every item as (3, NF) rows (item = image * F + face).
-        self.corner = (faces.T[:, None, :] + nv * torch.arange(n, device=dev)[None, :, None]).reshape(3, n * nf)
+        corner = faces.T[:, None, :] + nv * torch.arange(n, device=dev)[None, :, None]
+        self.corner = corner.reshape(3, n * nf).contiguous()
         ux = uv[..., 0].reshape(-1).take(self.corner)  # (3, NF) [px]
         uy = uv[..., 1].reshape(-1).take(self.corner)
         lo = torch.stack([torch.minimum(torch.minimum(ux[0], ux[1]), ux[2]),
@@ -172,67 +247,77 @@ class _Plan:
                           torch.maximum(torch.maximum(uy[0], uy[1]), uy[2])])
         # Pixel index k has its centre at k + 0.5: first / last index within the dilated box.
         first = torch.ceil((lo - cutoff - 0.5).clamp_(-1.0, size)).clamp_(0, size)
-        last = torch.floor((hi + cutoff - 0.5).clamp_(-1.0, size)).clamp_(-1, size - 1)
-        width = (last - first + 1).clamp_(min=0)  # (2, NF) window columns, rows
-        # Tile size: fewest padded pixels (+ per-tile overhead), from a histogram of window sizes.
-        wl = width.long()
-        hist = torch.bincount(wl[0] * (size + 1) + wl[1], minlength=(size + 1) ** 2).view(size + 1, size + 1)
-        cand = torch.tensor(_TILE_SIZES, device=dev, dtype=torch.float64)[:, None]
-        span = torch.ceil(torch.arange(size + 1, device=dev, dtype=torch.float64) / cand)  # (C, size + 1)
-        ntiles = torch.einsum("cx,cy,xy->c", span, span, hist.double())
-        stats = torch.cat([ntiles, (~torch.isfinite(uv)).sum()[None].double()]).tolist()  # one host sync
-        if stats[-1]:
-            raise LearningError(f"projected vertices must be finite, got {int(stats[-1])} non-finite coordinates")
-        best = min(range(len(_TILE_SIZES)), key=lambda i: stats[i] * (_TILE_SIZES[i] ** 2 + _TILE_OVERHEAD))
-        ts, m = _TILE_SIZES[best], int(stats[best])
-        self.tile, self.m, self.pitch = ts, m, size + ts
+        width = (torch.floor((hi + cutoff - 0.5).clamp_(-1.0, size)).clamp_(-1, size - 1) - first + 1).clamp_(min=0)
+        ntile = torch.ceil(width / _TILE_MAX)  # (2, NF) tiles across, down (exact small integers)
+        per_item = (ntile[0] * ntile[1]).long()
+        stats = torch.cat([per_item.sum()[None], (~torch.isfinite(uv)).sum()[None]]).tolist()  # host sync
+        if stats[1]:
+            raise LearningError(f"projected vertices must be finite, got {stats[1]} non-finite coordinates")
+        self.m, self.groups = m, groups = stats[0], []
+        self.pitch = pitch = size + _TILE_MAX  # padded tiles end in the margin, never in the next row
         if m == 0:
             return
-        tiles_xy = torch.ceil(width / ts)  # (2, NF), exact small integers
-        per_item = (tiles_xy[0] * tiles_xy[1]).long()
+        # Tile j of an item: column j % across, row j // across; tile widths differ by <= 1 px.
+        # (index_select and int16 sort keys: 5-8x faster on the CPU than x[idx] and int64 keys.)
         item = torch.repeat_interleave(torch.arange(n * nf, device=dev), per_item, output_size=m)
-        start = (torch.cumsum(per_item, 0) - per_item).to(dt)
-        local = torch.arange(m, device=dev, dtype=dt) - start[item]
-        tcols = tiles_xy[0][item]
-        trow = torch.floor(local / tcols)  # exact: small integers
-        tcol = local - trow * tcols
-        img = torch.div(torch.arange(n * nf, device=dev), nf, rounding_mode="floor")
-        item_base = img * self.pitch**2 + first[1].long() * self.pitch + first[0].long()
-        self.item = item
-        self.col0 = first[0][item].add_(tcol, alpha=ts).add_(0.5)
-        self.row0 = first[1][item].add_(trow, alpha=ts).add_(0.5)
-        self.base = item_base[item] + ((trow * self.pitch + tcol) * ts).long()
+        j = torch.arange(m, device=dev).sub_((torch.cumsum(per_item, 0) - per_item).index_select(0, item)).to(dt)
+        across, w_item, f_item = torch.cat([ntile, width, first]).index_select(1, item).view(3, 2, m)
+        row = torch.floor(j / across[0])
+        pos = torch.stack([j - row * across[0], row])  # (2, M) tile column, row in its window
+        step = torch.floor(w_item / across)
+        extra = w_item - step * across
+        start = f_item + pos * step + torch.minimum(pos, extra)  # (2, M) first column, row [px index]
+        tw = step + (pos < extra).to(dt)  # (2, M) tile width, height [px]
+        # Shape key; tiles of split windows get keys of their own (+ _TILE_MAX^2): padding one
+        # of them would overlap its neighbour tile and count the face twice there.
+        key = ((tw[0] - 1) * _TILE_MAX + tw[1] - 1 + (across.prod(0) > 1) * _TILE_MAX**2).long()
+        counts = torch.bincount(key, minlength=2 * _TILE_MAX**2).tolist()  # host sync
+        target = _merge_shapes(counts[: _TILE_MAX**2], dev) + list(range(_TILE_MAX**2, 2 * _TILE_MAX**2))
+        key = torch.tensor(target, device=dev).index_select(0, key).to(torch.int16)
+        order = torch.argsort(key, stable=True)
+        counts = torch.bincount(key, minlength=2 * _TILE_MAX**2).tolist()
+        self.item = item.index_select(0, order)
+        self.vertex = self.corner.index_select(1, self.item)  # (3, M) vertex of each tile corner
+        start = start.index_select(1, order)
+        self.col0, self.row0 = start[0] + 0.5, start[1] + 0.5
+        img_base = torch.arange(n, device=dev).mul_(pitch * pitch).repeat_interleave(nf).index_select(0, self.item)
+        self.base = img_base + start[1].long() * pitch + start[0].long()
+        lo_tile = 0
+        for k, c in enumerate(counts):
+            if c:
+                k %= _TILE_MAX**2
+                groups.append(_Group(k // _TILE_MAX + 1, k % _TILE_MAX + 1, lo_tile, lo_tile + c, pitch, uv))
+                lo_tile += c
         dx, dy = ux.roll(-1, 0) - ux, uy.roll(-1, 0) - uy  # (3, NF) edge k: corner k -> k + 1
         inv_len2 = 1.0 / (dx * dx + dy * dy).clamp_min(torch.finfo(dt).tiny)
         orient = torch.sign(dx[0] * dy[1] - dy[0] * dx[1])  # (NF,) sign of the area
         self.params = torch.stack([ux, uy, dx, dy, dx * inv_len2, dy * inv_len2,
                                    -dy * orient, dx * orient]).view(24, n * nf)
-        offset = torch.arange(ts * ts, device=dev)
-        offx, offy = offset % ts, torch.div(offset, ts, rounding_mode="floor")
-        self.offx, self.offy = offx.to(dt)[:, None], offy.to(dt)[:, None]
-        self.offpix = (offy * self.pitch + offx)[:, None]
-        step = max(_CHUNK_ELEMENTS.get(dev.type, _CHUNK_ELEMENTS_DEFAULT) // (3 * ts * ts), 1)
-        self.chunks = [(i, min(i + step, m)) for i in range(0, m, step)]
 
 
-def _chunk_geometry(plan: _Plan, lo: int, hi: int, sigma: float):
-    """Tiles lo:hi as (3 edges, T^2, Mc) tensors and (T^2, Mc) pixel tensors.
+def _chunk_geometry(plan: _Plan, group: _Group, lo: int, hi: int, sigma: float):
+    """Tiles lo:hi of one group as (3 edges, P, Mc) tensors and (P, Mc) pixel tensors.
+
+    Masks are 0/1 floats: comparisons written into float outputs and arithmetic blends ran
+    4-10x faster on the CPU than bool tensors and ``torch.where``.
 
     Returns:
-      t: (3, T^2, Mc) nearest point on each edge = start + t * direction, t in [0, 1].
-      rx, ry: (3, T^2, Mc) pixel centre - that point [px].
-      d2: (3, T^2, Mc) squared distances to the edges [px^2]; d2min: (T^2, Mc) their minimum.
-      inside: (T^2, Mc) bool; z: (T^2, Mc) d^2 / sigma capped at _Z_MAX.
-      pix: (T^2, Mc) flat accumulator index.
+      t: (3, P, Mc) nearest point on each edge = start + t * direction, t in [0, 1].
+      rx, ry: (3, P, Mc) pixel centre - that point [px].
+      d2: (3, P, Mc) squared distances to the edges [px^2]; d2min: (P, Mc) their minimum.
+      inside: (P, Mc) 1.0 inside the face, else 0.0.
+      z: (P, Mc) d^2 / sigma, capped at _Z_MAX.
+      pix: (P, Mc) flat pixel index.
     """
     p = plan.params.index_select(1, plan.item[lo:hi]).view(8, 3, 1, hi - lo)
     vx, vy, dx, dy, kx, ky, ex, ey = p.unbind(0)  # each (3, 1, Mc)
-    wx = (plan.col0[lo:hi] + plan.offx) - vx  # (3, T^2, Mc): pixel centre - edge start
-    wy = (plan.row0[lo:hi] + plan.offy) - vy
+    wx = (plan.col0[lo:hi] + group.offx) - vx  # (3, P, Mc): pixel centre - edge start
+    wy = (plan.row0[lo:hi] + group.offy) - vy
     edge = wx * ex
     edge.addcmul_(wy, ey)
-    inside = edge.amin(0) > 0
+    emin = edge.amin(0)
     del edge
+    inside = torch.gt(emin, 0.0, out=emin.new_empty(emin.shape))
     t = wx * kx
     t.addcmul_(wy, ky).clamp_(0.0, 1.0)
     rx = wx.sub_(t * dx)
@@ -242,8 +327,35 @@ def _chunk_geometry(plan: _Plan, lo: int, hi: int, sigma: float):
     d2min = d2.amin(0)
     # exp(-z) past _Z_MAX would be subnormal (slow on CPUs); the cap changes D by < exp(-_Z_MAX).
     z = (d2min * (1.0 / sigma)).clamp_(max=_Z_MAX)
-    pix = plan.base[lo:hi] + plan.offpix
+    pix = plan.base[lo:hi] + group.offpix
     return t, rx, ry, d2, d2min, inside, z, pix
+
+
+def _gradient_factor(t: Tensor, rx: Tensor, ry: Tensor, d2: Tensor, d2min: Tensor, inside: Tensor, r: Tensor,
+                     sigma: float) -> Tensor:
+    """(2, 3, P, Mc): dI/d(corner k, x / y) per tile pixel, divided by (1 - I).
+
+    dI/dx = (1 - I) D for the logit x = delta z, so dI/d(d^2) = (1 - I) delta D / sigma with
+    delta D = r + inside - 1. By the envelope theorem d(d^2)/d start = -2 r (1 - t) and
+    d(d^2)/d end = -2 r t for the nearest edge only (the first one on a tie; ties are common
+    where a shared vertex is nearest); corner k starts edge k and ends edge k - 1. ``d2`` and
+    ``r`` are overwritten.
+    """
+    signed_d = r.add_(inside).sub_(1.0).mul_(-2.0 / sigma)  # with the -2 of d(d^2)/d corner
+    w = torch.eq(d2, d2min, out=d2)
+    w[1].sub_(w[1] * w[0])
+    w[2].mul_((w[0] + w[1]).neg_().add_(1.0))
+    w.mul_(signed_d)
+    end = w * t
+    start = w.sub_(end)
+    a = d2.new_empty(2, *d2.shape)
+    for c, rc in enumerate((rx, ry)):
+        torch.mul(start, rc, out=a[c])
+        b = end.mul_(rc) if c else end * rc  # end is not needed after the last coordinate
+        a[c, 0].add_(b[2])  # corner k ends edge k - 1
+        a[c, 1].add_(b[0])
+        a[c, 2].add_(b[1])
+    return a
 
 
 class _SoftSilhouetteFn(torch.autograd.Function):
@@ -251,56 +363,47 @@ class _SoftSilhouetteFn(torch.autograd.Function):
 
     The accumulator holds prod_f (1 - D_f) per pixel: ``scatter_reduce_(prod)`` of
     1 - D = sigmoid(-delta z) was faster here than summing log(1 - D) with ``index_add_``, and
-    it underflows only where I = 1 to working precision.
+    it underflows only where I = 1 to working precision. The forward pass also stores, per
+    tile pixel and corner, the factor of the gradient that does not depend on dL/dI, so the
+    backward pass is one gather and one weighted sum per chunk.
     """
 
     @staticmethod
     def forward(ctx, uv: Tensor, faces: Tensor, size: int, sigma: float, eps: float) -> Tensor:  # type: ignore[override]
         n, nv, _ = uv.shape
         plan = _Plan(uv, faces, size, cutoff_distance(sigma, eps))
-        acc = uv.new_ones(n * plan.pitch**2)  # prod over faces of (1 - D), padded layout
-        for lo, hi in plan.chunks if plan.m else ():
-            _, _, _, _, _, inside, z, pix = _chunk_geometry(plan, lo, hi, sigma)
-            e = torch.exp(-z)
-            q = torch.where(inside, e, 1.0).div_(e.add_(1.0))  # 1 - D = sigmoid(-delta z)
-            acc.scatter_reduce_(0, pix.view(-1), q.view(-1), "prod")
-        ctx.plan, ctx.shape, ctx.sigma = plan, (n, nv, size), sigma
-        ctx.save_for_backward(faces, acc)
+        acc = uv.new_ones(n * plan.pitch**2)  # prod over faces of (1 - D), rows padded to the pitch
+        need_grad = ctx.needs_input_grad[0]
+        saved = []
+        for group in plan.groups:
+            for lo, hi in group.chunks:
+                t, rx, ry, d2, d2min, inside, z, pix = _chunk_geometry(plan, group, lo, hi, sigma)
+                r = torch.sigmoid(z)  # D outside = 1 - r, D inside = r
+                q = torch.add(1.0, r, alpha=-2.0).mul_(inside).add_(r)  # 1 - D
+                acc.scatter_reduce_(0, pix.view(-1), q.view(-1), "prod")
+                if need_grad:
+                    saved.append((_gradient_factor(t, rx, ry, d2, d2min, inside, r, sigma), pix))
+        ctx.plan, ctx.shape, ctx.saved = plan, (n, nv, size), saved
+        ctx.save_for_backward(acc)
         return 1.0 - acc.view(n, plan.pitch, plan.pitch)[:, :size, :size]
 
     @staticmethod
+    @once_differentiable
     def backward(ctx, grad: Tensor):  # type: ignore[override]
         plan: _Plan = ctx.plan
         n, nv, size = ctx.shape
-        faces, acc = ctx.saved_tensors
+        (acc,) = ctx.saved_tensors
         if plan.m == 0:
-            return None, None, None, None, None
-        nf = faces.shape[0]
-        # dL/dI * (1 - I) in the padded layout, 0 in the padding.
-        gp = acc.new_zeros(n, plan.pitch, plan.pitch)
-        gp[:, :size, :size] = grad * acc.view(n, plan.pitch, plan.pitch)[:, :size, :size]
+            return grad.new_zeros(n, nv, 2), None, None, None, None
+        pitch = plan.pitch
+        gp = acc.new_zeros(n, pitch, pitch)
+        gp[:, :size, :size] = grad * acc.view(n, pitch, pitch)[:, :size, :size]  # dL/dI * (1 - I)
         gp = gp.view(-1)
-        g_tile = grad.new_empty(3, plan.m, 2)  # per tile, gradient on its 3 corners [px]
-        for lo, hi in plan.chunks:
-            t, rx, ry, d2, d2min, inside, z, pix = _chunk_geometry(plan, lo, hi, ctx.sigma)
-            # dI/dx = (1 - I) D for x = delta z, so dL/d(d^2) = gp * delta * D / sigma.
-            e = torch.exp(-z)
-            signed_d = torch.where(inside, 1.0, -e).div_(e.add_(1.0))  # delta * sigmoid(delta z)
-            g = gp.take(pix).mul_(signed_d).mul_(1.0 / ctx.sigma)  # (T^2, Mc)
-            # Only the nearest edge carries the gradient (the first one on a tie).
-            near = d2 == d2min
-            near[1] &= ~near[0]
-            near[2] &= ~(near[0] | near[1])
-            w = near * g  # (3, T^2, Mc)
-            wry = w * ry
-            wrx = w.mul_(rx)
-            r_sum = torch.stack([wrx.sum(1), wry.sum(1)], dim=-1)  # (3, Mc, 2)
-            rt_sum = torch.stack([wrx.mul_(t).sum(1), wry.mul_(t).sum(1)], dim=-1)
-            # Envelope theorem: d(d^2)/d start = -2 r (1 - t), d(d^2)/d end = -2 r t; vertex k
-            # starts edge k and ends edge k - 1.
-            g_tile[:, lo:hi] = ((rt_sum - r_sum) - rt_sum.roll(1, dims=0)).mul_(2.0)
-        g_item = grad.new_zeros(3, n * nf, 2).index_add_(1, plan.item, g_tile)
-        g_uv = grad.new_zeros(n * nv, 2).index_add_(0, plan.corner.view(-1), g_item.view(-1, 2))
+        g_corner = grad.new_empty(3, plan.m, 2)  # per tile corner, gradient [px]
+        chunks = [c for group in plan.groups for c in group.chunks]
+        for (lo, hi), (a, pix) in zip(chunks, ctx.saved):
+            g_corner[:, lo:hi] = torch.sum(a * gp.take(pix), dim=2).permute(1, 2, 0)
+        g_uv = grad.new_zeros(n * nv, 2).index_add_(0, plan.vertex.view(-1), g_corner.view(-1, 2))
         return g_uv.view(n, nv, 2), None, None, None, None
 
 

@@ -46,9 +46,14 @@ class TrainConfig:
     device: str = field(default="auto", metadata=_h("auto (CUDA when present), cpu, cuda, cuda:N"))
     num_workers: int = field(default=0, metadata=_h("DataLoader worker processes"))
     val_every: int = field(default=500, metadata=_h("predictor steps between validations (checkpoint selection)"))
-    val_items: int = field(default=0, metadata=_h("validation items per predictor validation (0 = all)"))
+    val_items: int = field(default=1_000, metadata=_h(
+        "validation items (evenly spread, so balanced over types) per predictor validation, 0 = all; the paper does "
+        "not say how often it validated; 1,000 of the 2,500 keeps selection to ~5% of the run; the chosen "
+        "checkpoint is then evaluated on all"))
     recon_val_every: int = field(default=2_000, metadata=_h("reconstruction steps between validations"))
     recon_val_items: int = field(default=500, metadata=_h("validation items per reconstruction validation (0 = all)"))
+    final_val_items: int = field(default=0, metadata=_h("validation items for the final evaluation of each selected "
+                                                        "checkpoint (0 = all)"))
     val_batch_size: int = 64
     select_scenarios: tuple[int, ...] = field(
         default=(0, 1, 2, 3), metadata=_h("scenario types (0..4 = A..E) whose validation task loss selects checkpoints; "
@@ -70,7 +75,7 @@ class TrainConfig:
             v = getattr(self, name)
             if not isinstance(v, int) or v < 1:
                 raise LearningError(f"TrainConfig.{name} must be a positive int, got {v!r}")
-        for name in ("num_workers", "val_items", "recon_val_items"):
+        for name in ("num_workers", "val_items", "recon_val_items", "final_val_items"):
             v = getattr(self, name)
             if not isinstance(v, int) or v < 0:
                 raise LearningError(f"TrainConfig.{name} must be an int >= 0, got {v!r}")
@@ -91,7 +96,8 @@ class TrainConfig:
             ToolEncoderConfig(image_size=view_size, channels=(8, 16, 32), hidden=(64,), latent=32),
             MeshDecoderConfig(latent=32, hidden=(64,), template=TemplateConfig(segments=(3, 9, 1))),
         )
-        base = TrainConfig(out=out, recon_steps=20, predictor_steps=10, batch_size=4, lr=1e-3, val_every=5,
-                           val_items=16, recon_val_every=10, recon_val_items=8, val_batch_size=8, checkpoint_every=5,
+        base = TrainConfig(out=out, recon_steps=20, predictor_steps=10, batch_size=4, lr=3e-4, val_every=5,
+                           val_items=16, recon_val_every=10, recon_val_items=8, final_val_items=32, val_batch_size=8,
+                           checkpoint_every=5,
                            log_every=5, model=model)
         return dataclasses.replace(base, **changes)  # type: ignore[arg-type]

@@ -1,8 +1,12 @@
 """Test-suite set-up: the headless GL backend (before anything imports mujoco) and shared fixtures."""
 
+import os
+
 import pytest
 
-from sim import gl
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # before torch is imported (see toolsynth/cli.py)
+
+from sim import gl  # noqa: E402
 
 gl.configure()
 

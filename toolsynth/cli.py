@@ -15,8 +15,13 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import sys
 from pathlib import Path
+
+# Idle OpenMP threads sleep instead of spinning: on a shared 2-core machine spinning threads made
+# training steps 5-10x slower. Must be set before torch is imported.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 from toolsynth.cliutil import add_dataclass_args, dataclass_from_args
 
@@ -77,8 +82,6 @@ def cmd_data_show(args: argparse.Namespace) -> int:
 
 def cmd_doctor(args: argparse.Namespace) -> int:
     from importlib import metadata
-
-    import os
 
     backend = os.environ.get("MUJOCO_GL", "")
     from sim.render import TaskRenderer
@@ -219,7 +222,9 @@ def main(argv: list[str] | None = None) -> int:
         import validate
 
         return validate.cli_main(argv[argv.index("validate") + 1:])
-    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO, format="%(levelname)s %(message)s")
+    # force: dm_control configures the root logger on import, which would silence ours.
+    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO, format="%(asctime)s %(levelname)s "
+                        "%(message)s", force=True)
     try:
         return int(args.func(args) or 0)
     except _errors() as exc:

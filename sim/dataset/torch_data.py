@@ -28,18 +28,24 @@ N_VIEWS = 12  # appendix A: 12 tool views (index 12 in the store is the top-down
 
 
 def pool(img: np.ndarray, size: int) -> np.ndarray:
-    """Average-pools (..., H, W, C) or (..., H, W) images by an integer factor to ``size``."""
-    h = img.shape[-3] if img.ndim >= 3 and img.shape[-1] in (1, 3) else img.shape[-2]
+    """Average-pools (..., H, W, C) or (..., H, W) images by an integer factor to ``size`` (float32).
+
+    Sums the f x f strided sub-images: several times faster than a reshaped mean on uint8.
+    """
+    channels = img.ndim >= 3 and img.shape[-1] in (1, 3)
+    h = img.shape[-3] if channels else img.shape[-2]
     if h % size:
         raise SpecError(f"image size {h} is not a multiple of the requested size {size}")
     f = h // size
+    x = img.astype(np.float32)
     if f == 1:
-        return img.astype(np.float32)
-    if img.shape[-1] in (1, 3) and img.ndim >= 3:
-        s = img.shape[:-3] + (size, f, size, f, img.shape[-1])
-        return img.reshape(s).mean(axis=(-4, -2), dtype=np.float32)
-    s = img.shape[:-2] + (size, f, size, f)
-    return img.reshape(s).mean(axis=(-3, -1), dtype=np.float32)
+        return x
+    out = np.zeros(img.shape[:-3] + (size, size, img.shape[-1]) if channels else img.shape[:-2] + (size, size),
+                   dtype=np.float32)
+    for dy in range(f):
+        for dx in range(f):
+            out += x[..., dy::f, dx::f, :] if channels else x[..., dy::f, dx::f]
+    return out * (1.0 / (f * f))
 
 
 class ToolTaskDataset(Dataset):
@@ -53,6 +59,11 @@ class ToolTaskDataset(Dataset):
         if views is not None and not all(0 <= v <= N_VIEWS for v in views):
             raise SpecError(f"views must be indices in [0, {N_VIEWS}], got {views}")
         self.tool_size, self.seed, self.views, self.epoch = tool_size, seed, views, 0
+
+    @property
+    def fingerprint(self) -> str:
+        """The split's content fingerprint (``toolsynth data info``), recorded with checkpoints."""
+        return str(self.reader.manifest["fingerprint"])
 
     def set_epoch(self, epoch: int) -> None:
         self.epoch = epoch

@@ -8,8 +8,14 @@ import pytest
 import torch
 
 from learning.errors import LearningError
-from learning.losses import (flatten_loss, laplacian_loss, multiview_iou_loss, reconstruction_loss, silhouette_iou,
-                             task_loss)
+from learning.losses import (
+    flatten_loss,
+    laplacian_loss,
+    multiview_iou_loss,
+    reconstruction_loss,
+    silhouette_iou,
+    task_loss,
+)
 from learning.template import TemplateConfig, edge_quads, make_template, uniform_laplacian
 
 

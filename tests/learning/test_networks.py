@@ -12,8 +12,17 @@ from torch import nn
 
 from learning.config import add_arguments, from_args, from_dict, to_dict
 from learning.errors import LearningError
-from learning.networks import (Classifier, MeshDecoder, MeshDecoderConfig, ModelConfig, TaskEncoder, ToolEncoder,
-                               ToolEncoderConfig, ToolSynthModel, parameter_counts)
+from learning.networks import (
+    Classifier,
+    MeshDecoder,
+    MeshDecoderConfig,
+    ModelConfig,
+    TaskEncoder,
+    ToolEncoder,
+    ToolEncoderConfig,
+    ToolSynthModel,
+    parameter_counts,
+)
 from learning.template import TemplateConfig, make_template
 from learning.train_config import TrainConfig
 

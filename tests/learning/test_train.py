@@ -15,8 +15,7 @@ import torch
 import torch.nn.functional as F
 from torch.utils.data import Dataset, default_collate
 
-from learning.checkpoint import (Checkpoint, CheckpointError, load_checkpoint, load_model, load_weights,
-                                 save_checkpoint)
+from learning.checkpoint import Checkpoint, CheckpointError, load_checkpoint, load_model, load_weights, save_checkpoint
 from learning.config import to_dict
 from learning.networks import ToolSynthModel
 from learning.train import TrainConfig, _trainable, train, train_step
@@ -25,6 +24,16 @@ from sim.specs import ToolSpec
 VIEW = 32
 TOOLS = (ToolSpec("stick", 0.30, 0.04, 0.02), ToolSpec("stick", 0.60, 0.03, 0.02, texture=3),
          ToolSpec("hook", 0.40, 0.03, 0.02, 0.12, "right", 1), ToolSpec("hook", 0.55, 0.05, 0.025, 0.15, "left", 2))
+
+
+@pytest.fixture(scope="module", autouse=True)
+def one_thread():
+    """One intra-op thread: on shared cores, OpenMP's spin-waiting threads made these tests 5-10x
+    slower whenever another process was busy (measured 109 s vs 12 s for the 50-step test)."""
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
 
 
 @pytest.fixture(scope="module")
@@ -114,7 +123,7 @@ def test_loss_falls_on_a_fixed_batch_within_50_steps(data):
     torch.manual_seed(0)
     model = ToolSynthModel(cfg.model)
     batch = default_collate([data[0][i] for i in range(4)])
-    opt = torch.optim.Adam(_trainable(model, "task-driven"), lr=1e-3)
+    opt = torch.optim.Adam(_trainable(model, "task-driven"), lr=3e-4)  # 1e-3 made phi / sigma spike
     history = []
     for _ in range(50):
         losses = train_step(model, batch, "task-driven", cfg)
@@ -122,7 +131,8 @@ def test_loss_falls_on_a_fixed_batch_within_50_steps(data):
         losses["total"].backward()
         opt.step()
         history.append({k: float(v.detach()) for k, v in losses.items()})
-    first, last = history[0], history[-1]
+    first = history[0]
+    last = {k: float(np.mean([h[k] for h in history[-5:]])) for k in first}
     assert last["total"] < 0.7 * first["total"], (first, last)
     assert last["iou"] < 0.9 * first["iou"], (first, last)
     assert last["task"] < 0.5 * first["task"], (first, last)
@@ -134,7 +144,7 @@ def _weights(path) -> dict[str, torch.Tensor]:
 
 def test_resume_after_a_kill_continues_where_it_stopped(tmp_path, data):
     train_set, val_set = data
-    common = dict(view_size=VIEW, variant="task-driven", recon_steps=10, predictor_steps=8, tensorboard=False)
+    common = {"view_size": VIEW, "variant": "task-driven", "recon_steps": 10, "predictor_steps": 8, "tensorboard": False}
     straight = TrainConfig.tiny(str(tmp_path / "straight"), **common)
     train(straight, train_set, val_set)
 
@@ -170,7 +180,7 @@ def test_tiny_preset_trains_both_variants_end_to_end(tmp_path, data):
         m = metrics[variant]
         assert 0.0 <= m["iou_heldout"] <= 1.0 and np.isfinite(m["task_loss"])
         assert {"acc_A", "acc_E", "n_E"} <= set(m)
-        model, ck = load_model(run / variant / "model.pt")
+        _, ck = load_model(run / variant / "model.pt")
         assert ck.stage == variant and ck.step == m["best_step"] and ck.data_fingerprint == metrics["data_fingerprint"]
     # task-unaware froze psi and psi': its shipped encoder equals the reconstruction stage's
     recon = _weights(run / "recon" / "final.pt")
@@ -180,3 +190,28 @@ def test_tiny_preset_trains_both_variants_end_to_end(tmp_path, data):
     assert not all(torch.equal(recon[k], driven[k]) for k in recon if k.startswith("tool_encoder"))
     assert json.loads((run / "metrics.json").read_text())["task-driven"]["best_step"] == metrics["task-driven"]["best_step"]
     assert list((run / "tensorboard").glob("events.out.tfevents.*"))
+
+
+def test_step_sampler_is_a_function_of_the_step_and_covers_each_epoch():
+    from learning.data import EpochIndexed, StepBatchSampler
+
+    full = list(StepBatchSampler(10, 4, seed=3, start_step=0, stop_step=5))
+    resumed = list(StepBatchSampler(10, 4, seed=3, start_step=2, stop_step=5))
+    assert resumed == full[2:]
+    keys = [k for batch in full for k in batch]
+    assert sorted(i for e, i in keys if e == 0) == list(range(10))  # positions 0..9: epoch 0, each item once
+    assert {e for e, _ in keys} == {0, 1}
+
+    class Epochs:
+        epoch = 0
+
+        def set_epoch(self, e):
+            self.epoch = e
+
+        def __len__(self):
+            return 10
+
+        def __getitem__(self, i):
+            return (self.epoch, i)
+
+    assert EpochIndexed(Epochs())[(3, 7)] == (3, 7)
