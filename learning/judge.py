@@ -17,9 +17,10 @@ import trimesh
 from sim.feasibility import CheckConfig, check
 from sim.specs import TaskSpec, Verdict
 
-#: Judge resolution [px]: 2.9 mm per pixel over 0.75 m (the dataset's 128 px is 5.9 mm; the
-#: silhouette judge agrees better with exact polygons at 256, docs/results/silhouette_agreement.json).
-JUDGE_SIZE = 256
+#: Judge resolution [px]: 1.5 mm per pixel over 0.75 m. On 2,000 validation pairs the check on a
+#: silhouette agrees with the check on the exact polygon for 98.1% at the dataset's 128 px, 98.6%
+#: at 256 px and 99.2% at 512 px (docs/results/silhouette_agreement.json).
+JUDGE_SIZE = 512
 MIN_EXTENT = 0.01  # [m] a tool smaller than 1 cm in its largest dimension has collapsed
 MAX_FOLDED = 0.10  # share of faces whose normal flipped relative to the template
 

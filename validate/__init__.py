@@ -7,16 +7,26 @@ Public API::
     from validate import run_tool, run_batch, BatchItem, ValidateConfig, SimVerdict
     verdict = run_tool(task, "tool.obj", pose)      # pose: e.g. sim.feasibility.check(...).pose
     results = run_batch(items, workers=2)           # errors become "error" verdicts
+    write_report([CrossRow(key, type, feasible_2d, verdict), ...], "docs/results")
+    run_dataset(DatasetRun(data="data", split="val", n=1000, out="docs/results"))   # the cross-check
+    demo_validate([(task, mesh, pose), ...], "out/validate")    # the demo: verdicts + one video
+
+CLI: mount ``build_parser(subparser)`` and call ``cli_run(namespace)`` (or ``cli_main(argv)``).
 """
 
 from validate.api import ValidateConfig, run_tool
 from validate.batch import BatchItem, BatchResult, run_batch, validate_item
-from validate.cli import ValidateArgs, build_parser, cli_main
+from validate.cli import ValidateArgs, build_parser, cli_main, cli_run
+from validate.crosscheck import CrossRow, summarize, write_report
+from validate.crossrun import DatasetRun, run_dataset
+from validate.dataset import Pair, select_pairs
+from validate.demo import demo_validate
 from validate.errors import ConfigError, MeshError, SceneError, ValidateError
 from validate.verdict import REASONS, SimVerdict
 
 __all__ = [
-    "REASONS", "BatchItem", "BatchResult", "ConfigError", "MeshError", "SceneError", "SimVerdict",
-    "ValidateArgs", "ValidateConfig", "ValidateError", "build_parser", "cli_main", "run_batch", "run_tool",
-    "validate_item",
+    "REASONS", "BatchItem", "BatchResult", "ConfigError", "CrossRow", "DatasetRun", "MeshError", "Pair", "SceneError",
+    "SimVerdict", "ValidateArgs", "ValidateConfig", "ValidateError", "build_parser", "cli_main", "cli_run",
+    "demo_validate", "run_batch", "run_dataset", "run_tool", "select_pairs", "summarize", "validate_item",
+    "write_report",
 ]

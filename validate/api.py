@@ -89,20 +89,19 @@ def run_tool(task: TaskSpec, mesh: Any, pose: Pose | None = None, cfg: ValidateC
     z_min = float(min(p[:, 2].min() for p in hulls.parts))
     scene = build_scene(task, hulls.parts, tool.mesh, cfg.scene)
     clock.lap("scene")
-    poses = [pose] if pose is not None else []
-    if pose is None or cfg.search.retry_given_pose:
+    attempts = [] if pose is None else [_attempt(scene, task, fp, pose, z_min, cfg, clock)]
+    if pose is None or (cfg.search.retry_given_pose and attempts[0].reason != SUCCESS):
+        # the ranked pose set is computed only when needed: it costs about 0.3 s (4,900 placements)
         need = cfg.grasp.boundary_clearance + cfg.grasp.inset
-        poses += ranked_poses(task, fp, need, cfg.search.attempts, cfg.search.min_spacing)
-    poses = poses[:cfg.search.attempts] if pose is None or cfg.search.retry_given_pose else poses[:1]
-    clock.lap("search")
-    if not poses:
+        ranked = [p for p in ranked_poses(task, fp, need, cfg.search.attempts, cfg.search.min_spacing) if p != pose]
+        clock.lap("search")
+        for p in ranked[:cfg.search.attempts - len(attempts)]:
+            attempts.append(_attempt(scene, task, fp, p, z_min, cfg, clock))
+            if attempts[-1].reason == SUCCESS:
+                break
+    if not attempts:
         return SimVerdict(False, "unreachable", "the tool footprint gives no pose on the target", None,
                           clock.stats)
-    attempts = []
-    for p in poses:
-        attempts.append(_attempt(scene, task, fp, p, z_min, cfg, clock))
-        if attempts[-1].reason == SUCCESS:
-            break
     chosen = attempts[-1] if attempts[-1].reason == SUCCESS else attempts[0]
     stats = {**clock.stats, "attempts": float(len(attempts)), "hulls": float(len(hulls.parts)),
              "hull_cache_hit": float(hulls.cached), "grasp_setback": chosen.setback,
@@ -148,7 +147,7 @@ def _record(scene: Scene, task: TaskSpec, fp: Polygon, attempt: _Attempt, z_min:
             q = attempt.plan.q_best if attempt.plan.q_best is not None else scene.model.qpos0
             recorder.still(np.asarray(q))
         text = f"{attempt.reason}: {attempt.detail}"
-        return recorder.write(path, text[:90], attempt.reason == SUCCESS)
+        return recorder.write(path, text, attempt.reason == SUCCESS)
     finally:
         recorder.close()
 

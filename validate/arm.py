@@ -70,7 +70,7 @@ def build_arm(cfg: ArmConfig) -> mjcf.RootElement:
 
     Attach it to a scene with ``scene.attach(root)`` (names then start with ``ARM_PREFIX``).
     """
-    from dm_control.entities.manipulators.kinova import JacoArm, JacoHand
+    from dm_control.entities.manipulators.kinova import JacoArm
 
     arm = JacoArm()
     arm.attach(_frozen_hand(cfg.finger_close))

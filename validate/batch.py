@@ -19,6 +19,8 @@ from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from typing import Any
 
+from shapely.geometry import Polygon
+
 from sim.specs import Pose, TaskSpec
 from validate.api import ValidateConfig, run_tool
 from validate.errors import ConfigError, ValidateError
@@ -34,12 +36,15 @@ class BatchItem:
       task: the task.
       mesh: a mesh file path or (vertices, faces) arrays (tool frame, metres).
       pose: the pose to try (the 2D check's proving pose), or None to search.
+      footprint: the tool's exact top-down polygon (tool frame) for the pose search, or None to
+        take it from the convex hulls.
     """
 
     key: str
     task: TaskSpec
     mesh: Any
     pose: Pose | None = None
+    footprint: Polygon | None = None
 
 
 @dataclass(frozen=True)
@@ -54,17 +59,17 @@ def validate_item(item: BatchItem, cfg: ValidateConfig, video_dir: str | None = 
     """Runs one item; every exception becomes an ``error`` verdict naming it."""
     video = None if video_dir is None else os.path.join(video_dir, f"{_safe(item.key)}.mp4")
     try:
-        verdict = run_tool(item.task, item.mesh, item.pose, cfg, video=video)
+        verdict = run_tool(item.task, item.mesh, item.pose, cfg, video=video, footprint=item.footprint)
     except ValidateError as exc:
         verdict = SimVerdict(False, ERROR, f"{type(exc).__name__}: {exc}", item.pose)
-    except Exception as exc:  # a batch must finish: report the failure with where it happened
+    except Exception as exc:  # noqa: BLE001 - a batch must finish: report the failure with where it happened
         where = traceback.extract_tb(exc.__traceback__)[-1]
         verdict = SimVerdict(False, ERROR, f"internal {type(exc).__name__}: {exc} ({where.filename}:{where.lineno})",
                              item.pose)
     return BatchResult(item.key, verdict)
 
 
-def run_batch(items: Iterable[BatchItem], workers: int = 1, cfg: ValidateConfig = ValidateConfig(),
+def run_batch(items: Iterable[BatchItem], workers: int = 1, cfg: ValidateConfig | None = None,
               video_dir: str | None = None, progress: Callable[[BatchResult], None] | None = None,
               executor: Executor | None = None) -> list[BatchResult]:
     """Validates every item; returns the results in the order of ``items``.
@@ -77,6 +82,7 @@ def run_batch(items: Iterable[BatchItem], workers: int = 1, cfg: ValidateConfig 
       progress: called with each result as it arrives (e.g. to advance a progress bar).
       executor: use this executor instead of a process pool of ``workers``.
     """
+    cfg = cfg or ValidateConfig()
     items = list(items)
     keys = [it.key for it in items]
     if len(set(keys)) != len(keys):

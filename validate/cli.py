@@ -1,8 +1,14 @@
-"""Command-line entry for one tool: ``toolsynth validate --mesh FILE --task SPEC_JSON [--pose POSE_JSON] ...``.
+"""Command-line entry: ``toolsynth validate`` for one tool or for a batch over a dataset split.
 
-The flags are generated from ``ValidateArgs``'s fields (name, type, default, help), so the console
-script can mount ``build_parser`` or call ``cli_main`` as its ``validate`` subcommand. Exit status:
-0 when the button was pressed, 1 for any other verdict, 2 when the input could not be used.
+    toolsynth validate --mesh FILE --task SPEC [--pose POSE] [--video V.mp4] [--out V.json]
+    toolsynth validate --task SPLIT_DIR:INDEX [--mesh FILE] ...       a dataset task (and its tool)
+    toolsynth validate --data DIR --split SPLIT --n N --workers W --out OUT_DIR
+
+The two forms are mutually exclusive. The flags are generated from ``ValidateArgs``'s fields
+(name, type, default, help), so the console script can mount ``build_parser`` on its
+``validate`` subparser and call ``cli_run`` with the parsed namespace (or ``cli_main`` with argv).
+Exit status: single tool: 0 when the button was pressed, 1 for any other verdict; batch: 0 when
+the report was written; 2 when the input could not be used.
 """
 
 from __future__ import annotations
@@ -22,52 +28,101 @@ from validate.errors import ConfigError, ValidateError
 from validate.hulls import DEFAULT_CACHE, HullConfig
 from validate.poses import PoseSearchConfig
 
+SINGLE = ("mesh", "task", "pose", "video")
+BATCH = ("data", "split", "n", "workers", "types", "media", "examples", "videos_per_category", "notes")
+
 
 @dataclass(frozen=True)
 class ValidateArgs:
-    """Arguments of ``toolsynth validate`` for one tool."""
+    """Arguments of ``toolsynth validate`` (single-tool fields, batch fields, shared fields)."""
 
-    mesh: str = field(metadata={"help": "tool mesh file (OBJ/STL/PLY), tool frame, metres"})
-    task: str = field(metadata={"help": "TaskSpec as a JSON file or an inline JSON object"})
+    mesh: str | None = field(default=None, metadata={
+        "help": "[single] tool mesh file (OBJ/STL/PLY), tool frame, metres; optional with --task SPLIT_DIR:INDEX"})
+    task: str | None = field(default=None, metadata={
+        "help": "[single] TaskSpec as a JSON file or inline JSON, or SPLIT_DIR:INDEX[:SLOT] for a dataset task "
+                "and its tool"})
     pose: str | None = field(default=None, metadata={
-        "help": "Pose as a JSON file or inline JSON (e.g. the 2D check's proving pose); omitted: search"})
-    video: str | None = field(default=None, metadata={"help": "write the rollout video (MP4) here"})
-    out: str | None = field(default=None, metadata={"help": "write the verdict as JSON here"})
+        "help": "[single] Pose as a JSON file or inline JSON (e.g. the 2D check's proving pose); omitted: the "
+                "dataset's proving pose for SPLIT_DIR:INDEX, else a search"})
+    video: str | None = field(default=None, metadata={"help": "[single] write the rollout video (MP4) here"})
+    data: str | None = field(default=None, metadata={"help": "[batch] dataset root (or a split folder)"})
+    split: str | None = field(default=None, metadata={"help": "[batch] split name under --data, e.g. val"})
+    n: int | None = field(default=None, metadata={
+        "help": "[batch] pairs, balanced per type x 2D label (default 100)"})
+    workers: int | None = field(default=None, metadata={"help": "[batch] worker processes (default 1)"})
+    types: str | None = field(default=None, metadata={"help": "[batch] scenario types (default ABCDE)"})
+    media: str | None = field(default=None, metadata={
+        "help": "[batch] folder of disagreements/ and examples/ (default --out)"})
+    examples: int | None = field(default=None, metadata={"help": "[batch] agreeing example videos (default 3)"})
+    videos_per_category: int | None = field(default=None, metadata={
+        "help": "[batch] disagreement videos per category (default 5); every case gets its JSON"})
+    notes: str | None = field(default=None, metadata={"help": "[batch] Markdown file appended to crosscheck.md"})
+    out: str | None = field(default=None, metadata={
+        "help": "single: write the verdict JSON here; batch: the report folder (default crosscheck)"})
     cache_dir: str = field(default=str(DEFAULT_CACHE), metadata={"help": "CoACD hull cache folder"})
-    attempts: int = field(default=3, metadata={"help": "poses tried when none is given"})
-    retry: bool = field(default=False, metadata={"help": "after the given pose fails, try ranked poses too"})
+    attempts: int = field(default=3, metadata={"help": "poses tried (the given one first, then the best-ranked)"})
+    given_only: bool = field(default=False, metadata={
+        "help": "try only the given pose (default: after it fails, also the best-ranked poses of the 2D set)"})
+    quiet: bool = field(default=False, metadata={"help": "no progress bar"})
+
+    @property
+    def batch(self) -> bool:
+        """True for the batch form; raises ``ConfigError`` when the forms are mixed or incomplete."""
+        single = [f for f in SINGLE if getattr(self, f) is not None]
+        batch = [f for f in BATCH if getattr(self, f) is not None]
+        if single and batch:
+            raise ConfigError(f"give either the single-tool form (--mesh FILE --task SPEC) or the batch form "
+                              f"(--data DIR --split SPLIT), not both; got {_flags(single)} and {_flags(batch)}")
+        if batch:
+            if self.data is None:
+                raise ConfigError(f"the batch form needs --data DIR (got {_flags(batch)} without it)")
+            return True
+        if self.task is None:
+            raise ConfigError("give --mesh FILE --task SPEC for one tool, --task SPLIT_DIR:INDEX for a dataset "
+                              "task, or --data DIR --split SPLIT for a batch")
+        return False
 
     def config(self) -> ValidateConfig:
         return ValidateConfig(hulls=HullConfig(cache_dir=self.cache_dir),
-                              search=PoseSearchConfig(attempts=self.attempts, retry_given_pose=self.retry))
+                              search=PoseSearchConfig(attempts=self.attempts, retry_given_pose=not self.given_only))
+
+
+def _flags(names: list[str]) -> str:
+    return ", ".join("--" + n.replace("_", "-") for n in names)
 
 
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
     """Adds one flag per ``ValidateArgs`` field to ``parser`` (a new one if None)."""
-    parser = parser or argparse.ArgumentParser(prog="toolsynth validate", description=__doc__.splitlines()[0])
+    parser = parser or argparse.ArgumentParser(prog="toolsynth validate")
+    if parser.description is None:  # the two forms, as in this module's docstring
+        parser.description = "\n".join(__doc__.splitlines()[:6])
+        parser.formatter_class = argparse.RawDescriptionHelpFormatter
     hints = typing.get_type_hints(ValidateArgs)
     for f in dataclasses.fields(ValidateArgs):
         flag = "--" + f.name.replace("_", "-")
         help_text = f.metadata.get("help", "")
-        required = f.default is dataclasses.MISSING
         if hints[f.name] is bool:
             parser.add_argument(flag, dest=f.name, action="store_true", help=help_text)
             continue
-        kind = int if hints[f.name] is int else str
-        parser.add_argument(flag, dest=f.name, type=kind, required=required,
-                            default=None if required else f.default, help=help_text)
+        kind = int if hints[f.name] in (int, int | None) else str
+        parser.add_argument(flag, dest=f.name, type=kind, default=f.default, help=help_text)
     return parser
 
 
 def cli_main(argv: list[str] | None = None) -> int:
-    """Runs ``toolsynth validate`` for one tool; prints the verdict as JSON; returns the exit status."""
-    ns = build_parser().parse_args(argv)
-    args = ValidateArgs(**vars(ns))
+    """Runs ``toolsynth validate`` from ``argv``; returns the exit status."""
+    return cli_run(build_parser().parse_args(argv), argv)
+
+
+def cli_run(ns: argparse.Namespace, argv: list[str] | None = None) -> int:
+    """Runs ``toolsynth validate`` from a parsed namespace (extra attributes, e.g. a subcommand's, are ignored)."""
+    names = {f.name for f in dataclasses.fields(ValidateArgs)}
+    args = ValidateArgs(**{k: v for k, v in vars(ns).items() if k in names})
     try:
-        task = TaskSpec.from_dict(_json_arg(args.task, "--task"))
-        pose = None if args.pose is None else Pose.from_dict(_json_arg(args.pose, "--pose"))
-        verdict = run_tool(task, args.mesh, pose, args.config(), video=args.video)
-    except (ValidateError, ValueError) as exc:  # SpecError is a ValueError
+        if args.batch:
+            return _run_batch(args, argv)
+        verdict = _run_single(args)
+    except (ValidateError, ValueError, OSError) as exc:  # SpecError and DatasetError are ValueErrors
         print(f"toolsynth validate: {exc}", file=sys.stderr)
         return 2
     text = json.dumps(verdict.to_dict(), indent=2, sort_keys=True)
@@ -79,6 +134,42 @@ def cli_main(argv: list[str] | None = None) -> int:
     return 0 if verdict.success else 1
 
 
+def _run_single(args: ValidateArgs):
+    from validate.dataset import open_split, pair_at, parse_task_ref
+
+    ref = parse_task_ref(args.task)
+    pose = None if args.pose is None else Pose.from_dict(_json_arg(args.pose, "--pose"))
+    if ref is not None:
+        reader = open_split(ref[0])
+        pair = pair_at(reader, ref[1], ref[2])
+        item = pair.item()
+        if args.mesh is None:
+            return run_tool(pair.task, item.mesh, pose or pair.pose, args.config(), video=args.video,
+                            footprint=item.footprint)
+        return run_tool(pair.task, args.mesh, pose, args.config(), video=args.video)
+    if args.mesh is None:
+        raise ConfigError("--mesh FILE is required unless --task names a dataset task (SPLIT_DIR:INDEX); got "
+                          f"--task {args.task[:60]!r}")
+    task = TaskSpec.from_dict(_json_arg(args.task, "--task"))
+    return run_tool(task, args.mesh, pose, args.config(), video=args.video)
+
+
+def _run_batch(args: ValidateArgs, argv: list[str] | None) -> int:
+    from validate.crossrun import DatasetRun, run_dataset
+
+    given = {k: getattr(args, k) for k in BATCH if getattr(args, k) is not None}
+    run = DatasetRun(**given, out=args.out or "crosscheck")
+    words = list(sys.argv[1:] if argv is None else argv)
+    words = words[1:] if words[:1] == ["validate"] else words  # mounted as ``toolsynth validate``
+    command = "toolsynth validate " + " ".join(words)
+    summary = run_dataset(run, args.config(), progress=not args.quiet, command=command)
+    t = summary["types"]["all"]
+    print(f"{t['pairs']} pairs, {t['errors']} errors: agreement {100 * t['agreement']:.1f}% "
+          f"(2D+sim+ {t['both']}, 2D+sim- {t['only_2d']}, 2D-sim+ {t['only_sim']}, 2D-sim- {t['neither']}); "
+          f"report in {os.path.join(run.out, 'crosscheck.md')}")
+    return 0
+
+
 def _json_arg(value: str, flag: str) -> dict[str, Any]:
     """A JSON object from a file path or an inline string."""
     try:
@@ -88,7 +179,8 @@ def _json_arg(value: str, flag: str) -> dict[str, Any]:
         else:
             data = json.loads(value)
     except (OSError, json.JSONDecodeError) as exc:
-        raise ConfigError(f"{flag} must be a JSON file or an inline JSON object, got {value!r}: {exc}") from exc
+        raise ConfigError(f"{flag} must be a JSON file, an inline JSON object"
+                          f"{' or SPLIT_DIR:INDEX' if flag == '--task' else ''}, got {value[:80]!r}: {exc}") from exc
     if not isinstance(data, dict):
         raise ConfigError(f"{flag} must hold a JSON object, got {type(data).__name__}")
     return data

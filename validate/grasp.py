@@ -2,9 +2,9 @@
 
 The hand grasps from above (its approach axis straight down) at a point of the tool's footprint
 behind the front boundary, its fingers closing across the tool's x axis (across a generated
-tool's handle). The point is the one of the footprint, shrunk by ``inset``, that lies at least
-``boundary_clearance`` behind y_b and is nearest to a comfortable spot ``preferred_setback``
-behind y_b in front of the base; with no such point it is the footprint's rearmost point, and
+tool's handle). The point is the one of the footprint, shrunk by ``inset`` (less on a thin
+handle), that lies at least ``boundary_clearance`` behind y_b and is nearest to a comfortable spot
+``preferred_setback`` behind y_b in front of the base; with no such point it is the footprint's rearmost point, and
 the plan will report ``boundary`` if the hand cannot stay behind y_b.
 """
 
@@ -24,6 +24,14 @@ from validate.errors import ConfigError, MeshError
 #: Gap [m] between the fingertips' lowest point and the tool's underside: the tips stay above
 #: the table while the tool's underside is lowered onto the button cap (12 mm high, models.world).
 FINGERTIP_CLEARANCE = 0.005
+#: Half the widest gap [m] between two CoACD parts that still counts as one solid in the footprint.
+#: The split between a hook's handle and its bar came out 0 to 0.1 mm apart; 1 mm is well below
+#: the thinnest generated handle (15 mm, ``sim.scenarios.TOOL_RANGES``).
+FOOTPRINT_MERGE = 0.001
+#: Insets tried in turn, as fractions of ``GraspConfig.inset``: a handle narrower than twice the
+#: inset (generated handles start at 15 mm, ``sim.scenarios.TOOL_RANGES``) vanishes under the full
+#: inset, so it is halved until the shrunk outline keeps that part; 0 is the outline itself.
+INSET_STEPS = (1.0, 0.5, 0.25, 0.0)
 
 
 @dataclass(frozen=True)
@@ -68,9 +76,14 @@ class Grasp:
 
 
 def footprint_of_hulls(parts: tuple[np.ndarray, ...]) -> Polygon:
-    """Top-down footprint [m] of convex parts (tool frame): the union of their projected hulls."""
+    """Top-down footprint [m] of convex parts (tool frame): the union of their projected hulls.
+
+    Parts closer than ``2 * FOOTPRINT_MERGE`` are joined (CoACD leaves hairline gaps between the
+    parts of one solid); of still separate pieces the largest is kept.
+    """
     polys = [shapely.convex_hull(shapely.MultiPoint(p[:, :2])) for p in parts]
-    shape = shapely.union_all([p for p in polys if p.area > 0])
+    shape = shapely.union_all([p.buffer(FOOTPRINT_MERGE, join_style="mitre") for p in polys if p.area > 0])
+    shape = shape.buffer(-FOOTPRINT_MERGE, join_style="mitre")
     if shape.is_empty:
         raise MeshError("the tool's convex parts have no top-down area")
     if shape.geom_type == "MultiPolygon":  # disconnected parts: keep the largest
@@ -94,21 +107,26 @@ def choose_grasp(footprint: Polygon, pose: Pose, boundary_y: float, z_min: float
     world = shapely.affinity.affine_transform(
         footprint, [math.cos(pose.theta), -math.sin(pose.theta), math.sin(pose.theta), math.cos(pose.theta),
                     pose.x, pose.y])
-    inner = world.buffer(-cfg.inset)
-    if inner.is_empty:
-        inner = world
-    behind = inner.intersection(shapely.box(-1e3, -1e3, 1e3, boundary_y - cfg.boundary_clearance))
-    if not behind.is_empty and behind.area > 0:
-        y_pref = boundary_y - cfg.preferred_setback
-        line = shapely.LineString([(-1e3, y_pref), (1e3, y_pref)])
-        on_line = behind.intersection(line)
-        if on_line.is_empty:  # the tool lies wholly in front of or behind the preferred line
-            point = shapely.ops.nearest_points(behind, line)[0]
-        else:  # on the preferred line, nearest to the base's x
-            point = shapely.ops.nearest_points(on_line, Point(base_xy[0], y_pref))[0]
-    else:
-        coords = np.asarray(shapely.get_coordinates(inner))
-        point = Point(coords[np.argmin(coords[:, 1])])
+    inners = [world.buffer(-cfg.inset * f) if f > 0 else world for f in INSET_STEPS]
+    inners = [g for g in inners if not g.is_empty and g.area > 0] or [world]
+    limit = shapely.box(-1e3, -1e3, 1e3, boundary_y - cfg.boundary_clearance)
+    point = None
+    for inner in inners:  # the largest inset whose outline still has a part behind the limit
+        behind = inner.intersection(limit)
+        if not behind.is_empty and behind.area > 0:
+            y_pref = boundary_y - cfg.preferred_setback
+            line = shapely.LineString([(-1e3, y_pref), (1e3, y_pref)])
+            on_line = behind.intersection(line)
+            if on_line.is_empty:  # the tool lies wholly in front of or behind the preferred line
+                point = shapely.ops.nearest_points(behind, line)[0]
+            else:  # on the preferred line, nearest to the base's x
+                point = shapely.ops.nearest_points(on_line, Point(base_xy[0], y_pref))[0]
+            break
+    if point is None:  # nothing behind the limit: the rearmost point, from the largest inset that keeps it
+        rears = [np.asarray(shapely.get_coordinates(g)) for g in inners]
+        rears = [c[np.argmin(c[:, 1])] for c in rears]
+        y_min = min(r[1] for r in rears)
+        point = Point(next(r for r in rears if r[1] <= y_min + cfg.inset + 1e-9))
     wx, wy = float(point.x), float(point.y)
     c, s = math.cos(pose.theta), math.sin(pose.theta)
     gx, gy = c * (wx - pose.x) + s * (wy - pose.y), -s * (wx - pose.x) + c * (wy - pose.y)

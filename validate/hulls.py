@@ -31,11 +31,11 @@ PREPROCESS_MODES = ("auto", "on", "off")
 class HullConfig:
     """CoACD parameters and the cache location.
 
-    Defaults are tuned for speed on tool meshes (see ``benchmarks/bench_validate.py``):
-    CoACD's defaults (threshold 0.05, resolution 2000, 150 MCTS iterations of 20 nodes, depth 3)
-    take 0.15 s on an extruded hook and much longer on a decoded 2,500-face mesh; a concavity
-    threshold of 0.08 with a third of the search keeps a hook's inner corner (two parts) in
-    a fraction of that.
+    Defaults are tuned for speed on tool meshes (measured on the 2-core machine): CoACD's own
+    defaults (threshold 0.05, resolution 2000, 150 MCTS iterations of 20 nodes, depth 3) took
+    0.28 s on an extruded hook and 4.3 s on a noisy 13,500-face hook; these settings took 0.12 s
+    and 1.1 s and still split the hook at its inner corner (two parts). See
+    ``benchmarks/bench_validate.py`` for the per-tool numbers.
 
     Attributes:
       threshold: CoACD concavity threshold (0.01 to 1); larger gives fewer, coarser parts.
@@ -43,7 +43,9 @@ class HullConfig:
       resolution: CoACD sampling resolution for the concavity metric.
       mcts_iterations, mcts_nodes, mcts_max_depth: CoACD's tree search budget.
       preprocess: CoACD's manifold remeshing: "auto" remeshes only non-manifold input.
-      preprocess_resolution: voxel resolution of that remeshing.
+      preprocess_resolution: voxel resolution of that remeshing over the mesh's largest extent.
+        Remeshing thickens a part by about half a voxel per side: at 80 a 0.6 m tool gets 7.5 mm
+        voxels and a 2 cm bar comes out ~1.4x its volume (2.5 s); 160 gives 1.17x in 6 s.
       max_hull_vertices: vertices per hull kept by CoACD (MuJoCo allows many; fewer is faster).
       min_hull_volume: hulls below this volume [m^3] are dropped (slivers make MuJoCo's inertia
         computation fail); 1e-8 m^3 is a 2 mm cube.
@@ -58,7 +60,7 @@ class HullConfig:
     mcts_nodes: int = 10
     mcts_max_depth: int = 2
     preprocess: str = "auto"
-    preprocess_resolution: int = 40
+    preprocess_resolution: int = 80
     max_hull_vertices: int = 64
     min_hull_volume: float = 1e-8
     cache_dir: str | None = str(DEFAULT_CACHE)
@@ -120,7 +122,7 @@ def convex_hulls(tool: ToolMesh, cfg: HullConfig = HullConfig()) -> Hulls:
             with np.load(path) as z:
                 parts = tuple(z[f"p{i}"] for i in range(int(z["n"])))
             return Hulls(parts, key, cached=True)
-        except Exception:  # a truncated or foreign file: recompute and overwrite it
+        except Exception:  # noqa: BLE001, S110 - a truncated or foreign file: recompute and overwrite it
             pass
     parts = _decompose(tool, cfg)
     if path is not None:
@@ -153,7 +155,7 @@ def _decompose(tool: ToolMesh, cfg: HullConfig) -> tuple[np.ndarray, ...]:
             continue
         try:
             volume = trimesh.convex.convex_hull(v).volume
-        except Exception:  # flat part: qhull cannot hull it
+        except Exception:  # noqa: BLE001, S112 - flat part: qhull cannot hull it
             continue
         if volume >= cfg.min_hull_volume:
             parts.append(v)

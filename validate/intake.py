@@ -115,6 +115,11 @@ def intake(source: Any, cfg: IntakeConfig = IntakeConfig()) -> ToolMesh:
     if len(f) > cfg.max_faces:
         raise MeshError(f"tool mesh has {len(f)} faces, more than IntakeConfig.max_faces = {cfg.max_faces}")
 
+    with np.errstate(invalid="ignore", divide="ignore"):  # trimesh divides by a flat mesh's zero volume
+        return _repair(mesh, cfg)
+
+
+def _repair(mesh: trimesh.Trimesh, cfg: IntakeConfig) -> ToolMesh:
     repairs: list[str] = []
     n_v, n_f = len(mesh.vertices), len(mesh.faces)
     mesh.merge_vertices()
@@ -160,7 +165,7 @@ def _first_occurrence(faces: np.ndarray) -> np.ndarray:
 def _hull_volume(mesh: trimesh.Trimesh) -> float:
     try:
         return float(mesh.convex_hull.volume)
-    except Exception:  # qhull fails on flat or collinear point sets
+    except Exception:  # noqa: BLE001 - qhull fails on flat or collinear point sets
         return 0.0
 
 

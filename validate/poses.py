@@ -1,15 +1,21 @@
 """Candidate tool poses for the robot, drawn from the 2D check's own pose set (``sim.feasibility``).
 
-The 2D check proves feasibility with *a* pose: the most upright one with some obstacle clearance,
-which may leave only its 3 cm minimum behind the boundary, too little for the JACO's hand. When
-no pose is given, or when the given one fails and a retry is asked for, the same pose set (the
-check's contact points times its rotations) is ranked for the robot and the best few are tried:
+The 2D check proves feasibility with *a* pose: the one with the most obstacle clearance (up to
+2 cm) plus extra length behind its 6.5 cm minimum (up to 4 cm), ``sim.feasibility``. The robot may
+still fail there (the hand's grasp point is inset from the outline, the arm must clear the
+obstacles too). When no pose is given, or when the given one fails and a retry is asked for, the
+same pose set (the check's contact points times its rotations) is ranked for the robot and the
+best few are tried:
 
 1. no overlap with an obstacle;
 2. enough tool behind the boundary for the hand (``GraspConfig`` clearance plus inset);
 3. the most tool behind the boundary, up to that need;
 4. the largest obstacle clearance, capped as in the 2D check;
 5. the smallest rotation.
+
+A second ranking puts an obstacle clearance of at least ``PLACEMENT_MARGIN`` (what the arm can
+place the tool to) right after rule 1; the two take turns, so a tool squeezed between hand room
+and obstacle clearance gets the best pose of each tried.
 
 A tool the 2D check rejects still gets its best-ranked pose tried, so the simulator says why it
 fails (a collision, or no grasp behind the boundary).
@@ -26,6 +32,11 @@ from shapely.geometry import Polygon
 
 from sim.specs import Pose, TaskSpec
 from validate.errors import ConfigError
+
+#: Obstacle clearance [m] below which a pose ranks after those above it: the arm places the tool
+#: to about 2 mm (cross-check over the val split: IK error up to 0.9 mm plus a tracking error of
+#: 2.2 mrad, about 1 mm at the tool), and 2D-feasible poses with 0.0-0.4 mm clearance collided.
+PLACEMENT_MARGIN = 0.002
 
 
 @dataclass(frozen=True)
@@ -84,10 +95,11 @@ def ranked_poses(task: TaskSpec, footprint: Polygon, need_behind: float, n: int,
         placed = shapely.transform(np.full(len(a_idx), footprint, dtype=object), move)
         overlap = shapely.area(shapely.intersection(placed, obstacles))
         clearance = np.minimum(shapely.distance(placed, obstacles), check.clearance_cap)
-    keys = (np.abs(thetas[a_idx]), -clearance, -np.minimum(behind, need_behind), behind < need_behind, overlap > 0)
-    order = np.lexsort(keys)
+    base = (np.abs(thetas[a_idx]), -clearance, -np.minimum(behind, need_behind), behind < need_behind)
+    margin_first = np.lexsort(base + (clearance < PLACEMENT_MARGIN, overlap > 0))
+    behind_first = np.lexsort(base + (overlap > 0,))
     chosen: list[Pose] = []
-    for k in order:
+    for k in _interleave(margin_first, behind_first):
         pose = Pose(float(offsets[k, 0]), float(offsets[k, 1]), float(thetas[a_idx[k]]),
                     (float(pts[p_idx[k], 0]), float(pts[p_idx[k], 1])))
         if all(_distinct(pose, other, min_spacing) for other in chosen):
@@ -95,6 +107,13 @@ def ranked_poses(task: TaskSpec, footprint: Polygon, need_behind: float, n: int,
         if len(chosen) == n:
             break
     return chosen
+
+
+def _interleave(a: np.ndarray, b: np.ndarray):
+    """a[0], b[0], a[1], b[1], ...: the two rankings take turns."""
+    for x, y in zip(a, b):
+        yield int(x)
+        yield int(y)
 
 
 def _distinct(a: Pose, b: Pose, spacing: float) -> bool:

@@ -32,6 +32,10 @@ class RolloutConfig:
 
     Attributes:
       kp: proportional gain of the joint tracking [1/s].
+      blend: width of the window [s] over which the piecewise-linear plan is averaged. The wrist
+        joints (armature 2 kg m^2, 6.8 N m peak, ``jaco_arm.xml`` and Kinova's datasheet)
+        accelerate at most 3.4 rad/s^2, so a step to 0.5 rad/s needs about 0.15 s; without the
+        blend they lagged the plan by up to 0.035 rad after each start.
       press_threshold: button displacement [m] that counts as pressed (the cap travels 9.6 mm).
       hold_time: time simulated after the last waypoint [s].
       stop_on_press: end the rollout as soon as the press is detected.
@@ -40,6 +44,7 @@ class RolloutConfig:
     """
 
     kp: float = 10.0
+    blend: float = 0.2
     press_threshold: float = 0.004
     hold_time: float = 0.4
     stop_on_press: bool = True
@@ -51,6 +56,8 @@ class RolloutConfig:
         if not 0 < self.press_threshold < 0.0096:
             raise ConfigError(f"RolloutConfig.press_threshold must be in (0, 0.0096) m (the cap's travel), "
                               f"got {self.press_threshold}")
+        if self.blend < 0:
+            raise ConfigError(f"RolloutConfig.blend must be >= 0 s, got {self.blend}")
         if self.hold_time < 0:
             raise ConfigError(f"RolloutConfig.hold_time must be >= 0 s, got {self.hold_time}")
 
@@ -80,17 +87,36 @@ class RolloutResult:
 FrameHook = Callable[[mujoco.MjData, "str | None"], None]
 
 
-def reference(plan: Plan, t: float) -> tuple[np.ndarray, np.ndarray]:
-    """The planned joint positions [rad] and speeds [rad/s] at time ``t`` [s] (piecewise linear)."""
+def reference(plan: Plan, t: float, blend: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """The planned joint positions [rad] and speeds [rad/s] at time ``t`` [s].
+
+    The plan is piecewise linear; with ``blend`` [s] > 0 it is averaged over a window of that
+    width (parabolic blends), so the reference speed ramps instead of jumping at each waypoint.
+    """
+    if blend <= 0:
+        return _linear(plan, t), _linear_speed(plan, t)
+    half = blend / 2
+    q = np.mean([_linear(plan, t + a * half) for a in (-1.0, -0.5, 0.0, 0.5, 1.0)], axis=0)
+    return q, (_linear(plan, t + half) - _linear(plan, t - half)) / blend
+
+
+def _linear(plan: Plan, t: float) -> np.ndarray:
     times, qpos = plan.times, plan.qpos
     if t <= times[0]:
-        return qpos[0], np.zeros(qpos.shape[1])
+        return qpos[0]
     if t >= times[-1]:
-        return qpos[-1], np.zeros(qpos.shape[1])
+        return qpos[-1]
     k = int(np.searchsorted(times, t, side="right"))
-    dt = times[k] - times[k - 1]
-    a = (t - times[k - 1]) / dt
-    return qpos[k - 1] + a * (qpos[k] - qpos[k - 1]), (qpos[k] - qpos[k - 1]) / dt
+    a = (t - times[k - 1]) / (times[k] - times[k - 1])
+    return qpos[k - 1] + a * (qpos[k] - qpos[k - 1])
+
+
+def _linear_speed(plan: Plan, t: float) -> np.ndarray:
+    times, qpos = plan.times, plan.qpos
+    if t <= times[0] or t >= times[-1]:
+        return np.zeros(qpos.shape[1])
+    k = int(np.searchsorted(times, t, side="right"))
+    return (qpos[k] - qpos[k - 1]) / (times[k] - times[k - 1])
 
 
 def rollout(scene: Scene, plan: Plan, cfg: RolloutConfig = RolloutConfig(), on_step: FrameHook | None = None
@@ -108,7 +134,7 @@ def rollout(scene: Scene, plan: Plan, cfg: RolloutConfig = RolloutConfig(), on_s
     reason, detail = None, ""
     for step in range(steps):
         q = data.qpos[scene.arm_qpos]
-        q_ref, dq_ref = reference(plan, data.time)
+        q_ref, dq_ref = reference(plan, data.time, cfg.blend)
         worst_track = max(worst_track, float(np.abs(q_ref - q).max()))
         data.ctrl[scene.actuators] = np.clip(dq_ref + cfg.kp * (q_ref - q), lo, hi)
         mujoco.mj_step(model, data)
@@ -137,8 +163,8 @@ def rollout(scene: Scene, plan: Plan, cfg: RolloutConfig = RolloutConfig(), on_s
     if deepest >= cfg.press_threshold:
         return RolloutResult(SUCCESS, f"button pressed {deepest * 1000:.1f} mm", deepest, float(data.time), steps,
                              worst_track)
-    return RolloutResult(NOT_PRESSED, f"button moved {deepest * 1000:.1f} mm, below the {cfg.press_threshold * 1000:.1f} "
-                         f"mm threshold", deepest, float(data.time), steps, worst_track)
+    return RolloutResult(NOT_PRESSED, f"button moved {deepest * 1000:.1f} mm, below the "
+                         f"{cfg.press_threshold * 1000:.1f} mm threshold", deepest, float(data.time), steps, worst_track)
 
 
 def _classify(scene: Scene, g1: int, g2: int) -> str | None:

@@ -2,17 +2,16 @@
 mounted behind the boundary holding the tool (its CoACD hulls), a boundary guard and a video camera.
 
 Collision bits (MuJoCo ``contype`` / ``conaffinity``): the world's geoms are 1/1 (MJCF default);
-the JACO's are 3/2 (``jaco_arm.xml``), so the arm touches the world and itself. The tool's hulls are
-1/5: they touch the world, the arm and the button cap. The cap is 4/0: it touches only the tool, so
-it sinks into the table freely when pressed (at 1/1 its contact with the table would stop it after a
-few millimetres of penetration). The guard, a box filling the half-space y > y_b, is 2/0: it touches
-only geoms whose conaffinity has bit 2, the arm's, so the tool may cross the boundary and the arm
-may not.
+the JACO's are 3/2 (``jaco_arm.xml``), so the arm touches the world and itself. The tool's hulls
+are 1/5: they touch the world, the arm and the button cap. The cap is 4/0 (``models.world``): it
+touches only the tool, so it sinks into the table freely when pressed. Its slide joint's upper
+stop is made hard (``BUTTON_STOP_SOLREF_STEPS``), so the preloaded spring holds the cap where the
+plan expects it. The guard, a box filling the half-space y > y_b, is 2/0: it touches only geoms
+whose conaffinity has bit 2, the arm's, so the tool may cross the boundary and the arm may not.
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import mujoco
@@ -35,6 +34,10 @@ VIDEO_CAMERA = "validate_view"
 GUARD_DEPTH = 2.0
 GUARD_HALF_WIDTH = 2.0
 GUARD_HEIGHT = 2.0
+#: Time constant of the button's joint limits, in timesteps. MuJoCo's default (0.02 s) is soft for
+#: the 10 g cap: the 0.5 N net preload (``models.world``) held it 0.77 mm above its stop. Two
+#: timesteps, the smallest MuJoCo recommends (docs, "Solver parameters"), leaves 0.09 mm.
+BUTTON_STOP_SOLREF_STEPS = 2.0
 
 
 @dataclass(frozen=True)
@@ -55,9 +58,9 @@ class SceneConfig:
     tool_density: float = 700.0
     timestep: float = 0.002
     video_size: int = 384
-    camera_pos: tuple[float, float, float] = (0.95, 0.75, 0.85)
-    camera_lookat: tuple[float, float, float] = (0.0, 0.0, 0.05)
-    camera_fovy: float = 55.0
+    camera_pos: tuple[float, float, float] = (1.25, 0.85, 1.1)
+    camera_lookat: tuple[float, float, float] = (0.0, -0.12, 0.12)
+    camera_fovy: float = 45.0
 
     def __post_init__(self) -> None:
         if not self.tool_density > 0:
@@ -113,11 +116,10 @@ def build_scene(task: TaskSpec, parts: tuple[np.ndarray, ...], visual: trimesh.T
     root.option.timestep = cfg.timestep
     root.option.integrator = "implicitfast"
     root.compiler.angle = "radian"
-    cap = root.find("geom", "button_cap")
-    cap.contype, cap.conaffinity = 4, 0
-    # The cap's spring (20 N/m, models.world) would sag 4.9 mm under the cap's own 10 g; the
-    # button's preload is modelled by compensating its weight, so only a push moves it.
-    root.find("body", "button").gravcomp = 1.0
+    slide = root.find("joint", "button_slide")
+    if slide is None:
+        raise SceneError("models.world.task_model(sprung_button=True) made no joint 'button_slide'")
+    slide.solreflimit = (BUTTON_STOP_SOLREF_STEPS * cfg.timestep, 1.0)
     _add_guard(root, task.boundary_y)
     _add_camera(root, cfg)
 
@@ -203,7 +205,3 @@ def _descends(model: mujoco.MjModel, body: int, ancestor: int) -> bool:
         body = model.body_parentid[body]
     return False
 
-
-def yaw_quat(theta: float) -> np.ndarray:
-    """(w, x, y, z) quaternion of a rotation by ``theta`` [rad] about z."""
-    return np.array([math.cos(theta / 2), 0.0, 0.0, math.sin(theta / 2)])

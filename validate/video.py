@@ -80,7 +80,7 @@ class VideoRecorder:
                 text = verdict if last else f"t = {i / self.cfg.fps:.2f} s"
                 writer.append_data(overlay(frame, text, (_OK if success else _FAIL) if last else _RUN))
             final = overlay(self.frames[-1], verdict, _OK if success else _FAIL)
-            for _ in range(int(round(self.cfg.hold_seconds * self.cfg.fps))):
+            for _ in range(round(self.cfg.hold_seconds * self.cfg.fps)):
                 writer.append_data(final)
         finally:
             writer.close()
@@ -90,13 +90,17 @@ class VideoRecorder:
         self._renderer.close()
 
 
-def overlay(frame: np.ndarray, text: str, colour: tuple[int, int, int]) -> np.ndarray:
-    """``frame`` (H, W, 3) uint8 with ``text`` on a coloured banner along its top."""
+def overlay(frame: np.ndarray, text: str, colour: tuple[int, int, int], max_lines: int = 3) -> np.ndarray:
+    """``frame`` (H, W, 3) uint8 with ``text`` wrapped on a coloured banner along its top."""
+    import textwrap
+
     from PIL import Image, ImageDraw
 
     img = Image.fromarray(frame)
     draw = ImageDraw.Draw(img)
-    h = max(14, frame.shape[0] // 16)
-    draw.rectangle((0, 0, frame.shape[1], h + 6), fill=colour)
-    draw.text((6, 3), text, fill=(255, 255, 255), font_size=h - 2)
+    size = max(10, frame.shape[0] // 24)
+    lines = textwrap.wrap(text, width=max(10, int(frame.shape[1] / (0.55 * size))))[:max_lines]
+    draw.rectangle((0, 0, frame.shape[1], len(lines) * (size + 3) + 6), fill=colour)
+    for i, line in enumerate(lines):
+        draw.text((6, 3 + i * (size + 3)), line, fill=(255, 255, 255), font_size=size)
     return np.asarray(img)

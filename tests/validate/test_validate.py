@@ -1,0 +1,211 @@
+"""Robot-in-the-loop validation with the real JACO, mink, CoACD and MuJoCo (no mocks)."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import mujoco
+import numpy as np
+import pytest
+import trimesh
+
+from models.tools import tool_mesh
+from sim.specs import Box, Pose, TaskSpec, ToolSpec
+from validate import (
+    BatchItem,
+    CrossRow,
+    MeshError,
+    SimVerdict,
+    ValidateConfig,
+    cli_main,
+    run_batch,
+    run_tool,
+    write_report,
+)
+from validate.grasp import choose_grasp, footprint_of_hulls
+from validate.hulls import HullConfig, convex_hulls
+from validate.ik import ToolIK
+from validate.intake import IntakeConfig, intake
+from validate.plan import PlanConfig, tool_targets
+from validate.scene import build_scene
+
+STICK = ToolSpec("stick", 0.45, 0.03, 0.02)
+SHORT = ToolSpec("stick", 0.15, 0.03, 0.02)
+HOOK = ToolSpec("hook", 0.40, 0.03, 0.02, 0.15, "right")
+
+
+def pose_at(task: TaskSpec, contact: tuple[float, float], theta: float) -> Pose:
+    """The pose that puts tool-frame ``contact`` on the target at yaw ``theta``."""
+    c, s = math.cos(theta), math.sin(theta)
+    return Pose(task.target[0] - (c * contact[0] - s * contact[1]),
+                task.target[1] - (s * contact[0] + c * contact[1]), theta, contact)
+
+
+@pytest.fixture(scope="module")
+def cfg(tmp_path_factory) -> ValidateConfig:
+    return ValidateConfig(hulls=HullConfig(cache_dir=str(tmp_path_factory.mktemp("coacd"))))
+
+
+def test_ik_reaches_a_reachable_site_within_5mm(cfg):
+    task = TaskSpec("A", (0.1, 0.3))
+    pose = pose_at(task, (0.0, 0.2), 0.3)
+    tool = intake(tool_mesh(STICK))
+    hulls = convex_hulls(tool, cfg.hulls)
+    z_min = float(min(p[:, 2].min() for p in hulls.parts))
+    scene = build_scene(task, hulls.parts, tool.mesh, cfg.scene)
+    scene.set_grasp(choose_grasp(footprint_of_hulls(hulls.parts), pose, task.boundary_y, z_min,
+                                 cfg.scene.arm.base_xy, cfg.scene.arm.finger_close))
+    ik = ToolIK(scene)
+    target = tool_targets(task, pose, z_min, PlanConfig())[0][0]
+    q, _, _, _ = ik.solve(target, ik.seeds()[0], ("table", "obstacles", "guard"), 300)
+    data = mujoco.MjData(scene.model)  # independent forward kinematics
+    data.qpos[:] = q
+    mujoco.mj_kinematics(scene.model, data)
+    assert np.linalg.norm(data.site_xpos[scene.tool_site] - target.translation()) < 0.005
+    assert np.allclose(data.site_xmat[scene.tool_site].reshape(3, 3), target.rotation().as_matrix(), atol=0.02)
+    contact_world = data.site_xpos[scene.tool_site][:2] + data.site_xmat[scene.tool_site].reshape(3, 3)[:2, :2] @ \
+        np.asarray(pose.contact)
+    assert np.linalg.norm(contact_world - np.asarray(task.target)) < 0.005
+
+
+def test_press_is_detected_by_the_sprung_button(cfg):
+    task = TaskSpec("A", (0.1, 0.25))
+    pose = pose_at(task, (0.0, 0.2), 0.3)
+    verdict = run_tool(task, tool_mesh(STICK), pose, cfg)
+    assert verdict.success and verdict.reason == "success", verdict.detail
+    assert verdict.stats["press_depth"] >= cfg.rollout.press_threshold
+    assert verdict.stats["ik_error"] < 0.005
+    # Driving the tool onto the cap but only 2 mm deep does not count: the joint must travel 4 mm.
+    shallow = ValidateConfig(hulls=cfg.hulls, plan=PlanConfig(press_depth=0.002))
+    touched = run_tool(task, tool_mesh(STICK), pose, shallow)
+    assert touched.reason == "not-pressed", touched.detail
+    assert 0.0 < touched.stats["press_depth"] < cfg.rollout.press_threshold
+
+
+def test_tool_driven_into_an_obstacle_is_a_collision(cfg):
+    task = TaskSpec("A", (0.1, 0.25), (Box(0.1, 0.1, 0.04, 0.03),))  # a box under the stick's shaft
+    verdict = run_tool(task, tool_mesh(STICK), pose_at(task, (0.0, 0.2), 0.0), cfg)
+    assert verdict.reason == "collision", verdict.detail
+    assert "obstacle0" in verdict.detail and "tool_hull" in verdict.detail
+
+
+def test_target_out_of_reach_is_unreachable(cfg):
+    task = TaskSpec("A", (1.1, 0.3))  # the grasp would be 1.2 m from the base
+    verdict = run_tool(task, tool_mesh(STICK), pose_at(task, (0.0, 0.2), 0.0), cfg)
+    assert verdict.reason == "unreachable", verdict.detail
+
+
+def test_plan_needing_the_arm_past_the_boundary_is_boundary(cfg):
+    # 2D-feasible (4 cm of tool behind y_b), but the 5 cm-radius hand cannot hold it behind the line.
+    task = TaskSpec("A", (0.0, 0.10))
+    verdict = run_tool(task, tool_mesh(SHORT), pose_at(task, (0.0, 0.07), 0.0), cfg)
+    assert verdict.reason == "boundary", verdict.detail
+    assert 0 < verdict.stats["grasp_setback"] < cfg.grasp.boundary_clearance
+
+
+def test_guard_stops_the_arm_only(cfg):
+    task = TaskSpec("A", (0.0, 0.3), (Box(0.2, 0.3, 0.05, 0.05),))
+    tool = intake(tool_mesh(HOOK))
+    scene = build_scene(task, convex_hulls(tool, cfg.hulls).parts, tool.mesh, cfg.scene)
+    m = scene.model
+
+    def collide(a: int, b: int) -> bool:
+        return bool(m.geom_contype[a] & m.geom_conaffinity[b] or m.geom_contype[b] & m.geom_conaffinity[a])
+
+    guard = next(iter(scene.geoms["guard"]))
+    assert all(collide(guard, g) for g in scene.geoms["arm"])
+    assert not any(collide(guard, g) for g in scene.geoms["tool"] | scene.geoms["obstacles"] | scene.geoms["table"])
+    cap = next(iter(scene.geoms["button"]))
+    assert all(collide(cap, g) for g in scene.geoms["tool"]) and not collide(cap, next(iter(scene.geoms["table"])))
+    # At rest the preloaded button neither sags nor lifts off its hard stop: only a push presses it.
+    data = mujoco.MjData(m)
+    data.qpos[scene.arm_qpos] = (0.0, 3.6, 1.2, 0.0, 4.2, 0.0)
+    for _ in range(200):
+        mujoco.mj_step(m, data)
+    assert 0.0 <= data.qpos[scene.button_qpos] < 2e-4
+
+
+def test_hook_keeps_its_inner_corner_and_the_cache_hits(cfg):
+    tool = intake(tool_mesh(HOOK))
+    first = convex_hulls(tool, cfg.hulls)
+    again = convex_hulls(intake(tool_mesh(HOOK)), cfg.hulls)
+    assert len(first.parts) >= 2  # one hull would fill the corner between handle and hook
+    assert again.cached and again.key == first.key
+    assert all(np.array_equal(a, b) for a, b in zip(first.parts, again.parts))
+    assert first.volume == pytest.approx(tool.mesh.volume, rel=0.05)
+
+
+@pytest.mark.parametrize("mesh, message", [
+    ((np.zeros((0, 3)), np.zeros((0, 3), dtype=int)), "empty"),
+    ((np.array([[0, 0, 0], [1, 0, 0], [0, np.nan, 0], [0, 0, 1.0]]), np.array([[0, 1, 2], [0, 1, 3], [0, 2, 3],
+                                                                               [1, 2, 3]])), "NaN"),
+    # a fin: two triangles on one plane sharing an edge, non-manifold and without volume
+    ((np.array([[0, 0, 0], [0.2, 0, 0], [0, 0.2, 0], [0.2, 0.2, 0.0]]), np.array([[0, 1, 2], [1, 3, 2]])),
+     "degenerate"),
+])
+def test_bad_meshes_raise_clear_errors(mesh, message):
+    with pytest.raises(MeshError, match=message):
+        intake(mesh)
+
+
+def test_non_manifold_mesh_is_rejected_when_strict_and_repaired_otherwise(cfg):
+    box = trimesh.creation.box((0.3, 0.04, 0.02))
+    two = trimesh.util.concatenate([box, box.copy().apply_translation((0.3, 0.04, 0.0))])  # share an edge
+    holed = intake(trimesh.Trimesh(box.vertices, box.faces[:-1]), IntakeConfig(allow_non_manifold=False))
+    assert holed.manifold and "filled holes" in holed.repairs
+    with pytest.raises(MeshError, match="not watertight"):
+        intake(two, IntakeConfig(allow_non_manifold=False))
+    remeshed = intake(two)  # default: CoACD's manifold remeshing takes it
+    assert not remeshed.manifold
+    assert convex_hulls(remeshed, cfg.hulls).volume == pytest.approx(2 * box.volume, rel=0.5)  # voxel-thickened
+
+
+def test_batch_continues_past_bad_meshes(cfg, tmp_path):
+    task = TaskSpec("A", (0.1, 0.25))
+    good = tool_mesh(STICK)
+    items = [
+        BatchItem("empty", task, (np.zeros((0, 3)), np.zeros((0, 3), dtype=int))),
+        BatchItem("nan", task, (np.full((4, 3), np.nan), np.array([[0, 1, 2], [0, 1, 3], [0, 2, 3], [1, 2, 3]]))),
+        BatchItem("missing", task, str(tmp_path / "nope.obj")),
+        BatchItem("good", task, (np.asarray(good.vertices), np.asarray(good.faces)), pose_at(task, (0.0, 0.2), 0.3)),
+    ]
+    seen = []
+    results = run_batch(items, workers=2, cfg=cfg, progress=lambda r: seen.append(r.key))
+    assert [r.key for r in results] == ["empty", "nan", "missing", "good"] and sorted(seen) == sorted(
+        r.key for r in results)
+    by_key = {r.key: r.verdict for r in results}
+    assert by_key["empty"].reason == by_key["nan"].reason == by_key["missing"].reason == "error"
+    assert "MeshError" in by_key["nan"].detail and "does not exist" in by_key["missing"].detail
+    assert by_key["good"].reason == "success", by_key["good"].detail
+    assert SimVerdict.from_dict(json.loads(json.dumps(by_key["good"].to_dict()))) == by_key["good"]
+
+
+def test_cli_writes_verdict_and_video(cfg, tmp_path, capsys):
+    mesh_path = tmp_path / "stick.stl"
+    tool_mesh(STICK).export(mesh_path)
+    task = TaskSpec("A", (0.1, 0.25))
+    pose = pose_at(task, (0.0, 0.2), 0.3)
+    out, video = tmp_path / "verdict.json", tmp_path / "rollout.mp4"
+    code = cli_main(["--mesh", str(mesh_path), "--task", json.dumps(task.to_dict()), "--pose",
+                     json.dumps(pose.to_dict()), "--out", str(out), "--video", str(video), "--cache-dir",
+                     cfg.hulls.cache_dir])
+    verdict = json.loads(out.read_text())
+    assert code == 0 and verdict["reason"] == "success", verdict
+    assert video.stat().st_size > 10_000
+    assert cli_main(["--mesh", str(tmp_path / "none.stl"), "--task", json.dumps(task.to_dict())]) == 2
+    assert "does not exist" in capsys.readouterr().err
+
+
+def test_crosscheck_confusion_matrix(tmp_path):
+    ok, bad = SimVerdict(True, "success"), SimVerdict(False, "boundary", "hand past y_b")
+    err = SimVerdict(False, "error")
+    rows = [CrossRow("a1", "A", True, ok), CrossRow("a2", "A", True, bad), CrossRow("a3", "A", False, bad),
+            CrossRow("b1", "B", False, ok), CrossRow("b2", "B", True, err)]
+    summary = write_report(rows, str(tmp_path))
+    a, everything = summary["types"]["A"], summary["types"]["all"]
+    assert (a["both"], a["only_2d"], a["only_sim"], a["neither"]) == (1, 1, 0, 1)
+    assert a["agreement"] == pytest.approx(2 / 3) and everything["errors"] == 1
+    assert [d["key"] for d in summary["disagreements"]] == ["a2", "b1"]
+    assert "| A | 3 |" in (tmp_path / "crosscheck.md").read_text()
+    assert json.loads((tmp_path / "crosscheck.json").read_text())["rows"][0]["sim"]["reason"] == "success"
