@@ -112,6 +112,33 @@ def demo_tasks(seed: int) -> list:
     return tasks
 
 
+def validate_in_sim(tasks: list, verdicts: list, imagined: list[dict], out: Path) -> list[dict]:
+    """Sim verdicts of each task's first feasible toolkit tool and of the 2D-feasible imagined tools."""
+    import trimesh
+
+    from models.tools import tool_mesh
+    from sim.specs import Verdict
+    from validate import demo_validate
+
+    items, names = [], []
+    for task, vs in zip(tasks, verdicts):
+        c = next((c for c, v in enumerate(vs) if v.feasible), None)
+        if c is not None:
+            tool = DEMO_TOOLS[c][1]
+            items.append((task, tool_mesh(tool), vs[c].pose))
+            names.append((task.scenario, DEMO_TOOLS[c][0]))
+    for task, r in zip(tasks, imagined):
+        v = Verdict.from_dict(r["verdict"])
+        if v.feasible:
+            items.append((task, trimesh.load(out / r["mesh"], force="mesh", process=False), v.pose))
+            names.append((task.scenario, f"imagined ({r['mesh']})"))
+    if not items:
+        return []
+    sim = demo_validate(items, str(out / "validate"), video_index=0)
+    return [{"scenario": s, "tool": n, "success": v.success, "reason": v.reason, "detail": v.detail}
+            for (s, n), v in zip(names, sim)]
+
+
 def run_demo(cfg: DemoConfig) -> Path:
     import matplotlib
 
@@ -165,6 +192,8 @@ def run_demo(cfg: DemoConfig) -> Path:
         warm_names = [DEMO_TOOLS[c][0] for c in warm_idx]
         imagined = imagine_for_tasks(cfg, tasks, images, [DEMO_TOOLS[c][1] for c in warm_idx], out)
 
+    sim_rows = validate_in_sim(tasks, verdicts, imagined, out)
+
     rows = []
     for task, vs in zip(tasks, verdicts):
         cells = " | ".join("yes" if v.feasible else "no" for v in vs)
@@ -191,11 +220,19 @@ def run_demo(cfg: DemoConfig) -> Path:
         lines += ["", "![evolution](evolution.png)", "", "![sigma](sigma.png)", ""]
     else:
         lines += [f"No checkpoint at {cfg.checkpoint}: imagination skipped.", ""]
+    lines += ["## Robot check", "",
+              "Each task's first 2D-feasible toolkit tool, and each 2D-feasible imagined tool, decomposed with "
+              "coacd and held by the JACO arm (mink IK), lowered onto the button in a MuJoCo rollout.", "",
+              "| type | tool | sim verdict | detail |", "|---|---|---|---|"]
+    for r in sim_rows:
+        lines.append(f"| {r['scenario']} | {r['tool']} | {r['reason']} | {r['detail'][:80]} |")
+    if (out / "validate" / "rollout.mp4").exists():
+        lines += ["", "Rollout video of the first row: [validate/rollout.mp4](validate/rollout.mp4).", ""]
     lines += [f"Code {code_version()}, {time.perf_counter() - t0:.1f} s.", ""]
     report = out / "report.md"
     report.write_text("\n".join(lines))
     summary = {"tasks": [t.to_dict() for t in tasks], "tools": {n: t.to_dict() for n, t in DEMO_TOOLS},
                "verdicts": [[v.to_dict() for v in vs] for vs in verdicts], "code_version": code_version(),
-               "imagined": [{k: v for k, v in r.items() if k != "vertices"} for r in imagined]}
+               "imagined": [{k: v for k, v in r.items() if k != "vertices"} for r in imagined], "sim": sim_rows}
     (out / "report.json").write_text(json.dumps(summary, indent=2))
     return report
