@@ -16,12 +16,12 @@ in pixels, so ``sigma_px = sigma_ndc * (size / 2) ** 2``. The default is SoftRas
 reconstruction setting, sigma_ndc = 1e-4 at 64 x 64 (``examples/recon/train.py``: SIGMA_VAL,
 IMAGE_SIZE), i.e. ``DEFAULT_SIGMA`` = 0.1024 px^2.
 
-Culling. As in SoftRas' kernel, a (face, pixel) pair is skipped when the pixel is outside the
-face and D < eps, i.e. d^2 >= sigma * ln(1/eps - 1); eps = 1e-4 is SoftRas' ``dist_eps``
-default (``SoftRasterizer``). At the default sigma this is a cutoff of 0.97 px, so a face only
-touches its bounding box dilated by about a pixel. Each skipped factor changes I by less than
-eps. (SoftRas' reconstruction example uses dist_eps = 1e-10, a 1.5 px cutoff; ``eps`` is a
-parameter for that.)
+Culling. SoftRas' kernel skips a (face, pixel) pair when the pixel is outside the face and
+D < eps, i.e. d^2 >= sigma * ln(1/eps - 1), with eps = ``dist_eps`` = 1e-4 by default
+(``SoftRasterizer``). Here a face is computed on its bounding box dilated by that cutoff
+distance (0.97 px at the default sigma), which holds every pixel with D >= eps; each factor
+left out raises prod (1 - D) and so lowers I, by less than eps. (SoftRas' reconstruction
+example uses dist_eps = 1e-10, a 1.5 px cutoff; ``eps`` is a parameter.)
 
 Algorithm (pure, vectorised torch; the same code on CPU and CUDA):
   1. project the vertices (autograd); one triangle per (image, face) "item";
@@ -39,13 +39,16 @@ Algorithm (pure, vectorised torch; the same code on CPU and CUDA):
   that point. The forward pass keeps these per-pixel factors, so the backward pass is one
   gather and one weighted sum per chunk; the projection's backward stays with autograd.
 
-Why pure torch. The dense form costs F x pixels (about 110 s for 32 silhouettes of a
-1,280-face mesh at 64 x 64 on the 2-core machine); the tiled form computes about 0.8 M
-(face, pixel) pairs instead of 168 M and meets the 0.1 s budget (``benchmarks/
-bench_rasterizer.py``, ``docs/benchmarks/rasterizer.json``), so there is no compiled
-extension to build. What remains is bound by the number of tensor operations (~45 per chunk)
-and memory traffic, which is why masks are float (bool tensors and ``torch.where`` ran 4-10x
-slower), gathers use ``index_select`` / ``take`` and sort keys are int16.
+Why pure torch. The dense form costs F x pixels: 168 M (face, pixel) pairs for 32
+silhouettes of a 1,280-face mesh at 64 x 64, about 67 s forward + backward on the 2-core
+machine (extrapolated from 32 x 32). The tiled form computes 0.8 M pairs and takes 0.057 s
+with one torch thread, 0.071 s with two (machine shared, load 3.4), about 1,200x less, so
+there is no compiled extension to build (``benchmarks/bench_rasterizer.py``,
+``docs/benchmarks/rasterizer.json``). What remains is bound by the number of tensor
+operations (~45 per chunk) and memory traffic, which is why masks are float (bool tensors and
+``torch.where`` ran 4-10x slower), gathers use ``index_select`` / ``take`` and sort keys are
+int16. With OpenMP's default spinning waits instead of ``OMP_WAIT_POLICY=PASSIVE`` (which
+``toolsynth`` sets), two threads on the shared machine were 5-20x slower than one.
 """
 
 from __future__ import annotations
