@@ -14,4 +14,4 @@ fi
 python -m pip install -q --upgrade pip
 # The CPU build of PyTorch first: a plain `torch` requirement could pull a multi-GB CUDA build.
 python -m pip install -q "torch==2.13.0"
-python -m pip install -q -e ".[test]"
+python -m pip install -q -c scripts/constraints.txt -e ".[test]"
