@@ -10,6 +10,7 @@ Public API::
     write_report([CrossRow(key, type, feasible_2d, verdict), ...], "docs/results")
     run_dataset(DatasetRun(data="data", split="val", n=1000, out="docs/results"))   # the cross-check
     demo_validate([(task, mesh, pose), ...], "out/validate")    # the demo: verdicts + one video
+    run_imagined("docs/results/eval", "docs/results")   # 2D-feasible imagined tools in sim, per method x type
 
 CLI: mount ``build_parser(subparser)`` and call ``cli_run(namespace)`` (or ``cli_main(argv)``).
 """
@@ -22,11 +23,12 @@ from validate.crossrun import DatasetRun, run_dataset
 from validate.dataset import Pair, select_pairs
 from validate.demo import demo_validate
 from validate.errors import ConfigError, MeshError, SceneError, ValidateError
+from validate.imagined import ImaginedRun, run_imagined
 from validate.verdict import REASONS, SimVerdict
 
 __all__ = [
-    "REASONS", "BatchItem", "BatchResult", "ConfigError", "CrossRow", "DatasetRun", "MeshError", "Pair", "SceneError",
+    "REASONS", "BatchItem", "BatchResult", "ConfigError", "CrossRow", "DatasetRun", "ImaginedRun", "MeshError", "Pair", "SceneError",
     "SimVerdict", "ValidateArgs", "ValidateConfig", "ValidateError", "build_parser", "cli_main", "cli_run",
-    "demo_validate", "run_batch", "run_dataset", "run_tool", "select_pairs", "summarize", "validate_item",
+    "demo_validate", "run_batch", "run_dataset", "run_imagined", "run_tool", "select_pairs", "summarize", "validate_item",
     "write_report",
 ]

@@ -1,14 +1,16 @@
-"""Command-line entry: ``toolsynth validate`` for one tool or for a batch over a dataset split.
+"""Command-line entry: ``toolsynth validate`` for one tool, a batch over a dataset split, or imagined tools.
 
     toolsynth validate --mesh FILE --task SPEC [--pose POSE] [--video V.mp4] [--out V.json]
     toolsynth validate --task SPLIT_DIR:INDEX [--mesh FILE] ...       a dataset task (and its tool)
     toolsynth validate --data DIR --split SPLIT --n N --workers W --out OUT_DIR
+    toolsynth validate --imagined EVAL_DIR [--methods M1,M2] --workers W --out OUT_DIR
 
-The two forms are mutually exclusive. The flags are generated from ``ValidateArgs``'s fields
+The three forms are mutually exclusive; the last validates the 2D-feasible imagined tools that
+``toolsynth eval`` exported (``validate.imagined``). The flags are generated from ``ValidateArgs``'s fields
 (name, type, default, help), so the console script can mount ``build_parser`` on its
 ``validate`` subparser and call ``cli_run`` with the parsed namespace (or ``cli_main`` with argv).
-Exit status: single tool: 0 when the button was pressed, 1 for any other verdict; batch: 0 when
-the report was written; 2 when the input could not be used.
+Exit status: single tool: 0 when the button was pressed, 1 for any other verdict; batch and
+imagined: 0 when the report was written; 2 when the input could not be used.
 """
 
 from __future__ import annotations
@@ -29,12 +31,15 @@ from validate.hulls import DEFAULT_CACHE, HullConfig
 from validate.poses import PoseSearchConfig
 
 SINGLE = ("mesh", "task", "pose", "video")
-BATCH = ("data", "split", "n", "workers", "types", "media", "examples", "videos_per_category", "notes")
+BATCH = ("data", "split", "n", "types", "examples", "videos_per_category", "notes")
+IMAGINED = ("imagined", "methods", "per_type")
+#: Fields of both the batch and the imagined form.
+POOL = ("workers", "media")
 
 
 @dataclass(frozen=True)
 class ValidateArgs:
-    """Arguments of ``toolsynth validate`` (single-tool fields, batch fields, shared fields)."""
+    """Arguments of ``toolsynth validate`` (single-tool, batch and imagined fields, shared fields)."""
 
     mesh: str | None = field(default=None, metadata={
         "help": "[single] tool mesh file (OBJ/STL/PLY), tool frame, metres; optional with --task SPLIT_DIR:INDEX"})
@@ -49,16 +54,27 @@ class ValidateArgs:
     split: str | None = field(default=None, metadata={"help": "[batch] split name under --data, e.g. val"})
     n: int | None = field(default=None, metadata={
         "help": "[batch] pairs, balanced per type x 2D label (default 100)"})
-    workers: int | None = field(default=None, metadata={"help": "[batch] worker processes (default 1)"})
+    workers: int | None = field(default=None, metadata={"help": "[batch, imagined] worker processes (default 1)"})
     types: str | None = field(default=None, metadata={"help": "[batch] scenario types (default ABCDE)"})
     media: str | None = field(default=None, metadata={
-        "help": "[batch] folder of disagreements/ and examples/ (default --out)"})
+        "help": "[batch] folder of disagreements/ and examples/ (default --out); [imagined] folder of the "
+                "example videos (default OUT/imagined)"})
     examples: int | None = field(default=None, metadata={"help": "[batch] agreeing example videos (default 3)"})
     videos_per_category: int | None = field(default=None, metadata={
         "help": "[batch] disagreement videos per category (default 5); every case gets its JSON"})
     notes: str | None = field(default=None, metadata={"help": "[batch] Markdown file appended to crosscheck.md"})
+    imagined: str | None = field(default=None, metadata={
+        "help": "[imagined] a toolsynth eval output folder (or its meshes/ folder): validate its 2D-feasible "
+                "imagined tools from their 2D poses; writes imagined_sim.json and imagined_sim.md"})
+    methods: str | None = field(default=None, metadata={
+        "help": "[imagined] comma-separated methods (folders under meshes/, e.g. task-driven,task-unaware); "
+                "default all"})
+    per_type: int | None = field(default=None, metadata={
+        "help": "[imagined] validate at most this many 2D-feasible tools per method x type (first in index "
+                "order); default all"})
     out: str | None = field(default=None, metadata={
-        "help": "single: write the verdict JSON here; batch: the report folder (default crosscheck)"})
+        "help": "single: write the verdict JSON here; batch: the report folder (default crosscheck); imagined: "
+                "the report folder (default imagined)"})
     cache_dir: str = field(default=str(DEFAULT_CACHE), metadata={"help": "CoACD hull cache folder"})
     attempts: int = field(default=3, metadata={"help": "poses tried (the given one first, then the best-ranked)"})
     given_only: bool = field(default=False, metadata={
@@ -66,21 +82,47 @@ class ValidateArgs:
     quiet: bool = field(default=False, metadata={"help": "no progress bar"})
 
     @property
-    def batch(self) -> bool:
-        """True for the batch form; raises ``ConfigError`` when the forms are mixed or incomplete."""
-        single = [f for f in SINGLE if getattr(self, f) is not None]
-        batch = [f for f in BATCH if getattr(self, f) is not None]
-        if single and batch:
-            raise ConfigError(f"give either the single-tool form (--mesh FILE --task SPEC) or the batch form "
-                              f"(--data DIR --split SPLIT), not both; got {_flags(single)} and {_flags(batch)}")
-        if batch:
+    def form(self) -> str:
+        """``"single"``, ``"batch"`` or ``"imagined"``; raises ``ConfigError`` when forms are mixed or incomplete."""
+        given = {name: [f for f in fields if getattr(self, f) is not None]
+                 for name, fields in (("single", SINGLE), ("batch", BATCH), ("imagined", IMAGINED), ("pool", POOL))}
+        forms = [name for name in ("single", "batch", "imagined") if given[name]]
+        if len(forms) > 1:
+            got = " and ".join(_flags(given[f]) for f in forms)
+            raise ConfigError(f"give one of the single-tool form (--mesh FILE --task SPEC), the batch form (--data DIR "
+                              f"--split SPLIT) or the imagined form (--imagined DIR), not {'both' if len(forms) == 2 else 'all three'}; "
+                              f"got {got}")
+        if forms == ["single"] and given["pool"]:
+            raise ConfigError(f"{_flags(given['pool'])}: only for the batch form (--data DIR) or the imagined form "
+                              f"(--imagined DIR), not to the single-tool form")
+        if forms == ["imagined"]:
+            if self.imagined is None:
+                raise ConfigError(f"the imagined form needs --imagined DIR (got {_flags(given['imagined'])} without it)")
+            return "imagined"
+        if forms == ["batch"] or given["pool"]:
             if self.data is None:
-                raise ConfigError(f"the batch form needs --data DIR (got {_flags(batch)} without it)")
-            return True
+                raise ConfigError(f"the batch form needs --data DIR (got {_flags(given['batch'] + given['pool'])} "
+                                  f"without it; or give --imagined DIR)")
+            return "batch"
         if self.task is None:
             raise ConfigError("give --mesh FILE --task SPEC for one tool, --task SPLIT_DIR:INDEX for a dataset "
-                              "task, or --data DIR --split SPLIT for a batch")
-        return False
+                              "task, --data DIR --split SPLIT for a batch, or --imagined DIR for an evaluation's "
+                              "imagined tools")
+        return "single"
+
+    @property
+    def batch(self) -> bool:
+        """True for the batch form (see ``form``)."""
+        return self.form == "batch"
+
+    def methods_tuple(self) -> tuple[str, ...] | None:
+        """``--methods`` split at commas (None when not given); raises ``ConfigError`` when it names none."""
+        if self.methods is None:
+            return None
+        names = tuple(m.strip() for m in self.methods.split(",") if m.strip())
+        if not names:
+            raise ConfigError(f"--methods must name at least one method (comma-separated), got {self.methods!r}")
+        return names
 
     def config(self) -> ValidateConfig:
         return ValidateConfig(hulls=HullConfig(cache_dir=self.cache_dir),
@@ -94,8 +136,8 @@ def _flags(names: list[str]) -> str:
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
     """Adds one flag per ``ValidateArgs`` field to ``parser`` (a new one if None)."""
     parser = parser or argparse.ArgumentParser(prog="toolsynth validate")
-    if parser.description is None:  # the two forms, as in this module's docstring
-        parser.description = "\n".join(__doc__.splitlines()[:6])
+    if parser.description is None:  # the three forms, as in this module's docstring
+        parser.description = "\n".join(__doc__.splitlines()[:7])
         parser.formatter_class = argparse.RawDescriptionHelpFormatter
     hints = typing.get_type_hints(ValidateArgs)
     for f in dataclasses.fields(ValidateArgs):
@@ -119,8 +161,11 @@ def cli_run(ns: argparse.Namespace, argv: list[str] | None = None) -> int:
     names = {f.name for f in dataclasses.fields(ValidateArgs)}
     args = ValidateArgs(**{k: v for k, v in vars(ns).items() if k in names})
     try:
-        if args.batch:
+        form = args.form
+        if form == "batch":
             return _run_batch(args, argv)
+        if form == "imagined":
+            return _run_imagined(args, argv)
         verdict = _run_single(args)
     except (ValidateError, ValueError, OSError) as exc:  # SpecError and DatasetError are ValueErrors
         print(f"toolsynth validate: {exc}", file=sys.stderr)
@@ -157,17 +202,36 @@ def _run_single(args: ValidateArgs):
 def _run_batch(args: ValidateArgs, argv: list[str] | None) -> int:
     from validate.crossrun import DatasetRun, run_dataset
 
-    given = {k: getattr(args, k) for k in BATCH if getattr(args, k) is not None}
+    given = {k: getattr(args, k) for k in BATCH + POOL if getattr(args, k) is not None}
     run = DatasetRun(**given, out=args.out or "crosscheck")
-    words = list(sys.argv[1:] if argv is None else argv)
-    words = words[1:] if words[:1] == ["validate"] else words  # mounted as ``toolsynth validate``
-    command = "toolsynth validate " + " ".join(words)
-    summary = run_dataset(run, args.config(), progress=not args.quiet, command=command)
+    summary = run_dataset(run, args.config(), progress=not args.quiet, command=_command(argv))
     t = summary["types"]["all"]
     print(f"{t['pairs']} pairs, {t['errors']} errors: agreement {100 * t['agreement']:.1f}% "
           f"(2D+sim+ {t['both']}, 2D+sim- {t['only_2d']}, 2D-sim+ {t['only_sim']}, 2D-sim- {t['neither']}); "
           f"report in {os.path.join(run.out, 'crosscheck.md')}")
     return 0
+
+
+def _run_imagined(args: ValidateArgs, argv: list[str] | None) -> int:
+    from validate.imagined import ImaginedRun, run_imagined_config
+
+    run = ImaginedRun(args.imagined, out=args.out or "imagined", workers=args.workers or 1,
+                      methods=args.methods_tuple(), media=args.media, per_type=args.per_type)
+    summary = run_imagined_config(run, args.config(), progress=not args.quiet, command=_command(argv))
+    for method, types in summary["methods"].items():
+        t = types["all"]
+        share = "n/a" if t["share"] is None else f"{100 * t['share']:.1f}%"
+        print(f"{method}: {t['sim_success']} of {t['sim_run']} 2D-feasible imagined tools pressed the button in sim "
+              f"({share}; {t['errors']} errors; {t['feasible_2d']} 2D-feasible of {t['imagined']} imagined)")
+    print(f"report in {os.path.join(run.out, 'imagined_sim.md')}")
+    return 0
+
+
+def _command(argv: list[str] | None) -> str:
+    """The command line as typed, for the report."""
+    words = list(sys.argv[1:] if argv is None else argv)
+    words = words[1:] if words[:1] == ["validate"] else words  # mounted as ``toolsynth validate``
+    return "toolsynth validate " + " ".join(words)
 
 
 def _json_arg(value: str, flag: str) -> dict[str, Any]:
