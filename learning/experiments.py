@@ -197,6 +197,7 @@ def run_eval(cfg: EvalConfig) -> dict:
         results["imagination"][method]["reasons"] = _reason_counts(verdicts)
         export_meshes(out / "meshes" / method, img, idx, verts, faces, verdicts)
         runs[method] = (model, res)
+        (out / "partial.json").write_text(json.dumps(results, indent=2) + "\n")  # survives a stopped run
         draw_trajectories(res, types, out / f"sigma_{method}.png", title=f"σ during imagination: {method}")
         picks = idx[:: max(1, len(idx) // max(1, cfg.strips))]
         keep = [idx.index(i) for i in picks]
@@ -213,6 +214,7 @@ def run_eval(cfg: EvalConfig) -> dict:
     results["timings"] = timings
     results["n_selection"], results["n_imagination"] = len(sel_idx), len(idx)
     (out / "table1.json").write_text(json.dumps(results, indent=2) + "\n")
+    (out / "partial.json").unlink(missing_ok=True)
     write_table1(results, out / "table1.md")
     return results
 

@@ -15,6 +15,7 @@ their instance indices, so the caller can pair them with each instance's task em
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -24,6 +25,7 @@ from torch import Tensor
 
 from learning.errors import LearningError
 
+log = logging.getLogger(__name__)
 METHODS = ("gradient", "random-walk")
 LogitsFn = Callable[[Tensor, Tensor], Tensor]
 
@@ -125,6 +127,8 @@ def imagine(logits_fn: LogitsFn, z0: Tensor, cfg: ImagineConfig = ImagineConfig(
             active[idx[done]] = False
         if step == cfg.max_steps or not active.any():
             break
+        if step % 1000 == 0 and step:
+            log.info("%s step %d: %d of %d instances still below γ", cfg.method, step, int(active.sum()), B)
         keep = ~done
         idx, g = idx[keep], g[keep.to(g.device)]
         if cfg.method == "gradient":
