@@ -199,8 +199,8 @@ def run_eval(cfg: EvalConfig) -> dict:
         runs[method] = (model, res)
         (out / "partial.json").write_text(json.dumps(results, indent=2) + "\n")  # survives a stopped run
         draw_trajectories(res, types, out / f"sigma_{method}.png", title=f"σ during imagination: {method}")
-        picks = idx[:: max(1, len(idx) // max(1, cfg.strips))]
-        keep = [idx.index(i) for i in picks]
+        keep = balanced_subset(np.array([img.scenario[i] for i in idx]), cfg.strips) if cfg.strips else []
+        picks = [idx[k] for k in keep]
         sub = ImagineResult(res.z[keep], res.prob[keep], res.steps[keep], res.reached[keep], res.trajectory[:, keep],
                             {s: z[keep] for s, z in res.snapshots.items()})
         draw_evolution(model, [img.task(i) for i in picks], [img.task_image(i) for i in picks], sub,
