@@ -8,6 +8,8 @@
     toolsynth eval --checkpoints TD.pt TU.pt --data D --out DIR   Table 1 and figures
     toolsynth imagine --checkpoint TD.pt --data D/test-imagination --index 0 --out DIR
     toolsynth validate --mesh tool.obj --task task.json   try a tool with the JACO arm in MuJoCo
+    toolsynth validate --data D --split val --n 1000 --out OUT   2D-vs-sim cross-check
+    toolsynth validate --imagined EVAL_OUT --out OUT      robot check of 2D-successful imagined tools
     toolsynth doctor                             check the headless renderer and versions
 """
 
