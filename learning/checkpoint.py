@@ -11,7 +11,6 @@ resuming.
 from __future__ import annotations
 
 import os
-import subprocess
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -20,6 +19,10 @@ import torch
 from torch import nn
 
 from learning.errors import LearningError
+from toolsynth.version import code_version  # one definition of the recorded code version
+
+__all__ = ["Checkpoint", "CheckpointError", "code_version", "load_checkpoint", "load_model", "load_weights",
+           "save_checkpoint"]
 
 FORMAT = "toolsynth-checkpoint"
 FORMAT_VERSION = 1
@@ -56,24 +59,6 @@ class Checkpoint:
     optimizer: dict[str, Any] | None = None
     trainer: dict[str, Any] | None = None
     metrics: dict[str, float] = field(default_factory=dict)
-
-
-def code_version() -> str:
-    """``git describe --always --dirty`` of the source tree, else ``toolsynth <package version>``."""
-    root = Path(__file__).resolve().parent.parent
-    try:
-        out = subprocess.run(["git", "describe", "--always", "--dirty"], cwd=root, capture_output=True, text=True,
-                             timeout=10, check=False)
-        if out.returncode == 0 and out.stdout.strip():
-            return out.stdout.strip()
-    except (OSError, subprocess.SubprocessError):
-        pass
-    try:
-        from importlib.metadata import version
-
-        return f"toolsynth {version('toolsynth')}"
-    except (ImportError, ValueError):  # PackageNotFoundError is an ImportError
-        return "toolsynth unknown"
 
 
 def save_checkpoint(path: str | os.PathLike, ckpt: Checkpoint, half: bool = False) -> Path:
