@@ -3,6 +3,10 @@ projected wall time of the full protocol (paper §4: 10,000 reconstruction steps
 predictor steps per variant, both variants), with its validation passes.
 
     OMP_WAIT_POLICY=PASSIVE python benchmarks/bench_train.py --out docs/benchmarks/train.json [--data data] [--device cuda]
+    python benchmarks/bench_train.py --out docs/benchmarks/train.json --record-run RUN --command "toolsynth train ..."
+
+``--record-run`` adds the actual wall time of a finished protocol run (its ``metrics.json``) to
+the JSON, next to the projection, without timing anything.
 
 Data are random tensors of the dataset's shapes; the meshes are the decoder's own outputs, so
 the rasterizer sees stick-sized triangles as in training. Each figure is the median of
@@ -188,6 +192,24 @@ def bench(device: torch.device, steps: int, warmup: int, batch_size: int = 16, d
     return out
 
 
+def record_run(out: Path, run: Path, command: str) -> None:
+    """Adds ``actual_protocol`` (wall seconds per stage of ``run``) to the benchmark JSON ``out``."""
+    metrics = json.loads((run / "metrics.json").read_text())
+    config = json.loads((run / "config.json").read_text())
+    result = json.loads(out.read_text()) if out.is_file() else {}
+    stages = {"recon_training": metrics.get("recon_seconds")}
+    for v in ("task-driven", "task-unaware"):
+        if v in metrics:
+            stages[f"{v.replace('-', '_')}_stage"] = metrics[v]["stage_seconds"]
+    result["actual_protocol"] = {
+        "command": command, "run": str(run), "device": metrics.get("device"),
+        "recon_steps": config["recon_steps"], "predictor_steps": config["predictor_steps"],
+        "seconds": stages, "total_minutes": metrics["seconds"] / 60,
+    }
+    out.write_text(json.dumps(result, indent=2))
+    print(json.dumps(result["actual_protocol"], indent=2))
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--out", type=Path, default=Path("docs/benchmarks/train.json"))
@@ -195,7 +217,12 @@ def main() -> None:
     p.add_argument("--steps", type=int, default=7)
     p.add_argument("--warmup", type=int, default=2)
     p.add_argument("--data", type=Path, default=None, help="dataset directory: also time reading training batches")
+    p.add_argument("--record-run", type=Path, default=None, help="a finished run directory: record its wall time")
+    p.add_argument("--command", default="", help="with --record-run: the command that made the run")
     args = p.parse_args()
+    if args.record_run is not None:
+        record_run(args.out, args.record_run, args.command)
+        return
     device = torch.device(args.device)
     load0 = os.getloadavg()
     result = {"device": str(device), "torch": torch.__version__, "threads": torch.get_num_threads(),

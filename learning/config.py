@@ -87,7 +87,7 @@ def add_arguments(parser: argparse.ArgumentParser, cls: type, prefix: str = "") 
     for f in dataclasses.fields(cls):
         tp, _ = _strip_optional(hints[f.name])
         name = f"{prefix}{f.name}".replace("_", "-")
-        helptext = f.metadata.get("help", "")
+        helptext = f.metadata.get("help", "").replace("%", "%%")  # argparse formats help with %
         if dataclasses.is_dataclass(tp):
             add_arguments(parser, tp, prefix=f"{prefix}{f.name}_")
         elif tp is bool:

@@ -114,3 +114,30 @@ def evenly_spaced(n_items: int, limit: int) -> list[int]:
     if limit <= 0 or limit >= n_items:
         return list(range(n_items))
     return np.linspace(0, n_items - 1, limit).round().astype(int).tolist()
+
+
+def stratified(groups: np.ndarray, limit: int) -> list[int]:
+    """``limit`` indices with every group (e.g. scenario type x label) as equally represented as
+    ``limit`` allows, spread evenly within each group; all when limit is 0 or >= len(groups).
+    (Evenly spaced indices alone are not balanced when items cycle through the groups: a stride
+    of 2.5 over the A-E cycle of the validation split never picks C.)"""
+    groups = np.asarray(groups)
+    if limit <= 0 or limit >= len(groups):
+        return list(range(len(groups)))
+    members = [np.nonzero(groups == g)[0] for g in np.unique(groups)]
+    quota = np.full(len(members), limit // len(members))
+    quota[: limit % len(members)] += 1
+    out: list[int] = []
+    for m, q in zip(members, quota):
+        out += [int(m[k]) for k in evenly_spaced(len(m), int(min(q, len(m))))]
+    return sorted(out)
+
+
+def item_groups(dataset: Dataset) -> np.ndarray | None:
+    """scenario x label of every item of a sim split dataset, read without loading the items
+    (None for a dataset without a split reader)."""
+    reader = getattr(dataset, "reader", None)
+    if reader is None:
+        return None
+    labels = np.asarray(reader.labels).reshape(len(reader), -1)[:, 0]
+    return np.asarray(reader.scenario) * 2 + labels

@@ -20,14 +20,18 @@ import torch
 from torch import Tensor
 from torch.utils.data import DataLoader, Subset
 
+from learning.data import evenly_spaced
 from learning.errors import LearningError
-from learning.imagination import ImagineConfig, ImagineResult, imagine
+from learning.imagination import ImagineConfig, ImagineResult, LatentRegion, imagine
 from learning.judge import judge_mesh
 from learning.stats import rates_by_type
 from sim.specs import SCENARIO_TYPES
 
 log = logging.getLogger(__name__)
 VARIANTS = ("task-driven", "task-unaware")
+IMAGINATION_METHODS = ("task-driven", "task-unaware", "random-walk", "oracle")
+IMAGINATION_SPLITS = ("test-imagination", "val")
+REGION_ITEMS = 2_000  # training items whose tool latents define the latent region
 
 
 @dataclass(frozen=True)
@@ -45,6 +49,15 @@ class EvalConfig:
       device: auto (CUDA when present), cpu or cuda.
       strips: tool-evolution strips drawn per method.
       seed: seed of the input views and the random walk.
+      optimizer: ``adam`` (appendix B: all experiments use Adam) or ``sgd`` for the gradient methods.
+      imagination_split: split whose infeasible (task, tool) items are the imagination instances:
+        ``test-imagination`` for Table 1, ``val`` to study settings without touching the test set.
+      methods: imagination methods to run: task-driven, task-unaware, random-walk, oracle.
+      selection: run the tool-selection experiment (on test-selection).
+      latent_region: an extension, 0 = off (the paper). v in (0, 1]: after every step, project
+        z_T onto the principal axes holding a share v of the variance of 2,000 training tools'
+        latents and clip it to their range there (1 = the plain per-dimension box;
+        ``learning.imagination.LatentRegion``).
     """
 
     checkpoints: tuple[Path, ...]
@@ -57,12 +70,26 @@ class EvalConfig:
     device: str = "auto"
     strips: int = 10
     seed: int = 0
+    optimizer: str = "adam"
+    imagination_split: str = "test-imagination"
+    methods: tuple[str, ...] = IMAGINATION_METHODS
+    selection: bool = True
+    latent_region: float = 0.0
 
     def __post_init__(self) -> None:
         if len(self.checkpoints) != 2:
             raise LearningError(f"--checkpoints needs the two variants' files, got {len(self.checkpoints)}")
         if self.n < 0 or self.strips < 0:
             raise LearningError(f"--n and --strips must be >= 0, got {self.n}, {self.strips}")
+        if not 0 <= self.latent_region <= 1:
+            raise LearningError(f"--latent-region must be 0 (off) or in (0, 1], got {self.latent_region}")
+        if self.imagination_split not in IMAGINATION_SPLITS:
+            raise LearningError(f"--imagination-split must be one of {list(IMAGINATION_SPLITS)}, "
+                                f"got {self.imagination_split!r}")
+        bad = [m for m in self.methods if m not in IMAGINATION_METHODS]
+        if bad or not self.methods:
+            raise LearningError(f"--methods must be some of {list(IMAGINATION_METHODS)}, got {list(self.methods)}")
+        object.__setattr__(self, "methods", tuple(self.methods))
 
 
 def balanced_subset(scenarios: np.ndarray, n: int) -> list[int]:
@@ -75,6 +102,15 @@ def balanced_subset(scenarios: np.ndarray, n: int) -> list[int]:
     for t in types:
         out += [int(i) for i in np.nonzero(scenarios == t)[0][:per]]
     return sorted(out)
+
+
+def imagination_instances(reader, n: int) -> list[int]:
+    """Indices of the split's infeasible (task, tool) items, n spread evenly over the types (0 = all).
+    Every test-imagination item is one; in val they are the items labelled infeasible."""
+    infeasible = np.nonzero(np.asarray(reader.labels).reshape(len(reader), -1)[:, 0] == 0)[0]
+    if len(infeasible) == 0:
+        raise LearningError(f"{reader.split}: no infeasible (task, tool) items to imagine from")
+    return [int(infeasible[k]) for k in balanced_subset(np.asarray(reader.scenario)[infeasible], n)]
 
 
 def task_bound_logits(model, z_task: Tensor):
@@ -95,13 +131,14 @@ def task_bound_logits(model, z_task: Tensor):
 
 
 @torch.no_grad()
-def encode_instances(model, dataset, device, batch_size: int = 64) -> tuple[Tensor, Tensor]:
-    """(z_T of each instance's input view, z_G of its task)."""
+def encode_instances(model, dataset, device, batch_size: int = 64, tasks: bool = True) -> tuple[Tensor, Tensor | None]:
+    """(z_T of each instance's input view, z_G of its task, or None without ``tasks``)."""
     zt, zg = [], []
     for b in DataLoader(dataset, batch_size=batch_size):
         zt.append(model.encode_tool(b["view_rgb"][:, 0].to(device), b["view_sil"][:, 0].to(device)))
-        zg.append(model.encode_task(b["task_image"].to(device)))
-    return torch.cat(zt), torch.cat(zg)
+        if tasks:
+            zg.append(model.encode_task(b["task_image"].to(device)))
+    return torch.cat(zt), torch.cat(zg) if tasks else None
 
 
 @torch.no_grad()
@@ -161,28 +198,38 @@ def run_eval(cfg: EvalConfig) -> dict:
     results["config"]["checkpoints"] = [str(p) for p in cfg.checkpoints]
 
     t0 = time.perf_counter()
-    sel = SplitReader(Path(cfg.data) / "test-selection")
-    sel_idx = balanced_subset(sel.scenario, cfg.n)
-    sel_ds = Subset(ToolTaskDataset(sel, seed=cfg.seed), sel_idx)
-    for variant, model in models.items():
-        r = select_tools(model, sel_ds, device=device)
-        results["selection"][variant] = {k: v.to_dict() for k, v in rates_by_type(r["correct"], r["types"]).items()}
-    timings["selection_s"] = time.perf_counter() - t0
+    sel_idx: list[int] = []
+    if cfg.selection:
+        sel = SplitReader(Path(cfg.data) / "test-selection")
+        sel_idx = balanced_subset(sel.scenario, cfg.n)
+        sel_ds = Subset(ToolTaskDataset(sel, seed=cfg.seed), sel_idx)
+        for variant, model in models.items():
+            r = select_tools(model, sel_ds, device=device)
+            results["selection"][variant] = {k: v.to_dict() for k, v in rates_by_type(r["correct"], r["types"]).items()}
+        timings["selection_s"] = time.perf_counter() - t0
 
-    img = SplitReader(Path(cfg.data) / "test-imagination")
-    idx = balanced_subset(img.scenario, cfg.n)
+    img = SplitReader(Path(cfg.data) / cfg.imagination_split)
+    idx = imagination_instances(img, cfg.n)
     types = [SCENARIO_TYPES[int(img.scenario[i])] for i in idx]
     img_ds = Subset(ToolTaskDataset(img, seed=cfg.seed), idx)
     runs: dict[str, tuple[object, ImagineResult]] = {}
     for method, variant, kind in (("task-driven", "task-driven", "gradient"),
                                   ("task-unaware", "task-unaware", "gradient"),
                                   ("random-walk", "task-driven", "random-walk")):
+        if method not in cfg.methods:
+            continue
         t1 = time.perf_counter()
         model = models[variant]
         z0, zg = encode_instances(model, img_ds, device)
-        icfg = ImagineConfig(kind, cfg.lr, cfg.max_steps, cfg.threshold, seed=cfg.seed,
+        region = None
+        if cfg.latent_region:
+            train = ToolTaskDataset(Path(cfg.data) / "train", seed=cfg.seed)
+            z_train, _ = encode_instances(model, Subset(train, evenly_spaced(len(train), REGION_ITEMS)), device,
+                                          tasks=False)
+            region = LatentRegion.fit(z_train, cfg.latent_region)
+        icfg = ImagineConfig(kind, cfg.lr, cfg.max_steps, cfg.threshold, seed=cfg.seed, optimizer=cfg.optimizer,
                              snapshots=tuple(s for s in ImagineConfig().snapshots if s <= cfg.max_steps))
-        res = imagine(task_bound_logits(model, zg), z0, icfg)
+        res = imagine(task_bound_logits(model, zg), z0, icfg, region)
         timings[f"{method}_imagine_s"] = time.perf_counter() - t1
         t2 = time.perf_counter()
         faces = model.faces.cpu().numpy()
@@ -195,6 +242,8 @@ def run_eval(cfg: EvalConfig) -> dict:
         results["imagination"][method]["sigma_reached"] = float(res.reached.float().mean())
         results["imagination"][method]["median_steps"] = float(res.steps.float().median())
         results["imagination"][method]["reasons"] = _reason_counts(verdicts)
+        if region is not None:
+            results["imagination"][method]["latent_region_dims"] = region.dims
         export_meshes(out / "meshes" / method, img, idx, verts, faces, verdicts)
         runs[method] = (model, res)
         (out / "partial.json").write_text(json.dumps(results, indent=2) + "\n")  # survives a stopped run
@@ -206,10 +255,11 @@ def run_eval(cfg: EvalConfig) -> dict:
         draw_evolution(model, [img.task(i) for i in picks], [img.task_image(i) for i in picks], sub,
                        out / f"evolution_{method}.png", n=cfg.strips, title=method,
                        names=[f"#{i} {SCENARIO_TYPES[int(img.scenario[i])]}" for i in picks])
-    t3 = time.perf_counter()
-    found = [oracle(img.task(i))[0] is not None for i in idx]
-    results["imagination"]["oracle"] = {k: v.to_dict() for k, v in rates_by_type(found, types).items()}
-    timings["oracle_s"] = time.perf_counter() - t3
+    if "oracle" in cfg.methods:
+        t3 = time.perf_counter()
+        found = [oracle(img.task(i))[0] is not None for i in idx]
+        results["imagination"]["oracle"] = {k: v.to_dict() for k, v in rates_by_type(found, types).items()}
+        timings["oracle_s"] = time.perf_counter() - t3
     timings["total_s"] = time.perf_counter() - t0
     results["timings"] = timings
     results["n_selection"], results["n_imagination"] = len(sel_idx), len(idx)

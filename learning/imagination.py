@@ -1,9 +1,13 @@
 """Tool imagination: activation maximisation of σ's success in the tool latent space (paper §3.2, §4).
 
-From the warm-start tool's z_T, repeat z_T <- z_T - η ∂L_task/∂z_T with the target ρ_s = 1
-(success) for up to S steps, stopping each instance on its own once σ(h_cat) ≥ γ. The paper
-writes the update with a plus sign on the loss gradient; descending the loss towards success
-is what it describes in words and what works, so that is what we do.
+From the warm-start tool's z_T, step z_T down ∂L_task/∂z_T with the target ρ_s = 1 (success)
+for up to S steps, stopping each instance on its own once σ(h_cat) ≥ γ. The paper writes the
+update with a plus sign on the loss gradient; descending the loss towards success is what it
+describes in words and what works, so that is what we do. The paper gives the step size
+(0.01) but names no optimiser for this loop; its appendix B says all experiments use Adam, so
+Adam is the default (``sgd``, z_T <- z_T - η ∂L/∂z_T, is kept). With plain SGD at 0.01 the
+gradient of -log σ shrinks as σ nears 1 and σ ≥ γ = 0.997 is out of reach in 10,000 steps;
+Adam's normalised steps reach it.
 
 The random-walk baseline takes the same number of steps, each an isotropic Gaussian draw
 scaled per dimension by the magnitude of the same gradient, η |∂L/∂z_T| ⊙ ε with ε ~ N(0, I):
@@ -27,6 +31,8 @@ from learning.errors import LearningError
 
 log = logging.getLogger(__name__)
 METHODS = ("gradient", "random-walk")
+OPTIMIZERS = ("adam", "sgd")
+ADAM_BETAS, ADAM_EPS = (0.9, 0.999), 1e-8  # torch.optim.Adam defaults
 LogitsFn = Callable[[Tensor, Tensor], Tensor]
 
 
@@ -36,6 +42,9 @@ class ImagineConfig:
 
     Attributes:
       method: ``gradient`` (the model's imagination) or ``random-walk`` (the baseline).
+      optimizer: how the gradient method steps: ``adam`` (appendix B: "All experiments are
+        performed in PyTorch, using the ADAM optimiser"; state kept per instance) or ``sgd``
+        (z <- z - η g).
       lr: step size η (paper §4: 0.01).
       max_steps: step budget S (paper §4: 10,000).
       threshold: stop once σ's success probability reaches γ (paper §4: 0.997).
@@ -49,10 +58,13 @@ class ImagineConfig:
     threshold: float = 0.997
     snapshots: tuple[int, ...] = (0, 10, 30, 100, 300, 1000, 3000, 10_000)
     seed: int = 0
+    optimizer: str = "adam"
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
             raise LearningError(f"ImagineConfig.method must be one of {list(METHODS)}, got {self.method!r}")
+        if self.optimizer not in OPTIMIZERS:
+            raise LearningError(f"ImagineConfig.optimizer must be one of {list(OPTIMIZERS)}, got {self.optimizer!r}")
         if not self.lr > 0:
             raise LearningError(f"ImagineConfig.lr must be positive, got {self.lr}")
         if self.max_steps < 0:
@@ -102,8 +114,29 @@ def random_walk_step(grad: Tensor, lr: float, generator: torch.Generator | None 
     return lr * grad.abs() * eps
 
 
-def imagine(logits_fn: LogitsFn, z0: Tensor, cfg: ImagineConfig = ImagineConfig()) -> ImagineResult:
-    """Runs imagination (or the random walk) for every row of ``z0`` (B, D)."""
+class _Adam:
+    """Adam on the rows of z, each row its own problem: moments per row, one shared step count
+    (rows only ever leave the active set, so every active row has taken the same steps)."""
+
+    def __init__(self, z: Tensor) -> None:
+        self.m, self.v, self.t = torch.zeros_like(z), torch.zeros_like(z), 0
+
+    def step(self, idx: Tensor, g: Tensor, lr: float) -> Tensor:
+        (b1, b2), self.t = ADAM_BETAS, self.t + 1
+        m = self.m[idx] = b1 * self.m[idx] + (1 - b1) * g
+        v = self.v[idx] = b2 * self.v[idx] + (1 - b2) * g * g
+        return -lr * (m / (1 - b1 ** self.t)) / ((v / (1 - b2 ** self.t)).sqrt() + ADAM_EPS)
+
+
+def imagine(logits_fn: LogitsFn, z0: Tensor, cfg: ImagineConfig = ImagineConfig(),
+            project: Callable[[Tensor], Tensor] | None = None) -> ImagineResult:
+    """Runs imagination (or the random walk) for every row of ``z0`` (B, D).
+
+    ``project``, an extension the paper does not have, maps the stepped rows back into a region
+    of the latent space after every step (``LatentRegion``), keeping z where the decoder and σ
+    were trained, as Nguyen et al. (2016, "Synthesizing the preferred inputs for neurons in
+    neural networks via deep generator networks") clip the code of their generator.
+    """
     if z0.dim() != 2:
         raise LearningError(f"z0 must be (B, D), got {tuple(z0.shape)}")
     B = z0.shape[0]
@@ -114,6 +147,7 @@ def imagine(logits_fn: LogitsFn, z0: Tensor, cfg: ImagineConfig = ImagineConfig(
     history = []
     snapshots: dict[int, Tensor] = {}
     gen = torch.Generator(device=z.device).manual_seed(cfg.seed) if cfg.method == "random-walk" else None
+    adam = _Adam(z) if cfg.optimizer == "adam" else None
     for step in range(cfg.max_steps + 1):
         idx = torch.nonzero(active).squeeze(1)
         p, g = _loss_and_grad(logits_fn, z[idx], idx.to(z.device))
@@ -132,9 +166,51 @@ def imagine(logits_fn: LogitsFn, z0: Tensor, cfg: ImagineConfig = ImagineConfig(
         keep = ~done
         idx, g = idx[keep], g[keep.to(g.device)]
         if cfg.method == "gradient":
-            z[idx] = z[idx] - cfg.lr * g
+            z[idx] = z[idx] + (adam.step(idx, g, cfg.lr) if adam is not None else -cfg.lr * g)
         else:
             z[idx] = z[idx] + random_walk_step(g, cfg.lr, gen)
+        if project is not None:
+            z[idx] = project(z[idx])
     snapshots[int(steps.max())] = z.detach().cpu().clone()
     return ImagineResult(z.detach(), prob.detach().cpu(), steps, ~active | (prob.cpu() >= cfg.threshold),
                          torch.stack(history), snapshots)
+
+
+@dataclass(frozen=True)
+class LatentRegion:
+    """Where training latents z (N, D) lie: the per-dimension range of their coordinates in the
+    principal axes that hold ``variance`` of their variance (1 = all D axes, the plain box of
+    the coordinates). Calling it projects rows onto those axes and clips them to the range."""
+
+    mean: Tensor
+    axes: Tensor | None  # (D, k); None: all D coordinate axes (the plain box)
+    low: Tensor
+    high: Tensor
+
+    @staticmethod
+    @torch.no_grad()
+    def fit(z: Tensor, variance: float = 1.0) -> LatentRegion:
+        if z.dim() != 2 or len(z) < 2:
+            raise LearningError(f"LatentRegion.fit needs (N >= 2, D) latents, got {tuple(z.shape)}")
+        if not 0 < variance <= 1:
+            raise LearningError(f"variance must be in (0, 1], got {variance}")
+        if variance == 1:
+            return LatentRegion(torch.zeros_like(z[0]), None, z.min(0).values, z.max(0).values)
+        mean = z.mean(0)
+        _, sv, vt = torch.linalg.svd(z - mean, full_matrices=False)
+        share = torch.cumsum(sv ** 2, 0) / (sv ** 2).sum()
+        k = int(torch.searchsorted(share, torch.tensor(variance, dtype=share.dtype))) + 1
+        axes = vt[:k].T  # (D, k)
+        coords = (z - mean) @ axes
+        return LatentRegion(mean, axes, coords.min(0).values, coords.max(0).values)
+
+    @property
+    def dims(self) -> int:
+        return len(self.low)
+
+    def __call__(self, z: Tensor) -> Tensor:
+        if self.axes is None:
+            return torch.maximum(torch.minimum(z, self.high), self.low)
+        coords = torch.maximum(torch.minimum((z - self.mean) @ self.axes, self.high), self.low)
+        return self.mean + coords @ self.axes.T
+

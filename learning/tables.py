@@ -24,18 +24,23 @@ def _rate(d: dict) -> Rate:
 
 
 def table1_markdown(results: dict) -> str:
-    rows = [k for k in ("A", "B", "C", "D", "E") if k in results["imagination"]["task-driven"]] + ["total"]
+    def first(exp: str) -> dict:  # any method's per-type rates (all share the instances)
+        return next(iter(results[exp].values()), {})
+
+    rows = [k for k in ("A", "B", "C", "D", "E") if k in first("imagination") or k in first("selection")] + ["total"]
     head = "| type | N sel. | N img. | " + " | ".join(c[2] for c in COLUMNS) + " |"
     lines = [head, "|" + "---|" * (len(COLUMNS) + 3)]
     for r in rows:
-        n_sel = results["selection"]["task-driven"].get(r, {}).get("n", 0)
-        n_img = results["imagination"]["task-driven"].get(r, {}).get("n", 0)
+        n_sel = first("selection").get(r, {}).get("n", 0)
+        n_img = first("imagination").get(r, {}).get("n", 0)
         cells = []
         for exp, method, _ in COLUMNS:
             d = results[exp].get(method, {}).get(r)
             cells.append(_rate(d).percent() if d else "n/a")
         name = "**total**" if r == "total" else r
         lines.append(f"| {name} | {n_sel} | {n_img} | " + " | ".join(cells) + " |")
+    lines += [""] + [f"- {m}: σ reached γ in {100 * d['sigma_reached']:.1f}% of instances, median "
+                     f"{d['median_steps']:.0f} steps" for m, d in results["imagination"].items() if "sigma_reached" in d]
     lines += ["", "The paper's Table 1 (percent) for comparison:", "", head.replace("N sel. | N img. | ", ""),
               "|" + "---|" * (len(COLUMNS) + 1)]
     for r in ("A", "B", "C", "D", "E", "total"):
@@ -49,8 +54,10 @@ def write_table1(results: dict, path: Path) -> None:
     t = results.get("timings", {})
     text = ["# Table 1: tool selection and tool imagination", "",
             f"Success in percent, mean ± 95% confidence interval (normal approximation, as the paper). "
-            f"Imagination: lr {cfg['lr']}, up to {cfg['max_steps']} steps, stop at σ ≥ {cfg['threshold']}; "
-            "imagined meshes judged by the 2D check on their top-down silhouette.", "",
+            f"Imagination on {cfg.get('imagination_split', 'test-imagination')}: {cfg.get('optimizer', 'sgd')}, "
+            f"lr {cfg['lr']}, up to {cfg['max_steps']} steps, stop at σ ≥ {cfg['threshold']}"
+            + (f", latent region {cfg['latent_region']} (an extension)" if cfg.get("latent_region") else "") + "; "
+            "imagined meshes judged by the 2D check on their top-down silhouette; n/a = not run.", "",
             table1_markdown(results), "",
             "Checkpoints: " + ", ".join(f"{k} step {v['step']} ({v['path']})"
                                         for k, v in results["checkpoints"].items()),

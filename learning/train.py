@@ -35,7 +35,16 @@ from learning.checkpoint import (
     save_checkpoint,
 )
 from learning.config import from_dict, to_dict
-from learning.data import EpochIndexed, StepBatchSampler, check_item, data_fingerprint, evenly_spaced, to_device
+from learning.data import (
+    EpochIndexed,
+    StepBatchSampler,
+    check_item,
+    data_fingerprint,
+    evenly_spaced,
+    item_groups,
+    stratified,
+    to_device,
+)
 from learning.errors import LearningError
 from learning.evaluate import evaluate, image_grid
 from learning.losses import reconstruction_loss, task_loss
@@ -129,7 +138,9 @@ class _Run:
                           persistent_workers=False, **kw)
 
     def validate(self, model: ToolSynthModel, stage: str, step: int, items: int) -> dict[str, float]:
-        subset = Subset(self.val_set, evenly_spaced(len(self.val_set), items))  # type: ignore[arg-type]
+        groups = item_groups(self.val_set)
+        picks = stratified(groups, items) if groups is not None else evenly_spaced(len(self.val_set), items)  # type: ignore[arg-type]
+        subset = Subset(self.val_set, picks)
         loader = self._loader(subset, batch_size=self.cfg.val_batch_size, shuffle=False)
         t0 = time.perf_counter()
         metrics, images = evaluate(model, loader, self.device, task=stage != "recon",

@@ -33,6 +33,15 @@ def test_help_lists_every_command(capsys):
         assert cmd in out
 
 
+@pytest.mark.parametrize("command", [["demo"], ["data", "build"], ["data", "info"], ["data", "show"], ["train"],
+                                     ["eval"], ["imagine"], ["validate"], ["doctor"]])
+def test_every_subcommand_help_renders(command, capsys):
+    with pytest.raises(SystemExit) as exc:
+        build_parser().parse_args([*command, "--help"])
+    assert exc.value.code == 0
+    assert "usage:" in capsys.readouterr().out
+
+
 def test_doctor(capsys):
     assert main(["doctor"]) == 0
     assert "rendered" in capsys.readouterr().out
@@ -60,6 +69,27 @@ def test_train_eval_imagine_end_to_end(small_dataset, tiny_run, tmp_path):
     verdict = json.loads((im / "verdict.json").read_text())
     assert verdict["steps"] <= 10 and "reason" in verdict["verdict"]
     assert (im / "imagined.obj").stat().st_size > 1000
+
+
+def test_eval_on_val_with_a_latent_region(small_dataset, tiny_run, tmp_path):
+    """Settings are studied on val's infeasible items, without the test splits."""
+    from sim.dataset.reader import SplitReader
+
+    root = small_dataset[0]
+    td, tu = tiny_run / "task-driven" / "best.pt", tiny_run / "task-unaware" / "best.pt"
+    out = tmp_path / "eval-val"
+    assert main(["eval", "--checkpoints", str(td), str(tu), "--data", str(root), "--out", str(out), "--n", "5",
+                 "--max-steps", "20", "--strips", "0", "--imagination-split", "val", "--no-selection",
+                 "--methods", "task-driven", "--latent-region", "0.9", "--optimizer", "sgd"]) == 0
+    table = json.loads((out / "table1.json").read_text())
+    assert set(table["imagination"]) == {"task-driven"} and table["selection"] == {}
+    assert 1 <= table["imagination"]["task-driven"]["latent_region_dims"] <= 32
+    val = SplitReader(root / "val")
+    for sidecar in (out / "meshes" / "task-driven").glob("*.json"):
+        assert val.labels[json.loads(sidecar.read_text())["index"]][0] == 0  # started from infeasible tools
+    assert "n/a" in (out / "table1.md").read_text()
+    assert main(["eval", "--checkpoints", str(td), str(tu), "--data", str(root), "--out", str(out),
+                 "--methods", "genetic"]) == 2
 
 
 def test_eval_rejects_wrong_checkpoints(tiny_run, small_dataset, tmp_path, capsys):

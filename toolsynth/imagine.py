@@ -39,6 +39,7 @@ class ImagineArgs:
       method: gradient or random-walk.
       device: auto, cpu or cuda.
       seed: random-walk seed.
+      optimizer: adam (appendix B) or sgd, for the gradient method.
     """
 
     checkpoint: Path
@@ -54,6 +55,7 @@ class ImagineArgs:
     method: str = "gradient"
     device: str = "auto"
     seed: int = 0
+    optimizer: str = "adam"
 
     def __post_init__(self) -> None:
         if (self.data is None) == (self.task is None or self.tool is None):
@@ -116,7 +118,7 @@ def imagine_one(args: ImagineArgs, model=None) -> dict:
     with torch.no_grad():
         z0 = model.encode_tool(rgb_t, sil_t)
         zg = model.encode_task(task_t)
-    cfg = ImagineConfig(args.method, args.lr, args.max_steps, args.threshold, seed=args.seed,
+    cfg = ImagineConfig(args.method, args.lr, args.max_steps, args.threshold, seed=args.seed, optimizer=args.optimizer,
                         snapshots=tuple(s for s in ImagineConfig().snapshots if s <= args.max_steps))
     res = imagine(task_bound_logits(model, zg), z0, cfg)
     with torch.no_grad():

@@ -8,7 +8,7 @@ import torch
 import trimesh
 
 from learning.errors import LearningError
-from learning.imagination import ImagineConfig, imagine, random_walk_step
+from learning.imagination import ImagineConfig, LatentRegion, imagine, random_walk_step
 from learning.judge import judge_mesh, mesh_defect
 from learning.oracle import oracle
 from learning.stats import Rate, rates_by_type, separated, wald_halfwidth
@@ -29,7 +29,7 @@ def test_imagination_moves_along_the_gradient_and_stops_at_gamma():
     torch.manual_seed(0)
     w = torch.randn(16)
     z0 = torch.randn(5, 16) * 0.1 - 0.5 * w / w.norm()  # start on the failure side
-    cfg = ImagineConfig(lr=0.5, max_steps=5000, threshold=0.997)
+    cfg = ImagineConfig(lr=0.5, max_steps=5000, threshold=0.997, optimizer="sgd")
     res = imagine(linear_predictor(w), z0, cfg)
     assert res.reached.all()
     logit_gamma = math.log(0.997 / 0.003)
@@ -42,6 +42,55 @@ def test_imagination_moves_along_the_gradient_and_stops_at_gamma():
     for b in range(5):
         s = int(res.steps[b])
         assert res.trajectory[s, b] >= 0.997 and res.trajectory[s - 1, b] < 0.997
+
+
+def test_adam_imagination_takes_torch_adams_steps_per_instance():
+    """Each row follows torch.optim.Adam on its own loss, and rows that stop keep their z."""
+    torch.manual_seed(1)
+    w = torch.randn(6)
+    z0 = torch.randn(3, 6) * 0.1 - 2.0 * w / w.norm()
+    z0[0] = 20.0 * w / w.norm()  # row 0 already succeeds: it must not move
+    res = imagine(linear_predictor(w), z0, ImagineConfig(lr=0.05, max_steps=40, threshold=0.999999))
+    assert res.steps[0] == 0 and torch.equal(res.z[0], z0[0])
+    for b in (1, 2):
+        z = z0[b].clone().requires_grad_(True)
+        opt = torch.optim.Adam([z], lr=0.05)
+        for _ in range(int(res.steps[b])):
+            opt.zero_grad()
+            (-torch.nn.functional.logsigmoid(z @ w)).backward()
+            opt.step()
+        assert torch.allclose(res.z[b], z.detach(), atol=1e-5)
+    # Adam's first step moves every coordinate by lr towards success, whatever the gradient's size.
+    one = imagine(linear_predictor(w), z0[1:2], ImagineConfig(lr=0.05, max_steps=1, threshold=0.999999))
+    assert torch.allclose(one.z[0] - z0[1], 0.05 * torch.sign(w), atol=1e-6)
+
+
+def test_latent_region_keeps_training_latents_and_pulls_others_back():
+    torch.manual_seed(2)
+    basis = torch.linalg.qr(torch.randn(12, 3))[0].T  # 3 orthonormal directions in R^12
+    z = torch.randn(500, 3) @ basis + 0.5
+    box = LatentRegion.fit(z)
+    assert box.dims == 12 and torch.allclose(box(z), z)  # the plain box leaves its own points
+    far = z[:4] + 100.0
+    assert torch.allclose(box(far), z.max(0).values.expand(4, -1))
+    sub = LatentRegion.fit(z, variance=0.999)
+    assert sub.dims == 3 and torch.allclose(sub(z), z, atol=1e-5)
+    off = z[:4] + torch.linalg.qr(torch.randn(12, 12))[0][:, 5]  # plus a direction with an off-plane part
+    inside = sub(off)
+    assert torch.allclose(sub(inside), inside, atol=1e-5)  # a projection
+    residual = inside - z.mean(0) - (inside - z.mean(0)) @ sub.axes @ sub.axes.T
+    assert residual.abs().max() < 1e-5  # on the plane of the training latents
+    with pytest.raises(LearningError, match="variance"):
+        LatentRegion.fit(z, variance=0.0)
+
+
+def test_imagination_stays_in_the_latent_region():
+    w = torch.ones(4)
+    z0 = torch.zeros(3, 4)
+    region = LatentRegion.fit(torch.stack([torch.full((4,), -1.0), torch.full((4,), 0.5)]))
+    res = imagine(linear_predictor(w), z0, ImagineConfig(lr=0.1, max_steps=200), region)
+    assert torch.allclose(res.z, torch.full((3, 4), 0.5))  # pushed to the region's edge, no further
+    assert not res.reached.any()  # sigmoid(2) < 0.997: the region caps what σ can be driven to
 
 
 def test_instances_stop_independently():
@@ -80,6 +129,8 @@ def test_random_walk_is_seeded():
 def test_bad_config():
     with pytest.raises(LearningError, match="method"):
         ImagineConfig(method="adam")
+    with pytest.raises(LearningError, match="optimizer"):
+        ImagineConfig(optimizer="rmsprop")
     with pytest.raises(LearningError, match="threshold"):
         ImagineConfig(threshold=1.5)
 

@@ -215,3 +215,19 @@ def test_step_sampler_is_a_function_of_the_step_and_covers_each_epoch():
             return (self.epoch, i)
 
     assert EpochIndexed(Epochs())[(3, 7)] == (3, 7)
+
+
+def test_validation_subsets_are_stratified_over_type_and_label():
+    from learning.data import evenly_spaced, stratified
+
+    groups = np.tile(np.arange(10), 250)  # the val split's cycle: types A-E x labels
+    plain = groups[evenly_spaced(len(groups), 1000)] % 5  # what stratified replaces: type C never picked
+    assert 2 not in set(plain.tolist())
+    picks = stratified(groups, 1000)
+    assert len(picks) == len(set(picks)) == 1000
+    assert np.bincount(groups[picks]).tolist() == [100] * 10
+    odd = stratified(groups, 13)  # remainders go to the first groups
+    assert np.bincount(groups[odd], minlength=10).tolist() == [2, 2, 2] + [1] * 7
+    assert stratified(groups, 0) == list(range(2500))
+    small = np.array([0, 0, 0, 1])  # a group smaller than its quota gives what it has
+    assert sorted(stratified(small, 3)) == [0, 2, 3]
