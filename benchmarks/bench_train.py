@@ -192,20 +192,21 @@ def bench(device: torch.device, steps: int, warmup: int, batch_size: int = 16, d
     return out
 
 
-def record_run(out: Path, run: Path, command: str) -> None:
-    """Adds ``actual_protocol`` (wall seconds per stage of ``run``) to the benchmark JSON ``out``."""
+def record_run(out: Path, run: Path, command: str, note: str = "") -> None:
+    """Adds ``actual_protocol`` (training seconds per stage of ``run``) to the benchmark JSON ``out``."""
+    from learning.train import stage_seconds
+
     metrics = json.loads((run / "metrics.json").read_text())
     config = json.loads((run / "config.json").read_text())
     result = json.loads(out.read_text()) if out.is_file() else {}
-    stages = {"recon_training": metrics.get("recon_seconds")}
-    for v in ("task-driven", "task-unaware"):
-        if v in metrics:
-            stages[f"{v.replace('-', '_')}_stage"] = metrics[v]["stage_seconds"]
+    stages = stage_seconds(run)
     result["actual_protocol"] = {
         "command": command, "run": str(run), "device": metrics.get("device"),
         "recon_steps": config["recon_steps"], "predictor_steps": config["predictor_steps"],
-        "seconds": stages, "total_minutes": metrics["seconds"] / 60,
+        "training_seconds_per_stage": stages, "total_minutes": sum(stages.values()) / 60,
     }
+    if note:
+        result["actual_protocol"]["note"] = note
     out.write_text(json.dumps(result, indent=2))
     print(json.dumps(result["actual_protocol"], indent=2))
 
@@ -219,9 +220,10 @@ def main() -> None:
     p.add_argument("--data", type=Path, default=None, help="dataset directory: also time reading training batches")
     p.add_argument("--record-run", type=Path, default=None, help="a finished run directory: record its wall time")
     p.add_argument("--command", default="", help="with --record-run: the command that made the run")
+    p.add_argument("--note", default="", help="with --record-run: free text (e.g. how loaded the machine was)")
     args = p.parse_args()
     if args.record_run is not None:
-        record_run(args.out, args.record_run, args.command)
+        record_run(args.out, args.record_run, args.command, args.note)
         return
     device = torch.device(args.device)
     load0 = os.getloadavg()

@@ -52,7 +52,7 @@ from learning.networks import ToolSynthModel
 from learning.train_config import STAGES, VARIANTS, TrainConfig, resolve_device
 
 log = logging.getLogger(__name__)
-__all__ = ["STAGES", "VARIANTS", "TrainConfig", "adam", "resolve_device", "train", "train_step"]
+__all__ = ["STAGES", "VARIANTS", "TrainConfig", "adam", "resolve_device", "stage_seconds", "train", "train_step"]
 
 #: Fields that may change when a run is resumed (they do not change what is computed).
 _RESUMABLE_CHANGES = {"device", "num_workers", "resume", "tensorboard", "log_every", "image_every", "out"}
@@ -249,6 +249,17 @@ class _Run:
         final = load_checkpoint(sdir / "final.pt")
         return {"best_step": ck.step, "train_seconds": final.trainer["seconds"] if final.trainer else None,
                 "stage_seconds": seconds, **metrics}
+
+
+def stage_seconds(run: Path) -> dict[str, float]:
+    """Seconds each finished stage of the run directory ``run`` spent in its steps and
+    validations, summed over resumes (``final.pt``'s trainer state)."""
+    out = {}
+    for stage in STAGES:
+        path = Path(run) / stage / "final.pt"
+        if path.is_file():
+            out[stage] = float((load_checkpoint(path).trainer or {}).get("seconds", math.nan))
+    return out
 
 
 def _check_run_dir(cfg: TrainConfig, out: Path) -> None:

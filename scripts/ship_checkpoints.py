@@ -15,6 +15,7 @@ import sys
 from pathlib import Path
 
 from learning.checkpoint import load_checkpoint, save_checkpoint
+from learning.train import stage_seconds
 
 ASSETS = Path(__file__).resolve().parent.parent / "assets" / "checkpoints"
 VARIANTS = ("task-driven", "task-unaware")
@@ -39,8 +40,11 @@ def main() -> int:
     lines = ["# Shipped checkpoints", "",
              "Trained by:", "", "```bash", args.command, "```", "",
              f"Data fingerprint (train split): `{rows[0][1].data_fingerprint}`; code `{rows[0][1].code_version}`; "
-             f"seed {rows[0][1].seed}; device {metrics.get('device', '?')}; "
-             f"wall time {metrics.get('seconds', float('nan')) / 60:.1f} min.", "",
+             f"seed {rows[0][1].seed}; device {metrics.get('device', '?')}.", "",
+             "Training time per stage (seconds spent in the stage's steps and validations, summed over "
+             "resumes, from each stage's `final.pt`): " + ", ".join(
+                 f"{name} {sec / 60:.1f} min" for name, sec in stage_seconds(args.run).items())
+             + f"; total {sum(stage_seconds(args.run).values()) / 60:.1f} min.", "",
              "Weights are stored in float16 (loaded back into float32). Selection: the step with the lowest "
              "validation task loss on types A–D (E is never used for training or selection).", "",
              "| file | step | MB | val task loss | val acc | A | B | C | D | E | val silhouette IoU |",

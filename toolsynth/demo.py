@@ -210,7 +210,7 @@ def run_demo(cfg: DemoConfig) -> Path:
     if imagined:
         lines += ["## Imagined tools", "",
                   f"From each task's first infeasible toolkit tool, the task-driven model ({cfg.checkpoint.name}) "
-                  f"imagines a tool by activation maximisation (lr 0.01, up to {cfg.max_steps} steps, stop at "
+                  f"imagines a tool by activation maximisation (Adam, lr 0.01, up to {cfg.max_steps} steps, stop at "
                   "σ ≥ 0.997); the decoded mesh is judged by the 2D check on its top-down silhouette.", "",
                   "| type | warm start | steps | σ | 2D verdict | mesh |", "|---|---|---|---|---|---|"]
         for name, r in zip(warm_names, imagined):

@@ -18,7 +18,7 @@ from torch.utils.data import Dataset, default_collate
 from learning.checkpoint import Checkpoint, CheckpointError, load_checkpoint, load_model, load_weights, save_checkpoint
 from learning.config import to_dict
 from learning.networks import ToolSynthModel
-from learning.train import TrainConfig, _trainable, train, train_step
+from learning.train import TrainConfig, _trainable, stage_seconds, train, train_step
 from sim.specs import ToolSpec
 
 VIEW = 32
@@ -190,6 +190,8 @@ def test_tiny_preset_trains_both_variants_end_to_end(tmp_path, data):
     assert not all(torch.equal(recon[k], driven[k]) for k in recon if k.startswith("tool_encoder"))
     assert json.loads((run / "metrics.json").read_text())["task-driven"]["best_step"] == metrics["task-driven"]["best_step"]
     assert list((run / "tensorboard").glob("events.out.tfevents.*"))
+    seconds = stage_seconds(run)
+    assert list(seconds) == ["recon", "task-driven", "task-unaware"] and all(0 < s < 600 for s in seconds.values())
 
 
 def test_step_sampler_is_a_function_of_the_step_and_covers_each_epoch():

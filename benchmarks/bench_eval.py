@@ -1,0 +1,62 @@
+"""Evaluation cost: the wall time of a finished ``toolsynth eval`` run, per phase, as JSON.
+
+    toolsynth eval --checkpoints TD.pt TU.pt --data data --out docs/results/eval
+    python benchmarks/bench_eval.py --table docs/results/eval/table1.json --command "toolsynth eval ..." \
+        --out docs/benchmarks/eval.json
+
+The evaluation itself is timed by ``learning.experiments.run_eval`` (``timings`` in its
+table1.json); this records those phases with the machine, the instance counts and the
+imagination cost per instance-step, and compares the total with the 15-minute target.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+from pathlib import Path
+
+import torch
+
+TARGET_S = 15 * 60  # the whole evaluation on 2 CPU cores
+
+
+def summarise(table: dict, command: str) -> dict:
+    t = table["timings"]
+    img = table["imagination"]
+    out = {"command": command, "machine": platform.processor() or platform.machine(), "cpu_count": os.cpu_count(),
+           "torch": torch.__version__, "threads": torch.get_num_threads(),
+           "omp_wait_policy": os.environ.get("OMP_WAIT_POLICY"),
+           "instances": {"selection": table["n_selection"], "imagination": table["n_imagination"]},
+           "max_steps": table["config"]["max_steps"], "optimizer": table["config"].get("optimizer", "sgd"),
+           "timings_s": {k: round(v, 1) for k, v in t.items()}, "total_minutes": t["total_s"] / 60,
+           "target_minutes": TARGET_S / 60, "meets_target": t["total_s"] <= TARGET_S, "median_steps": {}}
+    for method, r in img.items():
+        if "median_steps" in r:
+            out["median_steps"][method] = r["median_steps"]
+    if "random-walk_imagine_s" in t and img.get("random-walk", {}).get("median_steps") == table["config"]["max_steps"]:
+        # the random walk never stops early: its time over all instance-steps is the per-step cost
+        steps = table["n_imagination"] * table["config"]["max_steps"]
+        out["random_walk_us_per_instance_step"] = 1e6 * t["random-walk_imagine_s"] / steps
+    return out
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--table", type=Path, required=True, help="table1.json of a finished toolsynth eval")
+    p.add_argument("--command", required=True, help="the toolsynth eval command that wrote it")
+    p.add_argument("--note", default="", help="free text recorded with the figures (e.g. machine load)")
+    p.add_argument("--out", type=Path, default=Path("docs/benchmarks/eval.json"))
+    args = p.parse_args()
+    result = summarise(json.loads(args.table.read_text()), args.command)
+    result["load_average_now"] = os.getloadavg()
+    if args.note:
+        result["note"] = args.note
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(result, indent=2) + "\n")
+    print(json.dumps(result, indent=2))
+
+
+if __name__ == "__main__":
+    main()
