@@ -213,6 +213,7 @@ def run_eval(cfg: EvalConfig) -> dict:
     types = [SCENARIO_TYPES[int(img.scenario[i])] for i in idx]
     img_ds = Subset(ToolTaskDataset(img, seed=cfg.seed), idx)
     runs: dict[str, tuple[object, ImagineResult]] = {}
+    encoded: dict[str, tuple[Tensor, Tensor, LatentRegion | None]] = {}
     for method, variant, kind in (("task-driven", "task-driven", "gradient"),
                                   ("task-unaware", "task-unaware", "gradient"),
                                   ("random-walk", "task-driven", "random-walk")):
@@ -220,13 +221,15 @@ def run_eval(cfg: EvalConfig) -> dict:
             continue
         t1 = time.perf_counter()
         model = models[variant]
-        z0, zg = encode_instances(model, img_ds, device)
-        region = None
-        if cfg.latent_region:
-            train = ToolTaskDataset(Path(cfg.data) / "train", seed=cfg.seed)
-            z_train, _ = encode_instances(model, Subset(train, evenly_spaced(len(train), REGION_ITEMS)), device,
-                                          tasks=False)
-            region = LatentRegion.fit(z_train, cfg.latent_region)
+        if variant not in encoded:  # the random walk reuses the task-driven encodings and region
+            region = None
+            if cfg.latent_region:
+                train = ToolTaskDataset(Path(cfg.data) / "train", seed=cfg.seed)
+                z_train, _ = encode_instances(model, Subset(train, evenly_spaced(len(train), REGION_ITEMS)), device,
+                                              tasks=False)
+                region = LatentRegion.fit(z_train, cfg.latent_region)
+            encoded[variant] = (*encode_instances(model, img_ds, device), region)
+        z0, zg, region = encoded[variant]
         icfg = ImagineConfig(kind, cfg.lr, cfg.max_steps, cfg.threshold, seed=cfg.seed, optimizer=cfg.optimizer,
                              snapshots=tuple(s for s in ImagineConfig().snapshots if s <= cfg.max_steps))
         res = imagine(task_bound_logits(model, zg), z0, icfg, region)

@@ -31,6 +31,7 @@ def main() -> int:
     metrics = json.loads((args.run / "metrics.json").read_text())
     args.out.mkdir(parents=True, exist_ok=True)
     rows = []
+    seconds = stage_seconds(args.run)
     for v in VARIANTS:
         ck = load_checkpoint(args.run / v / "best.pt")
         ck.optimizer, ck.trainer = None, None
@@ -43,8 +44,8 @@ def main() -> int:
              f"seed {rows[0][1].seed}; device {metrics.get('device', '?')}.", "",
              "Training time per stage (seconds spent in the stage's steps and validations, summed over "
              "resumes, from each stage's `final.pt`): " + ", ".join(
-                 f"{name} {sec / 60:.1f} min" for name, sec in stage_seconds(args.run).items())
-             + f"; total {sum(stage_seconds(args.run).values()) / 60:.1f} min.", "",
+                 f"{name} {sec / 60:.1f} min" for name, sec in seconds.items())
+             + f"; total {sum(seconds.values()) / 60:.1f} min.", "",
              "Weights are stored in float16 (loaded back into float32). Selection: the step with the lowest "
              "validation task loss on types A–D (E is never used for training or selection).", "",
              "| file | step | MB | val task loss | val acc | A | B | C | D | E | val silhouette IoU |",
