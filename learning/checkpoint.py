@@ -46,6 +46,8 @@ class Checkpoint:
       code_version: ``git describe`` of the source tree, else the package version.
       model: state dict; optimizer: optimizer state dict or None; trainer: resume state or None.
       metrics: validation metrics at ``step`` (may be empty).
+      extras: named tensors that belong with the weights (e.g. the latent region a hardened σ
+        imagines in, ``learning.hardening``); may be empty.
     """
 
     step: int
@@ -59,6 +61,7 @@ class Checkpoint:
     optimizer: dict[str, Any] | None = None
     trainer: dict[str, Any] | None = None
     metrics: dict[str, float] = field(default_factory=dict)
+    extras: dict[str, torch.Tensor] = field(default_factory=dict)
 
 
 def save_checkpoint(path: str | os.PathLike, ckpt: Checkpoint, half: bool = False) -> Path:
@@ -72,6 +75,7 @@ def save_checkpoint(path: str | os.PathLike, ckpt: Checkpoint, half: bool = Fals
         "config": ckpt.config, "model_config": ckpt.model_config, "seed": int(ckpt.seed),
         "data_fingerprint": ckpt.data_fingerprint, "code_version": ckpt.code_version, "model": model,
         "half": bool(half), "optimizer": ckpt.optimizer, "trainer": ckpt.trainer, "metrics": dict(ckpt.metrics),
+        "extras": {k: v.detach().cpu().contiguous() for k, v in ckpt.extras.items()},
     }
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     try:
@@ -117,7 +121,7 @@ def load_checkpoint(path: str | os.PathLike, map_location: str | torch.device = 
         step=payload["step"], stage=payload["stage"], config=payload["config"], model_config=payload["model_config"],
         seed=payload["seed"], data_fingerprint=payload["data_fingerprint"], code_version=payload["code_version"],
         model=payload["model"], optimizer=payload.get("optimizer"), trainer=payload.get("trainer"),
-        metrics=payload.get("metrics") or {},
+        metrics=payload.get("metrics") or {}, extras=payload.get("extras") or {},
     )
 
 

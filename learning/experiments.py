@@ -22,7 +22,8 @@ from torch.utils.data import DataLoader, Subset
 
 from learning.data import evenly_spaced
 from learning.errors import LearningError
-from learning.imagination import ImagineConfig, ImagineResult, LatentRegion, imagine
+from learning.imagination import (ImagineConfig, ImagineResult, LatentRegion, PrincipalCoordinates, imagine,
+                                  imagine_in_coordinates)
 from learning.judge import judge_mesh
 from learning.stats import rates_by_type
 from sim.specs import SCENARIO_TYPES
@@ -31,6 +32,7 @@ log = logging.getLogger(__name__)
 VARIANTS = ("task-driven", "task-unaware")
 IMAGINATION_METHODS = ("task-driven", "task-unaware", "random-walk", "oracle")
 IMAGINATION_SPLITS = ("test-imagination", "val")
+LATENT_SPACES = ("z", "principal")
 REGION_ITEMS = 2_000  # training items whose tool latents define the latent region
 
 
@@ -58,6 +60,9 @@ class EvalConfig:
         z_T onto the principal axes holding a share v of the variance of 2,000 training tools'
         latents and clip it to their range there (1 = the plain per-dimension box;
         ``learning.imagination.LatentRegion``).
+      latent_space: an extension: ``z`` steps z_T itself (the paper); ``principal`` steps the
+        whitened principal coordinates of the training latents on the axes that ``latent_region``
+        selects, clipped to their range (``learning.imagination.PrincipalCoordinates``).
     """
 
     checkpoints: tuple[Path, ...]
@@ -75,6 +80,7 @@ class EvalConfig:
     methods: tuple[str, ...] = IMAGINATION_METHODS
     selection: bool = True
     latent_region: float = 0.0
+    latent_space: str = "z"
 
     def __post_init__(self) -> None:
         if len(self.checkpoints) != 2:
@@ -83,6 +89,11 @@ class EvalConfig:
             raise LearningError(f"--n and --strips must be >= 0, got {self.n}, {self.strips}")
         if not 0 <= self.latent_region <= 1:
             raise LearningError(f"--latent-region must be 0 (off) or in (0, 1], got {self.latent_region}")
+        if self.latent_space not in LATENT_SPACES:
+            raise LearningError(f"--latent-space must be one of {list(LATENT_SPACES)}, got {self.latent_space!r}")
+        if self.latent_space == "principal" and not self.latent_region:
+            raise LearningError("--latent-space principal needs --latent-region in (0, 1]: the share of the "
+                                "training latents' variance whose axes are stepped (1 = all)")
         if self.imagination_split not in IMAGINATION_SPLITS:
             raise LearningError(f"--imagination-split must be one of {list(IMAGINATION_SPLITS)}, "
                                 f"got {self.imagination_split!r}")
@@ -128,6 +139,28 @@ def task_bound_logits(model, z_task: Tensor):
         return rest(z @ w_tool.T + const[idx])
 
     return fn
+
+
+Region = LatentRegion | PrincipalCoordinates | None
+
+
+def fit_region(model, data: Path, variance: float, space: str, device, seed: int = 0) -> Region:
+    """The latent region of ``EvalConfig.latent_region`` / ``latent_space`` for a model, fitted to the
+    latents of ``REGION_ITEMS`` evenly spaced training tools (None when ``variance`` is 0)."""
+    from sim.dataset.torch_data import ToolTaskDataset
+
+    if not variance:
+        return None
+    train = ToolTaskDataset(Path(data) / "train", seed=seed)
+    z_train, _ = encode_instances(model, Subset(train, evenly_spaced(len(train), REGION_ITEMS)), device, tasks=False)
+    return (PrincipalCoordinates.fit if space == "principal" else LatentRegion.fit)(z_train, variance)
+
+
+def imagine_in_region(logits_fn, z0: Tensor, cfg: ImagineConfig, region: Region) -> ImagineResult:
+    """Imagination on z_T (clipped to a ``LatentRegion``, if any) or on ``PrincipalCoordinates``."""
+    if isinstance(region, PrincipalCoordinates):
+        return imagine_in_coordinates(logits_fn, z0, cfg, region)
+    return imagine(logits_fn, z0, cfg, region)
 
 
 @torch.no_grad()
@@ -213,7 +246,7 @@ def run_eval(cfg: EvalConfig) -> dict:
     types = [SCENARIO_TYPES[int(img.scenario[i])] for i in idx]
     img_ds = Subset(ToolTaskDataset(img, seed=cfg.seed), idx)
     runs: dict[str, tuple[object, ImagineResult]] = {}
-    encoded: dict[str, tuple[Tensor, Tensor, LatentRegion | None]] = {}
+    encoded: dict[str, tuple[Tensor, Tensor, Region]] = {}
     for method, variant, kind in (("task-driven", "task-driven", "gradient"),
                                   ("task-unaware", "task-unaware", "gradient"),
                                   ("random-walk", "task-driven", "random-walk")):
@@ -222,17 +255,12 @@ def run_eval(cfg: EvalConfig) -> dict:
         t1 = time.perf_counter()
         model = models[variant]
         if variant not in encoded:  # the random walk reuses the task-driven encodings and region
-            region = None
-            if cfg.latent_region:
-                train = ToolTaskDataset(Path(cfg.data) / "train", seed=cfg.seed)
-                z_train, _ = encode_instances(model, Subset(train, evenly_spaced(len(train), REGION_ITEMS)), device,
-                                              tasks=False)
-                region = LatentRegion.fit(z_train, cfg.latent_region)
+            region = fit_region(model, Path(cfg.data), cfg.latent_region, cfg.latent_space, device, cfg.seed)
             encoded[variant] = (*encode_instances(model, img_ds, device), region)
         z0, zg, region = encoded[variant]
         icfg = ImagineConfig(kind, cfg.lr, cfg.max_steps, cfg.threshold, seed=cfg.seed, optimizer=cfg.optimizer,
                              snapshots=tuple(s for s in ImagineConfig().snapshots if s <= cfg.max_steps))
-        res = imagine(task_bound_logits(model, zg), z0, icfg, region)
+        res = imagine_in_region(task_bound_logits(model, zg), z0, icfg, region)
         timings[f"{method}_imagine_s"] = time.perf_counter() - t1
         t2 = time.perf_counter()
         faces = model.faces.cpu().numpy()

@@ -214,3 +214,79 @@ class LatentRegion:
         coords = torch.maximum(torch.minimum((z - self.mean) @ self.axes, self.high), self.low)
         return self.mean + coords @ self.axes.T
 
+
+
+@dataclass(frozen=True)
+class PrincipalCoordinates:
+    """Whitened principal coordinates of training latents z (N, D), an extension: c = (z - μ) V / s
+    over the k principal axes V holding ``variance`` of the variance, with s their standard
+    deviations, and the range [low, high] that the training latents span in c.
+
+    Training tool latents fill only a few directions of R^512 (99% of the variance of the shipped
+    model's in 11). A step of Adam on z moves every one of the 512 coordinates by about η, most
+    of them directions σ and ψ' never saw; a step on c moves along the training tools' own axes,
+    each scaled to its spread (``imagine_in_coordinates``).
+    """
+
+    mean: Tensor
+    basis: Tensor  # (D, k): V s, so z = μ + c basisᵀ
+    inverse: Tensor  # (D, k): V / s, so c = (z - μ) inverse
+    low: Tensor
+    high: Tensor
+
+    @staticmethod
+    @torch.no_grad()
+    def fit(z: Tensor, variance: float = 1.0) -> PrincipalCoordinates:
+        if z.dim() != 2 or len(z) < 2:
+            raise LearningError(f"PrincipalCoordinates.fit needs (N >= 2, D) latents, got {tuple(z.shape)}")
+        if not 0 < variance <= 1:
+            raise LearningError(f"variance must be in (0, 1], got {variance}")
+        mean = z.mean(0)
+        _, sv, vt = torch.linalg.svd(z - mean, full_matrices=False)
+        sd = sv / (len(z) - 1) ** 0.5
+        share = torch.cumsum(sv ** 2, 0) / (sv ** 2).sum()
+        k = int(torch.searchsorted(share, torch.tensor(variance, dtype=share.dtype) - 1e-6)) + 1
+        k = min(k, int((sd > sd[0] * 1e-6).sum()))  # never an axis without spread
+        axes, sd = vt[:k].T, sd[:k]
+        coords = (z - mean) @ (axes / sd)
+        return PrincipalCoordinates(mean, axes * sd, axes / sd, coords.min(0).values, coords.max(0).values)
+
+    @property
+    def dims(self) -> int:
+        return len(self.low)
+
+    def state(self, prefix: str = "principal.") -> dict[str, Tensor]:
+        """The tensors, for a checkpoint's ``extras``."""
+        return {prefix + k: getattr(self, k) for k in ("mean", "basis", "inverse", "low", "high")}
+
+    @staticmethod
+    def from_state(extras: dict[str, Tensor], prefix: str = "principal.") -> PrincipalCoordinates | None:
+        """The coordinates stored by ``state``, or None if ``extras`` holds none."""
+        if prefix + "mean" not in extras:
+            return None
+        t = {k: extras[prefix + k].float() for k in ("mean", "basis", "inverse", "low", "high")}
+        return PrincipalCoordinates(**t)
+
+    def coords(self, z: Tensor) -> Tensor:
+        """(B, k) coordinates of latents (B, D)."""
+        return (z - self.mean) @ self.inverse
+
+    def clip(self, c: Tensor) -> Tensor:
+        return torch.maximum(torch.minimum(c, self.high), self.low)
+
+
+def imagine_in_coordinates(logits_fn: LogitsFn, z0: Tensor, cfg: ImagineConfig,
+                           coords: PrincipalCoordinates) -> ImagineResult:
+    """``imagine`` on the principal coordinates c of z, clipped to the training range after every
+    step. The part of each warm start off the k axes is kept as it is; results are latents z."""
+    c0 = coords.coords(z0)
+    rest = z0 - coords.mean - c0 @ coords.basis.T
+
+    def latent(c: Tensor, idx: Tensor) -> Tensor:
+        return coords.mean + rest[idx.to(rest.device)] + c @ coords.basis.T
+
+    res = imagine(lambda c, idx: logits_fn(latent(c, idx), idx), c0, cfg, coords.clip)
+    every = torch.arange(len(z0))
+    res.z = latent(res.z, every).detach()
+    res.snapshots = {s: latent(c.to(z0.device), every).cpu() for s, c in res.snapshots.items()}
+    return res

@@ -14,6 +14,7 @@ from __future__ import annotations
 import numpy as np
 import trimesh
 
+from sim.errors import RenderError
 from sim.feasibility import CheckConfig, check
 from sim.specs import TaskSpec, Verdict
 
@@ -52,13 +53,33 @@ def mesh_defect(vertices: np.ndarray, faces: np.ndarray, template_vertices: np.n
     return None
 
 
-def topdown_polygon(vertices: np.ndarray, faces: np.ndarray, size: int = JUDGE_SIZE):
-    """The mesh's top-down silhouette as a polygon in the tool frame [m] (MuJoCo render)."""
-    from sim.render import render_topdown_silhouette
+_RENDERERS: dict = {}  # (faces, size) -> MeshViews, one per template in this process
+
+
+def topdown_polygon(vertices: np.ndarray, faces: np.ndarray, size: int = JUDGE_SIZE,
+                    template_vertices: np.ndarray | None = None):
+    """The mesh's top-down silhouette as a polygon in the tool frame [m] (MuJoCo render).
+
+    With ``template_vertices`` (the decoder's template, same faces) the model compiled for the
+    template is kept and re-used for every later mesh of that template
+    (``sim.render.MeshViews``, the same pixels at a fifth of the time).
+    """
+    from sim.render import MeshViews, render_topdown_silhouette
     from sim.silhouette import mask_to_polygon
 
-    mesh = trimesh.Trimesh(np.asarray(vertices, dtype=float), np.asarray(faces), process=False)
-    return mask_to_polygon(render_topdown_silhouette(mesh, size))
+    f = np.asarray(faces)
+    key = (f.tobytes(), f.shape, size)
+    if template_vertices is not None and key not in _RENDERERS:
+        try:
+            template = trimesh.Trimesh(np.asarray(template_vertices, dtype=float), f, process=False)
+            _RENDERERS[key] = MeshViews(template, size)
+        except RenderError:  # the compiler changed this template's topology: compile per mesh
+            _RENDERERS[key] = None
+    renderer = _RENDERERS.get(key) if template_vertices is not None else None
+    if renderer is None:
+        mesh = trimesh.Trimesh(np.asarray(vertices, dtype=float), f, process=False)
+        return mask_to_polygon(render_topdown_silhouette(mesh, size))
+    return mask_to_polygon(renderer(vertices))
 
 
 def judge_mesh(task: TaskSpec, vertices: np.ndarray, faces: np.ndarray, template_vertices: np.ndarray | None = None,
@@ -68,7 +89,7 @@ def judge_mesh(task: TaskSpec, vertices: np.ndarray, faces: np.ndarray, template
     if defect is not None:
         return Verdict(False, f"degenerate mesh: {defect}"), None
     try:
-        poly = topdown_polygon(vertices, faces, size)
+        poly = topdown_polygon(vertices, faces, size, template_vertices)
     except Exception as exc:  # a render failure judges this mesh, not the batch
         return Verdict(False, f"could not render the mesh: {exc}"), None
     if poly.is_empty:

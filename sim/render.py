@@ -216,3 +216,175 @@ def render_topdown_silhouette(mesh: trimesh.Trimesh, size: int = IMAGE_SIZE) -> 
         return renderer.geom_mask("tool_top", [gid])
     finally:
         renderer.close()
+
+
+class MeshViews:
+    """Silhouettes of many meshes that share one face list (decoded meshes of one template).
+
+    The tool-view model is compiled once around ``mesh``; ``set_vertices`` writes new vertices
+    into it and re-uploads that one mesh, instead of compiling a model and an ``MjrContext`` per
+    mesh (about 11 ms instead of 55 ms per 512 x 512 silhouette on the 2-core CPU machine, pixel
+    for pixel the same image). MuJoCo's compiler recentres a mesh on its centre of mass and turns
+    it to its principal axes, moving the geom to compensate; the written vertices are in the tool
+    frame, so the geom is put back at the origin, unrotated.
+    """
+
+    def __init__(self, mesh: trimesh.Trimesh, size: int = IMAGE_SIZE) -> None:
+        import mujoco
+
+        from models.tool_scene import TOOL_GEOM, tool_view_model
+
+        self.faces = np.asarray(mesh.faces)
+        self._r = ModelRenderer(compile_mjcf(tool_view_model(mesh, 0, size)), size)
+        m = self._r.model
+        self._geom = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, TOOL_GEOM)
+        self._mesh = int(m.geom_dataid[self._geom])
+        self._adr, nv = int(m.mesh_vertadr[self._mesh]), int(m.mesh_vertnum[self._mesh])
+        f0, nf = int(m.mesh_faceadr[self._mesh]), int(m.mesh_facenum[self._mesh])
+        if nv != len(mesh.vertices) or not np.array_equal(m.mesh_face[f0:f0 + nf], self.faces):
+            self._r.close()  # the compiler merged repeated vertices or dropped faces: no fixed topology
+            raise RenderError(f"MuJoCo changed the mesh on compiling ({len(mesh.vertices)} -> {nv} vertices, "
+                              f"{len(self.faces)} -> {nf} faces); render it with render_topdown_silhouette")
+        self._nv = nv
+
+    def set_vertices(self, vertices: np.ndarray) -> None:
+        """Makes the (V, 3) vertices [m] in the tool frame the mesh of every following view."""
+        import mujoco
+
+        v = np.asarray(vertices, dtype=float)
+        if v.shape != (self._nv, 3) or not np.isfinite(v).all():
+            raise RenderError(f"expected ({self._nv}, 3) finite vertices, got shape {v.shape}")
+        m = self._r.model
+        m.mesh_vert[self._adr:self._adr + self._nv] = v
+        m.geom_pos[self._geom] = 0.0
+        m.geom_quat[self._geom] = (1.0, 0.0, 0.0, 0.0)
+        _gl_context(self._r.size)
+        mujoco.mjr_uploadMesh(m, self._r._ctx, self._mesh)
+        self._r.forward()
+
+    def silhouette(self, camera: int | str = "tool_top") -> np.ndarray:
+        """(size, size) bool silhouette of the current mesh."""
+        return self._r.geom_mask(camera, [self._geom])
+
+    def __call__(self, vertices: np.ndarray) -> np.ndarray:
+        """(size, size) bool top-down silhouette of the mesh with these vertices."""
+        self.set_vertices(vertices)
+        return self.silhouette("tool_top")
+
+    def close(self) -> None:
+        self._r.close()
+
+
+#: Obstacle geoms pooled in the task renderer's model; unused ones are parked under the table.
+MAX_OBSTACLES = 8
+
+
+class TaskRenderer:
+    """Renders top-down task images from one pre-compiled model, moving its pooled geoms.
+
+    Re-using the model avoids a compile and an ``MjrContext`` per task (about 1 ms per image).
+    """
+
+    def __init__(self, size: int = IMAGE_SIZE) -> None:
+        import mujoco
+
+        from models.world import task_model
+        from sim.specs import Box, TaskSpec
+
+        template = TaskSpec("A", (0.0, 0.3), tuple(Box(0.0, -5.0, 0.01, 0.01) for _ in range(MAX_OBSTACLES)))
+        self._r = ModelRenderer(compile_mjcf(task_model(template, size)), size)
+        m = self._r.model
+        self._obstacles = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"obstacle{i}") for i in range(MAX_OBSTACLES)]
+        self._button = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "button")
+        self._cap = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "button_cap")
+        self._front = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "boundary_front")
+        self._sides = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"boundary_{s}") for s in ("left", "right")]
+        self._front_y = float(m.geom_pos[self._front][1])
+        self._side_y = [float(m.geom_pos[g][1]) for g in self._sides]
+
+    def render(self, task) -> np.ndarray:
+        """(size, size, 3) uint8 top-down image of ``task`` (a ``TaskSpec``)."""
+        if len(task.obstacles) > MAX_OBSTACLES:
+            raise RenderError(f"a task may have at most {MAX_OBSTACLES} obstacles, got {len(task.obstacles)}")
+        m = self._r.model
+        for i, gid in enumerate(self._obstacles):
+            if i < len(task.obstacles):
+                b = task.obstacles[i]
+                m.geom_size[gid] = (b.hx, b.hy, b.height / 2)
+                m.geom_pos[gid] = (b.cx, b.cy, b.height / 2)
+            else:
+                m.geom_pos[gid] = (0.0, -5.0, -1.0)
+        m.body_pos[self._button] = (task.target[0], task.target[1], 0.0)
+        m.geom_size[self._cap][0] = task.target_radius
+        shift = task.boundary_y  # the template was built with y_b = 0
+        m.geom_pos[self._front][1] = self._front_y + shift
+        for g, y in zip(self._sides, self._side_y):
+            m.geom_pos[g][1] = y + shift
+        self._r.forward()
+        return self._r.rgb("task_top")
+
+    def close(self) -> None:
+        self._r.close()
+
+
+def render_topdown_silhouette(mesh: trimesh.Trimesh, size: int = IMAGE_SIZE) -> np.ndarray:
+    """(size, size) bool top-down silhouette of a mesh in the tool frame (``tool_top`` camera)."""
+    import mujoco
+
+    from models.tool_scene import TOOL_GEOM, tool_view_model
+
+    renderer = ModelRenderer(compile_mjcf(tool_view_model(mesh, 0, size)), size)
+    try:
+        gid = mujoco.mj_name2id(renderer.model, mujoco.mjtObj.mjOBJ_GEOM, TOOL_GEOM)
+        return renderer.geom_mask("tool_top", [gid])
+    finally:
+        renderer.close()
+
+
+class TopdownSilhouettes:
+    """Top-down silhouettes of many meshes that share one face list (decoded meshes of one template).
+
+    The tool-view model is compiled once around ``mesh``; each call writes new vertices into it
+    and re-uploads that one mesh, instead of compiling a model and an ``MjrContext`` per mesh
+    (about 11 ms instead of 55 ms per 512 x 512 silhouette on the 2-core CPU machine, pixel for
+    pixel the same image). MuJoCo's compiler recentres a mesh on its centre of mass and turns it
+    to its principal axes, moving the geom to compensate; the written vertices are in the tool
+    frame, so the geom is put back at the origin, unrotated.
+    """
+
+    def __init__(self, mesh: trimesh.Trimesh, size: int = IMAGE_SIZE) -> None:
+        import mujoco
+
+        from models.tool_scene import TOOL_GEOM, tool_view_model
+
+        self.faces = np.asarray(mesh.faces)
+        self._r = ModelRenderer(compile_mjcf(tool_view_model(mesh, 0, size)), size)
+        m = self._r.model
+        self._geom = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, TOOL_GEOM)
+        self._mesh = int(m.geom_dataid[self._geom])
+        self._adr, nv = int(m.mesh_vertadr[self._mesh]), int(m.mesh_vertnum[self._mesh])
+        f0, nf = int(m.mesh_faceadr[self._mesh]), int(m.mesh_facenum[self._mesh])
+        if nv != len(mesh.vertices) or not np.array_equal(m.mesh_face[f0:f0 + nf], self.faces):
+            self._r.close()  # the compiler merged repeated vertices or dropped faces: no fixed topology
+            raise RenderError(f"MuJoCo changed the mesh on compiling ({len(mesh.vertices)} -> {nv} vertices, "
+                              f"{len(self.faces)} -> {nf} faces); render it with render_topdown_silhouette")
+        self._nv = nv
+
+    def __call__(self, vertices: np.ndarray) -> np.ndarray:
+        """(size, size) bool silhouette of the mesh with these (V, 3) vertices [m]."""
+        import mujoco
+
+        v = np.asarray(vertices, dtype=float)
+        if v.shape != (self._nv, 3) or not np.isfinite(v).all():
+            raise RenderError(f"expected ({self._nv}, 3) finite vertices, got shape {v.shape}")
+        m = self._r.model
+        m.mesh_vert[self._adr:self._adr + self._nv] = v
+        m.geom_pos[self._geom] = 0.0
+        m.geom_quat[self._geom] = (1.0, 0.0, 0.0, 0.0)
+        _gl_context(self._r.size)
+        mujoco.mjr_uploadMesh(m, self._r._ctx, self._mesh)
+        self._r.forward()
+        return self._r.geom_mask("tool_top", [self._geom])
+
+    def close(self) -> None:
+        self._r.close()

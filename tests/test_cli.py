@@ -16,6 +16,9 @@ def test_demo_writes_a_report(tmp_path):
     assert [t["scenario"] for t in summary["tasks"]] == list("ABCDE")
     for row in summary["verdicts"]:  # every demo task separates the toolkit
         assert 0 < sum(v["feasible"] for v in row) < len(row)
+    imagined = summary["imagined"]  # the shipped hardened σ imagines in its stored principal coordinates
+    assert len(imagined) == 5 and {r["space"] for r in imagined} == {"principal coordinates"}
+    assert any(r["verdict"]["feasible"] for r in imagined)
 
 
 def test_demo_into_an_unwritable_place(tmp_path, capsys):
@@ -90,6 +93,14 @@ def test_eval_on_val_with_a_latent_region(small_dataset, tiny_run, tmp_path):
     assert "n/a" in (out / "table1.md").read_text()
     assert main(["eval", "--checkpoints", str(td), str(tu), "--data", str(root), "--out", str(out),
                  "--methods", "genetic"]) == 2
+    principal = ["eval", "--checkpoints", str(td), str(tu), "--data", str(root), "--out", str(tmp_path / "pc"),
+                 "--n", "5", "--max-steps", "20", "--strips", "1", "--imagination-split", "val", "--no-selection",
+                 "--methods", "task-unaware", "--latent-space", "principal"]
+    assert main(principal) == 2  # principal coordinates need a variance share
+    assert main([*principal, "--latent-region", "1", "--lr", "0.1"]) == 0
+    table = json.loads((tmp_path / "pc" / "table1.json").read_text())
+    assert table["imagination"]["task-unaware"]["total"]["n"] == 5
+    assert "principal coordinates" in (tmp_path / "pc" / "table1.md").read_text()
 
 
 def test_eval_rejects_wrong_checkpoints(tiny_run, small_dataset, tmp_path, capsys):

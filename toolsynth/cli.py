@@ -135,6 +135,16 @@ def cmd_eval(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_harden(args: argparse.Namespace) -> int:
+    from learning.hardening import HardenConfig, harden
+
+    result = harden(dataclass_from_args(HardenConfig, args))
+    last = result["rounds"][-1]
+    print(f"σ hardened for {last['round']} rounds: validation accuracy on real tools {100 * last['val_acc']:.1f}%; "
+          f"wrote {result['checkpoint']}")
+    return 0
+
+
 def cmd_imagine(args: argparse.Namespace) -> int:
     import json
 
@@ -152,6 +162,7 @@ def build_parser() -> argparse.ArgumentParser:
     from sim.dataset.build import BuildConfig
     import validate
     from learning.experiments import EvalConfig
+    from learning.hardening import HardenConfig
     from learning.train_cli import add_train_arguments
     from sim.dataset.splits import SPLITS
     from toolsynth.demo import DemoConfig
@@ -191,6 +202,10 @@ def build_parser() -> argparse.ArgumentParser:
     ev = sub.add_parser("eval", help="tool selection and tool imagination: Table 1, figures, meshes")
     add_dataclass_args(ev, EvalConfig)
     ev.set_defaults(func=cmd_eval)
+
+    hd = sub.add_parser("harden", help="extension: fine-tune σ on its own imagined tools, judged by the 2D check")
+    add_dataclass_args(hd, HardenConfig)
+    hd.set_defaults(func=cmd_harden)
 
     im = sub.add_parser("imagine", help="imagine a tool for one task from one warm-start tool")
     add_dataclass_args(im, ImagineArgs, choices={"method": ["gradient", "random-walk"]})

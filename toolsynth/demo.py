@@ -38,12 +38,15 @@ class DemoConfig:
       out: directory for the report and its figures.
       seed: seed of the sampled tasks.
       checkpoint: task-driven checkpoint used to imagine tools (skipped if the file is absent).
+        The default is the shipped hardened σ (``toolsynth harden``), which imagines in the
+        principal coordinates stored with it; a checkpoint without them (the paper-protocol
+        ``task-driven.pt``) imagines on z_T with the paper's lr.
       max_steps: imagination step budget (paper §4: 10,000).
     """
 
     out: Path = Path("toolsynth-demo")
     seed: int = 0
-    checkpoint: Path = CHECKPOINTS / "task-driven.pt"
+    checkpoint: Path = CHECKPOINTS / "task-driven-hardened.pt"
     max_steps: int = 10_000
 
 
@@ -53,9 +56,10 @@ def imagine_for_tasks(cfg: DemoConfig, tasks: list, images: list, warm: list[Too
     import trimesh
 
     from learning.checkpoint import load_model
-    from learning.experiments import task_bound_logits
+    from learning.experiments import imagine_in_region, task_bound_logits
     from learning.figures import draw_evolution, draw_trajectories
-    from learning.imagination import ImagineConfig, imagine
+    from learning.hardening import stored_imagination
+    from learning.imagination import ImagineConfig
     from learning.judge import judge_mesh
     from models.tools import tool_mesh
     from sim.dataset.torch_data import pool
@@ -74,7 +78,8 @@ def imagine_for_tasks(cfg: DemoConfig, tasks: list, images: list, warm: list[Too
     task_t = torch.from_numpy(np.stack(images).astype(np.float32) / 255.0).permute(0, 3, 1, 2)
     with torch.no_grad():
         z0, zg = model.encode_tool(rgb_t, sil_t), model.encode_task(task_t)
-    res = imagine(task_bound_logits(model, zg), z0, ImagineConfig(max_steps=cfg.max_steps))
+    region, lr = stored_imagination(ck)
+    res = imagine_in_region(task_bound_logits(model, zg), z0, ImagineConfig(lr=lr, max_steps=cfg.max_steps), region)
     with torch.no_grad():
         verts = model.decode(res.z)[0].numpy()
     faces = model.faces.numpy()
@@ -87,7 +92,8 @@ def imagine_for_tasks(cfg: DemoConfig, tasks: list, images: list, warm: list[Too
         path = out / f"imagined_{task.scenario}.obj"
         trimesh.Trimesh(verts[k], faces, process=False).export(path)
         results.append({"scenario": task.scenario, "steps": int(res.steps[k]), "sigma": float(res.prob[k]),
-                        "verdict": verdict.to_dict(), "mesh": path.name, "vertices": verts[k]})
+                        "verdict": verdict.to_dict(), "mesh": path.name, "vertices": verts[k], "lr": lr,
+                        "space": "principal coordinates" if region is not None else "z_T"})
     return results
 
 
@@ -208,9 +214,12 @@ def run_demo(cfg: DemoConfig) -> Path:
         "![tool views](tool_views.png)", "",
     ]
     if imagined:
+        how = (f"on z_T (Adam, lr {imagined[0]['lr']}" if imagined[0]["space"] == "z_T" else
+               f"on the whitened principal coordinates stored with the hardened σ (an extension; Adam, lr "
+               f"{imagined[0]['lr']}")
         lines += ["## Imagined tools", "",
                   f"From each task's first infeasible toolkit tool, the task-driven model ({cfg.checkpoint.name}) "
-                  f"imagines a tool by activation maximisation (Adam, lr 0.01, up to {cfg.max_steps} steps, stop at "
+                  f"imagines a tool by activation maximisation {how}, up to {cfg.max_steps} steps, stop at "
                   "σ ≥ 0.997); the decoded mesh is judged by the 2D check on its top-down silhouette.", "",
                   "| type | warm start | steps | σ | 2D verdict | mesh |", "|---|---|---|---|---|---|"]
         for name, r in zip(warm_names, imagined):

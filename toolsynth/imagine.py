@@ -34,7 +34,8 @@ class ImagineArgs:
       tool: ToolSpec as JSON text or a .json file (instead of --data).
       view: which of the 12 tool views is the input view.
       max_steps: imagination step budget (paper §4: 10,000).
-      lr: step size (paper §4: 0.01).
+      lr: step size; default: the paper's 0.01 on z_T, or, for a hardened checkpoint
+        (``toolsynth harden``) that stores principal coordinates, its own step size there.
       threshold: stop at σ >= threshold (paper §4: 0.997).
       method: gradient or random-walk.
       device: auto, cpu or cuda.
@@ -50,7 +51,7 @@ class ImagineArgs:
     tool: str | None = None
     view: int = 0
     max_steps: int = 10_000
-    lr: float = 0.01
+    lr: float | None = None
     threshold: float = 0.997
     method: str = "gradient"
     device: str = "auto"
@@ -99,16 +100,19 @@ def imagine_one(args: ImagineArgs, model=None) -> dict:
     import trimesh
 
     from learning.checkpoint import load_model
-    from learning.experiments import task_bound_logits
+    from learning.experiments import imagine_in_region, task_bound_logits
     from learning.figures import draw_evolution, draw_trajectories
-    from learning.imagination import ImagineConfig, imagine
+    from learning.hardening import stored_imagination
+    from learning.imagination import ImagineConfig
     from learning.judge import judge_mesh
     from learning.train_config import resolve_device
     from sim.dataset.torch_data import pool
 
     device = resolve_device(args.device)
+    region, lr = None, ImagineConfig.lr
     if model is None:
-        model, _ = load_model(args.checkpoint, device)
+        model, ck = load_model(args.checkpoint, device)
+        region, lr = stored_imagination(ck)
     model.requires_grad_(False)
     task, image, rgb, sil = load_inputs(args)
     size = model.cfg.view_size
@@ -118,9 +122,9 @@ def imagine_one(args: ImagineArgs, model=None) -> dict:
     with torch.no_grad():
         z0 = model.encode_tool(rgb_t, sil_t)
         zg = model.encode_task(task_t)
-    cfg = ImagineConfig(args.method, args.lr, args.max_steps, args.threshold, seed=args.seed, optimizer=args.optimizer,
+    cfg = ImagineConfig(args.method, lr if args.lr is None else args.lr, args.max_steps, args.threshold, seed=args.seed, optimizer=args.optimizer,
                         snapshots=tuple(s for s in ImagineConfig().snapshots if s <= args.max_steps))
-    res = imagine(task_bound_logits(model, zg), z0, cfg)
+    res = imagine_in_region(task_bound_logits(model, zg), z0, cfg, region)
     with torch.no_grad():
         start = model.decode(z0)[0][0].cpu().numpy()
         final = model.decode(res.z.to(device))[0][0].cpu().numpy()
@@ -136,6 +140,7 @@ def imagine_one(args: ImagineArgs, model=None) -> dict:
     draw_trajectories(res, [task.scenario], out / "sigma.png", title="σ during imagination")
     summary = {"task": task.to_dict(), "steps": int(res.steps[0]), "sigma": float(res.prob[0]),
                "sigma_reached": bool(res.reached[0]), "warm_start_verdict": before.to_dict(),
-               "verdict": after.to_dict(), "method": args.method}
+               "verdict": after.to_dict(), "method": args.method, "lr": cfg.lr,
+               "space": "z_T" if region is None else "principal coordinates"}
     (out / "verdict.json").write_text(json.dumps(summary, indent=2))
     return summary

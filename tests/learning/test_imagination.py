@@ -8,7 +8,8 @@ import torch
 import trimesh
 
 from learning.errors import LearningError
-from learning.imagination import ImagineConfig, LatentRegion, imagine, random_walk_step
+from learning.imagination import (ImagineConfig, LatentRegion, PrincipalCoordinates, imagine,
+                                  imagine_in_coordinates, random_walk_step)
 from learning.judge import judge_mesh, mesh_defect
 from learning.oracle import oracle
 from learning.stats import Rate, rates_by_type, separated, wald_halfwidth
@@ -91,6 +92,35 @@ def test_imagination_stays_in_the_latent_region():
     res = imagine(linear_predictor(w), z0, ImagineConfig(lr=0.1, max_steps=200), region)
     assert torch.allclose(res.z, torch.full((3, 4), 0.5))  # pushed to the region's edge, no further
     assert not res.reached.any()  # sigmoid(2) < 0.997: the region caps what σ can be driven to
+
+
+def test_principal_coordinates_are_whitened_and_invert_on_the_training_plane():
+    torch.manual_seed(3)
+    basis = torch.linalg.qr(torch.randn(12, 3))[0].T
+    z = (torch.randn(800, 3) * torch.tensor([3.0, 1.0, 0.2])) @ basis + 0.5
+    pc = PrincipalCoordinates.fit(z)
+    assert pc.dims == 3  # no axis without spread, however much variance is asked for
+    c = pc.coords(z)
+    assert torch.allclose(c.std(0), torch.ones(3), atol=1e-4) and c.mean(0).abs().max() < 1e-4
+    assert torch.allclose(pc.mean + c @ pc.basis.T, z, atol=1e-4)
+    assert (pc.low <= c).all() and (c <= pc.high).all()
+    assert PrincipalCoordinates.fit(z, variance=0.85).dims == 1  # 9 / 10.04 of the variance on the first axis
+
+
+def test_imagination_in_principal_coordinates_moves_only_along_the_training_axes():
+    torch.manual_seed(4)
+    basis = torch.linalg.qr(torch.randn(12, 2))[0].T
+    z = torch.randn(400, 2) @ basis
+    pc = PrincipalCoordinates.fit(z)
+    w = torch.randn(12)
+    z0 = z[:5] + 0.3 * torch.linalg.qr(torch.randn(12, 12))[0][:, 7]  # warm starts a little off the plane
+    res = imagine_in_coordinates(linear_predictor(w), z0, ImagineConfig(lr=0.1, max_steps=300), pc)
+    d = res.z - z0
+    assert (d - d @ basis.T @ basis).abs().max() < 1e-5  # the off-plane part of each start is kept
+    c = pc.coords(res.z)
+    assert (c >= pc.low - 1e-5).all() and (c <= pc.high + 1e-5).all()
+    assert ((res.z @ w) > (z0 @ w)).all()  # towards success
+    assert torch.allclose(res.snapshots[0], z0, atol=1e-5)
 
 
 def test_instances_stop_independently():

@@ -1,10 +1,14 @@
 """Renders from the real MuJoCo renderer: colours where the world puts them, metric scale."""
 
 import numpy as np
+import pytest
+import trimesh
 
+from learning.template import TemplateConfig, make_template
 from models.cameras import task_camera, tool_topdown_camera
 from models.tools import footprint, tool_mesh
-from sim.render import TaskRenderer, render_tool_views
+from sim.errors import RenderError
+from sim.render import MeshViews, TaskRenderer, render_tool_views, render_topdown_silhouette
 from sim.specs import Box, TaskSpec, ToolSpec
 
 
@@ -67,3 +71,22 @@ def test_renderers_in_one_process_do_not_share_framebuffers():
     render_tool_views(tool_mesh(ToolSpec("stick", 0.3, 0.02, 0.02)), 0)
     assert (r.render(plain) == first).all()
     r.close()
+
+
+def test_reused_topdown_model_draws_each_mesh_as_a_fresh_compile_does():
+    v0, f = make_template(TemplateConfig())
+    v0, f = np.asarray(v0, dtype=float), np.asarray(f)
+    rng = np.random.default_rng(0)
+    fast = MeshViews(trimesh.Trimesh(v0, f, process=False), 256)
+    masks = []
+    for k in range(4):  # bent, shifted and scaled copies: the compiler would recentre each differently
+        v = v0 * rng.uniform(0.5, 2.0, 3) + rng.normal(0, 0.02, 3)
+        v[:, 0] += 0.3 * v[:, 1] ** 2 * (k - 1.5)
+        want = render_topdown_silhouette(trimesh.Trimesh(v, f, process=False), 256)
+        got = fast(v)
+        assert want.any() and (got == want).all()
+        masks.append(got)
+    assert not (masks[0] == masks[1]).all()
+    with pytest.raises(RenderError, match="finite vertices"):
+        fast(v0[:-1])
+    fast.close()

@@ -1,0 +1,269 @@
+"""Hardening σ on its own imagined tools: an extension the paper does not have.
+
+σ is trained only on latents of real tools. Activation maximisation leaves that manifold, and
+off it σ is confidently wrong: it reaches γ = 0.997 on latents whose decoded tool fails the 2D
+check (a knob grown on a stick where a hook is needed). Each round here imagines tools for
+infeasible *training* items with the current σ, decodes the latents the imagination passed
+through, labels them with the paper's judge on their training task, and fine-tunes σ alone on
+these labelled latents mixed with the dataset's own (task, tool) pairs. This is hard-negative
+mining in the manner of adversarial training (Goodfellow et al. 2015), with the 2D check as the
+labeller. ψ, ψ' and φ stay fixed, so the encodings and decoded meshes of every tool are those
+of the checkpoint. Only training tasks are imagined here; settings are chosen on validation.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import Tensor
+from torch.utils.data import Subset
+
+from learning.checkpoint import Checkpoint, code_version, load_checkpoint, load_model, save_checkpoint
+from learning.config import to_dict
+from learning.data import item_groups, stratified
+from learning.errors import LearningError
+from learning.experiments import (LATENT_SPACES, VARIANTS, decode, encode_instances, fit_region, imagine_in_region,
+                                  judge_all, task_bound_logits)
+from learning.imagination import ImagineConfig, PrincipalCoordinates
+from learning.networks import TASK_LATENT
+
+log = logging.getLogger(__name__)
+STATE = "state.pt"  # resume state: the last finished round's σ, optimiser and labelled latents
+
+
+@dataclass(frozen=True)
+class HardenConfig:
+    """``toolsynth harden`` options.
+
+    Attributes:
+      checkpoint: a task-driven or task-unaware checkpoint whose σ is hardened.
+      data: dataset root (its ``train`` split is imagined and replayed, ``val`` is reported).
+      out: run directory: ``round<k>.pt`` after every round, ``hardened.pt`` at the end (with
+        principal coordinates, each also stores them in its ``extras``, so the hardened σ can be
+        used where no dataset is at hand, as in ``toolsynth demo``).
+      rounds: imagine-judge-fine-tune rounds.
+      items: infeasible training items imagined per round (new items every round).
+      max_steps: imagination budget per round (Adam, γ 0.997, as ``toolsynth eval``).
+      imagine_lr: imagination step size (paper §4: 0.01 on z_T).
+      latent_region, latent_space: where imagination steps, as ``toolsynth eval``'s options of the
+        same names (mine with the settings the hardened σ will be evaluated with).
+      snapshots: steps whose latents are judged, with each instance's final latent.
+      steps: σ fine-tuning steps per round.
+      batch_size: fine-tuning batch (paper appendix B trains with 16; larger here since only σ's
+        small MLP runs, on precomputed embeddings).
+      lr: fine-tuning learning rate (appendix B: Adam, 1e-4).
+      real_share: share of every batch drawn from the dataset's own (task, tool) pairs.
+      real_items: training items whose real pairs are replayed (stratified over type x label).
+      val_items: validation items on which σ's accuracy on real tools is reported per round.
+      seed: item order and batch draws.
+      device: auto (CUDA when present), cpu or cuda.
+    """
+
+    checkpoint: Path
+    data: Path
+    out: Path
+    rounds: int = 4
+    items: int = 1000
+    max_steps: int = 2000
+    imagine_lr: float = 0.01
+    latent_region: float = 0.0
+    latent_space: str = "z"
+    snapshots: tuple[int, ...] = (30, 100, 300, 1000)
+    steps: int = 1000
+    batch_size: int = 64
+    lr: float = 1e-4
+    real_share: float = 0.5
+    real_items: int = 4000
+    val_items: int = 1000
+    seed: int = 0
+    device: str = "auto"
+
+    def __post_init__(self) -> None:
+        for name in ("rounds", "items", "max_steps", "steps", "batch_size", "real_items", "val_items"):
+            if getattr(self, name) < 1:
+                raise LearningError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(self, name)}")
+        if not 0 <= self.real_share < 1:
+            raise LearningError(f"--real-share must be in [0, 1), got {self.real_share}")
+        if not (self.lr > 0 and self.imagine_lr > 0):
+            raise LearningError(f"--lr and --imagine-lr must be positive, got {self.lr}, {self.imagine_lr}")
+        if self.latent_space not in LATENT_SPACES or not 0 <= self.latent_region <= 1 or (
+                self.latent_space == "principal" and not self.latent_region):
+            raise LearningError(f"--latent-space must be one of {list(LATENT_SPACES)} and --latent-region in [0, 1] "
+                                f"(> 0 for principal), got {self.latent_space!r}, {self.latent_region}")
+        object.__setattr__(self, "snapshots", tuple(sorted(set(int(s) for s in self.snapshots))))
+
+
+def stored_imagination(ckpt: Checkpoint) -> tuple[PrincipalCoordinates | None, float]:
+    """(principal coordinates, step size) that a hardened checkpoint's σ was hardened for, so it
+    imagines without the dataset; (None, the paper's 0.01) for any other checkpoint."""
+    coords = PrincipalCoordinates.from_state(ckpt.extras)
+    if coords is None:
+        return None, ImagineConfig.lr
+    return coords, float(ckpt.config["hardening"]["imagine_lr"])
+
+
+def imagined_latents(res, max_steps: int) -> tuple[np.ndarray, Tensor]:
+    """(instance row, latent) pairs the imagination passed through: every snapshot an instance
+    was still moving at, and its final latent (each once)."""
+    rows, zs = [], []
+    for s, z in sorted(res.snapshots.items()):
+        moving = torch.nonzero(res.steps > s).squeeze(1) if s < max_steps else torch.empty(0, dtype=torch.long)
+        if s == 0 or not len(moving):
+            continue
+        rows.append(moving.numpy())
+        zs.append(z[moving])
+    rows.append(np.arange(len(res.z)))
+    zs.append(res.z.cpu())
+    return np.concatenate(rows), torch.cat(zs)
+
+
+class _Pairs:
+    """Labelled (z_G, z_T) pairs on one device, sampled with replacement."""
+
+    def __init__(self, zg: Tensor, zt: Tensor, y: Tensor) -> None:
+        self.zg, self.zt, self.y = zg, zt, y
+
+    def sample(self, n: int, gen: torch.Generator) -> tuple[Tensor, Tensor]:
+        k = torch.randint(len(self.y), (n,), generator=gen).to(self.y.device)
+        return torch.cat([self.zg[k], self.zt[k]], 1), self.y[k]
+
+
+@torch.no_grad()
+def accuracy(model, pairs: _Pairs, batch: int = 1024) -> tuple[float, float]:
+    """(mean cross-entropy, accuracy) of σ on all pairs."""
+    loss, hit = 0.0, 0
+    for i in range(0, len(pairs.y), batch):
+        logits = model.classifier(torch.cat([pairs.zg[i:i + batch], pairs.zt[i:i + batch]], 1))
+        y = pairs.y[i:i + batch]
+        loss += float(F.cross_entropy(logits, y, reduction="sum"))
+        hit += int((logits.argmax(1) == y).sum())
+    return loss / len(pairs.y), hit / len(pairs.y)
+
+
+def _labels(dataset) -> np.ndarray:
+    reader = dataset.reader
+    return np.asarray(reader.labels).reshape(len(reader), -1)[:, 0].astype(np.int64)
+
+
+def _encoded_pairs(model, dataset, items: list[int], device) -> _Pairs:
+    zt, zg = encode_instances(model, Subset(dataset, items), device)
+    return _Pairs(zg, zt, torch.as_tensor(_labels(dataset)[items], device=device))
+
+
+def harden(cfg: HardenConfig) -> dict:
+    """Runs (or resumes) the rounds; returns the per-round history (also in ``out/history.json``)."""
+    from learning.train_config import resolve_device
+    from sim.dataset.torch_data import ToolTaskDataset
+
+    device = resolve_device(cfg.device)
+    out = Path(cfg.out)
+    out.mkdir(parents=True, exist_ok=True)
+    model, base = load_model(cfg.checkpoint, device)
+    if base.stage not in VARIANTS:
+        raise LearningError(f"{cfg.checkpoint}: a {base.stage!r} checkpoint; expected one of {list(VARIANTS)}")
+    model.requires_grad_(False)
+    sigma = model.classifier
+    opt = torch.optim.Adam(sigma.parameters(), lr=cfg.lr)
+    train = ToolTaskDataset(Path(cfg.data) / "train", seed=cfg.seed)
+    val = ToolTaskDataset(Path(cfg.data) / "val", seed=cfg.seed)
+    infeasible = np.nonzero(_labels(train) == 0)[0]
+    order = np.random.default_rng(cfg.seed).permutation(infeasible)
+    if cfg.rounds * cfg.items > len(order):
+        raise LearningError(f"--rounds x --items = {cfg.rounds * cfg.items} exceeds the {len(order)} infeasible "
+                            f"training items")
+    region = fit_region(model, Path(cfg.data), cfg.latent_region, cfg.latent_space, device, cfg.seed)
+    faces, template = model.faces.cpu().numpy(), model.decoder.template_vertices.cpu().numpy()
+
+    history: list[dict] = []
+    pool = _Pairs(*(torch.empty(0, d, device=device) for d in (TASK_LATENT, model.cfg.tool_encoder.latent)),
+                  torch.empty(0, dtype=torch.long, device=device))
+    start = 0
+    settings = json.loads(json.dumps(to_dict(cfg), default=str))  # plain types only
+    if (out / STATE).is_file():
+        state = load_checkpoint(out / STATE, device)
+        differ = sorted(k for k, v in settings.items() if k != "rounds" and state.config.get(k) != v)
+        if differ:
+            raise LearningError(f"{out / STATE}: this run was started with other settings ({', '.join(differ)}: "
+                                f"{[state.config.get(k) for k in differ]}); resume with the same flags or a new --out")
+        sigma.load_state_dict({k[len("classifier."):]: v for k, v in state.model.items()})
+        opt.load_state_dict(state.optimizer)
+        t = state.trainer
+        pool = _Pairs(t["pool_zg"].to(device), t["pool_zt"].to(device), t["pool_y"].to(device))
+        start, history = int(t["round"]), json.loads(t["history"])
+        log.info("resuming after round %d with %d labelled latents", start, len(pool.y))
+    t0 = time.perf_counter()
+    real = _encoded_pairs(model, train, stratified(item_groups(train), cfg.real_items), device)
+    held = _encoded_pairs(model, val, stratified(item_groups(val), cfg.val_items), device)
+    if start == 0:
+        history.append(_report(model, 0, held, {}))
+    log.info("encoded %d training and %d validation pairs in %.0f s", len(real.y), len(held.y),
+             time.perf_counter() - t0)
+    for r in range(start, cfg.rounds):
+        t1 = time.perf_counter()
+        items = [int(i) for i in order[r * cfg.items:(r + 1) * cfg.items]]
+        mined = _encoded_pairs(model, train, items, device)
+        icfg = ImagineConfig("gradient", cfg.imagine_lr, cfg.max_steps, snapshots=cfg.snapshots, seed=cfg.seed)
+        sigma.requires_grad_(False)
+        res = imagine_in_region(task_bound_logits(model, mined.zg), mined.zt, icfg, region)
+        sigma.requires_grad_(True)
+        rows, z = imagined_latents(res, cfg.max_steps)
+        verdicts = judge_all(train.reader, [items[k] for k in rows], decode(model, z.to(device)), faces, template)
+        y = torch.tensor([int(v.feasible) for v, _ in verdicts], device=device)
+        pool = _Pairs(torch.cat([pool.zg, mined.zg[torch.as_tensor(rows, device=device)]]),
+                      torch.cat([pool.zt, z.to(device)]), torch.cat([pool.y, y]))
+        final = slice(len(rows) - len(items), len(rows))  # each instance's final latent comes last
+        mine = {"sigma_reached": float(res.reached.float().mean()), "median_steps": float(res.steps.float().median()),
+                "judged": len(rows), "feasible_share": float(y.float().mean()),
+                "final_feasible_share": float(y[final].float().mean()), "imagine_judge_s": time.perf_counter() - t1}
+        _fine_tune(sigma, opt, real, pool, cfg, r)
+        history.append(_report(model, r + 1, held, mine | {"pool": len(pool.y), "round_s": time.perf_counter() - t1}))
+        log.info("round %d: %s", r + 1, json.dumps(history[-1]))
+        ck = Checkpoint(base.step, base.stage, base.config | {"hardening": settings | {"round": r + 1}},
+                        base.model_config, base.seed, base.data_fingerprint, code_version(),
+                        model.state_dict(), metrics=base.metrics | {f"hardened_{k}": v for k, v in history[-1].items()
+                                                                   if isinstance(v, (int, float))},
+                        extras=region.state() if isinstance(region, PrincipalCoordinates) else {})
+        save_checkpoint(out / f"round{r + 1}.pt", ck)
+        state = Checkpoint(base.step, base.stage, settings, base.model_config, base.seed, base.data_fingerprint,
+                           code_version(), {f"classifier.{k}": v for k, v in sigma.state_dict().items()},
+                           optimizer=opt.state_dict(),
+                           trainer={"round": r + 1, "pool_zg": pool.zg.cpu(), "pool_zt": pool.zt.cpu(),
+                                    "pool_y": pool.y.cpu(), "history": json.dumps(history)})
+        save_checkpoint(out / STATE, state)
+        _write_json(out / "history.json", history)
+    last = out / f"round{cfg.rounds}.pt"
+    save_checkpoint(out / "hardened.pt", load_checkpoint(last))
+    return {"rounds": history, "checkpoint": str(out / "hardened.pt")}
+
+
+def _fine_tune(sigma, opt, real: _Pairs, pool: _Pairs, cfg: HardenConfig, round_: int) -> None:
+    sigma.train()
+    gen = torch.Generator().manual_seed(cfg.seed * 1000 + round_)
+    n_real = int(round(cfg.batch_size * cfg.real_share))
+    for _ in range(cfg.steps):
+        parts = [real.sample(n_real, gen), pool.sample(cfg.batch_size - n_real, gen)]
+        h, y = torch.cat([p[0] for p in parts]), torch.cat([p[1] for p in parts])
+        loss = F.cross_entropy(sigma(h), y)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+    sigma.eval()
+
+
+def _report(model, round_: int, held: _Pairs, extra: dict) -> dict:
+    loss, acc = accuracy(model, held)
+    return {"round": round_, "val_task_loss": loss, "val_acc": acc} | extra
+
+
+def _write_json(path: Path, obj) -> None:
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(json.dumps(obj, indent=2) + "\n")
+    os.replace(tmp, path)

@@ -1,0 +1,66 @@
+"""Hardening σ on imagined tools: which latents get judged, that σ learns their labels, resume."""
+
+import json
+
+import pytest
+import torch
+
+from learning.checkpoint import load_checkpoint
+from learning.errors import LearningError
+from learning.hardening import HardenConfig, _fine_tune, _Pairs, accuracy, imagined_latents
+from learning.imagination import ImagineResult, PrincipalCoordinates
+from learning.networks import Classifier
+
+
+def test_judged_latents_are_the_snapshots_an_instance_was_still_moving_at_and_its_final():
+    z = {s: torch.full((3, 2), float(s)) for s in (0, 10, 30)}
+    steps = torch.tensor([5, 30, 20])  # row 0 stopped before 10, row 2 between 10 and 30
+    z[30] = torch.tensor([[5.0, 5.0], [30.0, 30.0], [20.0, 20.0]])  # final latents
+    res = ImagineResult(z[30], torch.zeros(3), steps, torch.ones(3, dtype=torch.bool), torch.zeros(1, 3), z)
+    rows, latents = imagined_latents(res, max_steps=30)
+    assert rows.tolist() == [1, 2, 0, 1, 2]  # step 10 for the rows still moving, then every final
+    assert latents[:, 0].tolist() == [10.0, 10.0, 5.0, 30.0, 20.0]
+
+
+def test_fine_tuning_teaches_sigma_the_labels_of_imagined_latents():
+    torch.manual_seed(0)
+    sigma = Classifier(8 + 8)
+    model = type("M", (), {"classifier": sigma})()
+    zg = torch.randn(512, 8)
+    real = _Pairs(zg, torch.randn(512, 8), (zg[:, 0] > 0).long())  # real pairs: the task decides
+    zt = torch.randn(512, 8)
+    pool = _Pairs(zg, zt, ((zg[:, 0] > 0) & (zt[:, 1] > 0)).long())  # imagined: the tool matters too
+    before = accuracy(model, pool)[1]
+    cfg = HardenConfig("x.pt", "data", "out", steps=400, lr=1e-3, batch_size=64)
+    _fine_tune(sigma, torch.optim.Adam(sigma.parameters(), lr=cfg.lr), real, pool, cfg, 0)
+    assert accuracy(model, pool)[1] > max(0.9, before + 0.1)
+    assert accuracy(model, real)[1] > 0.9  # the replayed real pairs are kept
+
+
+def test_harden_config_rejects_bad_values():
+    with pytest.raises(LearningError, match="--real-share"):
+        HardenConfig("x.pt", "data", "out", real_share=1.0)
+    with pytest.raises(LearningError, match="--rounds"):
+        HardenConfig("x.pt", "data", "out", rounds=0)
+
+
+def test_harden_changes_only_sigma_and_resumes(small_dataset, tiny_run, tmp_path):
+    from toolsynth.cli import main
+
+    base = tiny_run / "task-driven" / "best.pt"
+    args = ["harden", "--checkpoint", str(base), "--data", str(small_dataset[0]), "--out", str(tmp_path),
+            "--items", "2", "--max-steps", "12", "--snapshots", "4", "8", "--steps", "5", "--real-items", "8",
+            "--val-items", "10", "--latent-space", "principal", "--latent-region", "1", "--imagine-lr", "0.1"]
+    assert main([*args, "--rounds", "1"]) == 0
+    first = (tmp_path / "round1.pt").read_bytes()
+    assert main([*args, "--rounds", "2"]) == 0  # resumes: round 1 is not run again
+    assert (tmp_path / "round1.pt").read_bytes() == first
+    history = json.loads((tmp_path / "history.json").read_text())
+    assert [h["round"] for h in history] == [0, 1, 2] and history[2]["pool"] > history[1]["pool"] > 0
+    old, new = load_checkpoint(base).model, load_checkpoint(tmp_path / "hardened.pt")
+    assert new.config["hardening"]["round"] == 2 and new.stage == "task-driven"
+    assert PrincipalCoordinates.from_state(new.extras).dims >= 1  # stored for use without a dataset
+    changed = {k.split(".")[0] for k in old if not torch.equal(old[k].float(), new.model[k].float())}
+    assert changed == {"classifier"}
+    assert main([*args, "--rounds", "99"]) == 2  # more items than the split has infeasible ones
+    assert main([*args[:-2], "--imagine-lr", "0.2", "--rounds", "3"]) == 2  # resuming with other settings
