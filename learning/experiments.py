@@ -87,13 +87,7 @@ class EvalConfig:
             raise LearningError(f"--checkpoints needs the two variants' files, got {len(self.checkpoints)}")
         if self.n < 0 or self.strips < 0:
             raise LearningError(f"--n and --strips must be >= 0, got {self.n}, {self.strips}")
-        if not 0 <= self.latent_region <= 1:
-            raise LearningError(f"--latent-region must be 0 (off) or in (0, 1], got {self.latent_region}")
-        if self.latent_space not in LATENT_SPACES:
-            raise LearningError(f"--latent-space must be one of {list(LATENT_SPACES)}, got {self.latent_space!r}")
-        if self.latent_space == "principal" and not self.latent_region:
-            raise LearningError("--latent-space principal needs --latent-region in (0, 1]: the share of the "
-                                "training latents' variance whose axes are stepped (1 = all)")
+        check_region(self.latent_region, self.latent_space)
         if self.imagination_split not in IMAGINATION_SPLITS:
             raise LearningError(f"--imagination-split must be one of {list(IMAGINATION_SPLITS)}, "
                                 f"got {self.imagination_split!r}")
@@ -101,6 +95,17 @@ class EvalConfig:
         if bad or not self.methods:
             raise LearningError(f"--methods must be some of {list(IMAGINATION_METHODS)}, got {list(self.methods)}")
         object.__setattr__(self, "methods", tuple(self.methods))
+
+
+def check_region(latent_region: float, latent_space: str) -> None:
+    """Raises unless (``--latent-region``, ``--latent-space``) name a region (see ``EvalConfig``)."""
+    if not 0 <= latent_region <= 1:
+        raise LearningError(f"--latent-region must be 0 (off) or in (0, 1], got {latent_region}")
+    if latent_space not in LATENT_SPACES:
+        raise LearningError(f"--latent-space must be one of {list(LATENT_SPACES)}, got {latent_space!r}")
+    if latent_space == "principal" and not latent_region:
+        raise LearningError("--latent-space principal needs --latent-region in (0, 1]: the share of the "
+                            "training latents' variance whose axes are stepped (1 = all)")
 
 
 def balanced_subset(scenarios: np.ndarray, n: int) -> list[int]:

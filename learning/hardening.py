@@ -30,7 +30,7 @@ from learning.checkpoint import Checkpoint, code_version, load_checkpoint, load_
 from learning.config import to_dict
 from learning.data import item_groups, stratified
 from learning.errors import LearningError
-from learning.experiments import (LATENT_SPACES, VARIANTS, decode, encode_instances, fit_region, imagine_in_region,
+from learning.experiments import (VARIANTS, check_region, decode, encode_instances, fit_region, imagine_in_region,
                                   judge_all, task_bound_logits)
 from learning.imagination import ImagineConfig, PrincipalCoordinates
 from learning.networks import TASK_LATENT
@@ -94,10 +94,7 @@ class HardenConfig:
             raise LearningError(f"--real-share must be in [0, 1), got {self.real_share}")
         if not (self.lr > 0 and self.imagine_lr > 0):
             raise LearningError(f"--lr and --imagine-lr must be positive, got {self.lr}, {self.imagine_lr}")
-        if self.latent_space not in LATENT_SPACES or not 0 <= self.latent_region <= 1 or (
-                self.latent_space == "principal" and not self.latent_region):
-            raise LearningError(f"--latent-space must be one of {list(LATENT_SPACES)} and --latent-region in [0, 1] "
-                                f"(> 0 for principal), got {self.latent_space!r}, {self.latent_region}")
+        check_region(self.latent_region, self.latent_space)
         object.__setattr__(self, "snapshots", tuple(sorted(set(int(s) for s in self.snapshots))))
 
 

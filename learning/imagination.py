@@ -176,6 +176,23 @@ def imagine(logits_fn: LogitsFn, z0: Tensor, cfg: ImagineConfig = ImagineConfig(
                          torch.stack(history), snapshots)
 
 
+@torch.no_grad()
+def principal_axes(z: Tensor, variance: float, who: str = "principal_axes") -> tuple[Tensor, Tensor, Tensor]:
+    """(mean (D,), axes (D, k), standard deviations (k,)) of latents z (N, D): the fewest principal
+    axes holding a share ``variance`` of their variance, never one without spread."""
+    if z.dim() != 2 or len(z) < 2:
+        raise LearningError(f"{who} needs (N >= 2, D) latents, got {tuple(z.shape)}")
+    if not 0 < variance <= 1:
+        raise LearningError(f"variance must be in (0, 1], got {variance}")
+    mean = z.mean(0)
+    _, sv, vt = torch.linalg.svd(z - mean, full_matrices=False)
+    sd = sv / (len(z) - 1) ** 0.5
+    share = torch.cumsum(sv ** 2, 0) / (sv ** 2).sum()
+    k = int(torch.searchsorted(share, torch.tensor(variance, dtype=share.dtype) - 1e-6)) + 1
+    k = min(k, int((sd > sd[0] * 1e-6).sum()))
+    return mean, vt[:k].T, sd[:k]
+
+
 @dataclass(frozen=True)
 class LatentRegion:
     """Where training latents z (N, D) lie: the per-dimension range of their coordinates in the
@@ -190,17 +207,9 @@ class LatentRegion:
     @staticmethod
     @torch.no_grad()
     def fit(z: Tensor, variance: float = 1.0) -> LatentRegion:
-        if z.dim() != 2 or len(z) < 2:
-            raise LearningError(f"LatentRegion.fit needs (N >= 2, D) latents, got {tuple(z.shape)}")
-        if not 0 < variance <= 1:
-            raise LearningError(f"variance must be in (0, 1], got {variance}")
+        mean, axes, _ = principal_axes(z, variance, "LatentRegion.fit")
         if variance == 1:
             return LatentRegion(torch.zeros_like(z[0]), None, z.min(0).values, z.max(0).values)
-        mean = z.mean(0)
-        _, sv, vt = torch.linalg.svd(z - mean, full_matrices=False)
-        share = torch.cumsum(sv ** 2, 0) / (sv ** 2).sum()
-        k = int(torch.searchsorted(share, torch.tensor(variance, dtype=share.dtype))) + 1
-        axes = vt[:k].T  # (D, k)
         coords = (z - mean) @ axes
         return LatentRegion(mean, axes, coords.min(0).values, coords.max(0).values)
 
@@ -213,7 +222,6 @@ class LatentRegion:
             return torch.maximum(torch.minimum(z, self.high), self.low)
         coords = torch.maximum(torch.minimum((z - self.mean) @ self.axes, self.high), self.low)
         return self.mean + coords @ self.axes.T
-
 
 
 @dataclass(frozen=True)
@@ -237,17 +245,7 @@ class PrincipalCoordinates:
     @staticmethod
     @torch.no_grad()
     def fit(z: Tensor, variance: float = 1.0) -> PrincipalCoordinates:
-        if z.dim() != 2 or len(z) < 2:
-            raise LearningError(f"PrincipalCoordinates.fit needs (N >= 2, D) latents, got {tuple(z.shape)}")
-        if not 0 < variance <= 1:
-            raise LearningError(f"variance must be in (0, 1], got {variance}")
-        mean = z.mean(0)
-        _, sv, vt = torch.linalg.svd(z - mean, full_matrices=False)
-        sd = sv / (len(z) - 1) ** 0.5
-        share = torch.cumsum(sv ** 2, 0) / (sv ** 2).sum()
-        k = int(torch.searchsorted(share, torch.tensor(variance, dtype=share.dtype) - 1e-6)) + 1
-        k = min(k, int((sd > sd[0] * 1e-6).sum()))  # never an axis without spread
-        axes, sd = vt[:k].T, sd[:k]
+        mean, axes, sd = principal_axes(z, variance, "PrincipalCoordinates.fit")
         coords = (z - mean) @ (axes / sd)
         return PrincipalCoordinates(mean, axes * sd, axes / sd, coords.min(0).values, coords.max(0).values)
 
