@@ -14,7 +14,7 @@ from validate.errors import ConfigError
 from validate.grasp import GraspConfig, choose_grasp, footprint_of_hulls
 from validate.hulls import HullConfig, convex_hulls
 from validate.intake import IntakeConfig, intake
-from validate.plan import Plan, PlanConfig, plan_press
+from validate.plan import Plan, PlanConfig, hull_planes, plan_press, underside_at
 from validate.poses import PoseSearchConfig, ranked_poses
 from validate.rollout import RolloutConfig, RolloutResult, rollout
 from validate.scene import Scene, SceneConfig, build_scene
@@ -87,16 +87,17 @@ def run_tool(task: TaskSpec, mesh: Any, pose: Pose | None = None, cfg: ValidateC
     clock.lap("hulls")
     fp = footprint if footprint is not None else footprint_of_hulls(hulls.parts)
     z_min = float(min(p[:, 2].min() for p in hulls.parts))
+    hull = hull_planes(hulls.parts)
     scene = build_scene(task, hulls.parts, tool.mesh, cfg.scene)
     clock.lap("scene")
-    attempts = [] if pose is None else [_attempt(scene, task, fp, pose, z_min, cfg, clock)]
+    attempts = [] if pose is None else [_attempt(scene, task, fp, pose, z_min, hull, cfg, clock)]
     if pose is None or (cfg.search.retry_given_pose and attempts[0].reason != SUCCESS):
         # the ranked pose set is computed only when needed: it costs about 0.3 s (4,900 placements)
         need = cfg.grasp.boundary_clearance + cfg.grasp.inset
         ranked = [p for p in ranked_poses(task, fp, need, cfg.search.attempts, cfg.search.min_spacing) if p != pose]
         clock.lap("search")
         for p in ranked[:cfg.search.attempts - len(attempts)]:
-            attempts.append(_attempt(scene, task, fp, p, z_min, cfg, clock))
+            attempts.append(_attempt(scene, task, fp, p, z_min, hull, cfg, clock))
             if attempts[-1].reason == SUCCESS:
                 break
     if not attempts:
@@ -117,7 +118,7 @@ def run_tool(task: TaskSpec, mesh: Any, pose: Pose | None = None, cfg: ValidateC
     return SimVerdict(chosen.reason == SUCCESS, chosen.reason, detail, chosen.pose, stats, path)
 
 
-def _attempt(scene: Scene, task: TaskSpec, fp: Polygon, pose: Pose, z_min: float, cfg: ValidateConfig,
+def _attempt(scene: Scene, task: TaskSpec, fp: Polygon, pose: Pose, z_min: float, hull, cfg: ValidateConfig,
              clock: _Clock) -> _Attempt:
     grasp = choose_grasp(fp, pose, task.boundary_y, z_min, cfg.scene.arm.base_xy, cfg.scene.arm.finger_close,
                          cfg.grasp)
@@ -126,7 +127,8 @@ def _attempt(scene: Scene, task: TaskSpec, fp: Polygon, pose: Pose, z_min: float
         plan = Plan(False, BOUNDARY, f"no part of the tool at this pose lies behind the boundary for the hand "
                     f"(its rearmost grasp point is {-grasp.setback * 1000:.0f} mm in front of y_b)")
     else:
-        plan = plan_press(scene, task, pose, z_min, cfg.plan)
+        under = underside_at(hull, pose.contact, task.target_radius)
+        plan = plan_press(scene, task, pose, z_min if under is None else under, cfg.plan)
     clock.lap("plan")
     result = rollout(scene, plan, cfg.rollout) if plan.ok else None
     clock.lap("rollout")

@@ -94,6 +94,47 @@ class Plan:
     q_best: np.ndarray | None = None
 
 
+def hull_planes(hulls) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Each convex hull (vertex array, tool frame [m]) as its facet planes: (normals (F, 3), offsets (F,))
+    with n . x <= d inside."""
+    import trimesh
+
+    out = []
+    for h in hulls:
+        if len(h) < 4:
+            continue
+        m = trimesh.convex.convex_hull(np.asarray(h, dtype=float))
+        n = np.asarray(m.face_normals)
+        out.append((n, np.einsum("fj,fj->f", n, m.triangles[:, 0])))
+    return out
+
+
+def underside_at(planes: list[tuple[np.ndarray, np.ndarray]], point: tuple[float, float],
+                 radius: float) -> float | None:
+    """Lowest tool-frame z [m] of the convex hulls (``hull_planes``) above the centre of a disc (the
+    button cap) around ``point`` (tool frame, [m]) and four points at half its radius; None where
+    no hull is above any of them.
+
+    The press is planned for this underside, not for the tool's lowest point anywhere: a decoded
+    mesh's underside is not flat, and a tip a few millimetres above the lowest point elsewhere
+    would otherwise stop short of pressing the cap.
+    """
+    r = 0.5 * radius
+    xy = np.array(point) + np.array([[0.0, 0.0], [r, 0.0], [-r, 0.0], [0.0, r], [0.0, -r]])
+    best = None
+    for n, d in planes:
+        down, up = n[:, 2] < -1e-9, n[:, 2] > 1e-9
+        rhs = d[None, :] - xy @ n[:, :2].T  # (P, F): n_z z <= rhs on the vertical line over each point
+        lo = (rhs[:, down] / n[down, 2]).max(axis=1)  # n_z < 0: z >= rhs / n_z
+        hi = (rhs[:, up] / n[up, 2]).min(axis=1)
+        side = ~(down | up)  # vertical facets bound the hull's footprint
+        inside = (lo <= hi + 1e-9) & (rhs[:, side] >= -1e-9).all(axis=1)
+        if inside.any():
+            z = float(lo[inside].min())
+            best = z if best is None else min(best, z)
+    return best
+
+
 def tool_targets(task: TaskSpec, pose: Pose, z_min: float, cfg: PlanConfig) -> tuple[list[mink.SE3], int]:
     """Tool-frame targets from the carry height down to the press; returns them and the press index.
 

@@ -27,7 +27,7 @@ from validate.grasp import choose_grasp, footprint_of_hulls
 from validate.hulls import HullConfig, convex_hulls
 from validate.ik import ToolIK
 from validate.intake import IntakeConfig, intake
-from validate.plan import PlanConfig, tool_targets
+from validate.plan import PlanConfig, hull_planes, tool_targets, underside_at
 from validate.scene import build_scene
 
 STICK = ToolSpec("stick", 0.45, 0.03, 0.02)
@@ -81,6 +81,28 @@ def test_press_is_detected_by_the_sprung_button(cfg):
     touched = run_tool(task, tool_mesh(STICK), pose, shallow)
     assert touched.reason == "not-pressed", touched.detail
     assert 0.0 < touched.stats["press_depth"] < cfg.rollout.press_threshold
+
+
+def test_underside_over_the_cap_is_that_of_the_hull_above_it():
+    shaft = trimesh.creation.box((0.03, 0.4, 0.02)).vertices  # z in [-0.01, 0.01]
+    keel = trimesh.creation.box((0.03, 0.05, 0.02)).vertices + [0.0, -0.15, -0.004]  # 4 mm lower at the back
+    planes = hull_planes([shaft, keel])
+    assert underside_at(planes, (0.0, 0.15), 0.015) == pytest.approx(-0.01)
+    assert underside_at(planes, (0.0, -0.15), 0.015) == pytest.approx(-0.014)
+    assert underside_at(planes, (0.0, 0.5), 0.015) is None  # no tool over the cap
+    assert underside_at(planes, (0.02, 0.15), 0.015) == pytest.approx(-0.01)  # a sample at r/2 is inside
+
+
+def test_tip_above_the_lowest_point_still_presses(cfg):
+    # A stick with a keel 3.5 mm deeper at its back: planned for the lowest point anywhere, the tip
+    # would stop 3.5 mm short and move the cap 3.5 mm, under the 4 mm threshold.
+    task = TaskSpec("A", (0.1, 0.25))
+    keel = trimesh.creation.box((0.03, 0.05, 0.02))
+    keel.apply_translation([0.0, -0.15, -0.0035])
+    tool = trimesh.util.concatenate([tool_mesh(STICK), keel])
+    verdict = run_tool(task, tool, pose_at(task, (0.0, 0.2), 0.3), cfg)
+    assert verdict.success, verdict.detail
+    assert verdict.stats["press_depth"] >= cfg.rollout.press_threshold
 
 
 def test_tool_driven_into_an_obstacle_is_a_collision(cfg):
