@@ -265,6 +265,10 @@ class PrincipalCoordinates:
         t = {k: extras[prefix + k].float() for k in ("mean", "basis", "inverse", "low", "high")}
         return PrincipalCoordinates(**t)
 
+    def to(self, device) -> PrincipalCoordinates:
+        return PrincipalCoordinates(*(t.to(device) for t in (self.mean, self.basis, self.inverse, self.low,
+                                                              self.high)))
+
     def coords(self, z: Tensor) -> Tensor:
         """(B, k) coordinates of latents (B, D)."""
         return (z - self.mean) @ self.inverse

@@ -113,3 +113,18 @@ def test_eval_rejects_wrong_checkpoints(tiny_run, small_dataset, tmp_path, capsy
     assert main(["eval", "--checkpoints", str(bad), str(bad), "--data", str(small_dataset[0]),
                  "--out", str(tmp_path)]) == 2
     assert "bad.pt" in capsys.readouterr().err
+
+
+def test_imagine_with_the_shipped_hardened_checkpoint_uses_its_coordinates(tmp_path):
+    from sim.specs import Box, TaskSpec, ToolSpec
+    from toolsynth.demo import CHECKPOINTS
+
+    task = TaskSpec("C", (0.0, 0.4), (Box.from_bounds(-0.2, 0.34, 0.2, 0.37, 0.12),))
+    tool = ToolSpec("stick", 0.3, 0.03, 0.02)
+    out = tmp_path / "im"
+    assert main(["imagine", "--checkpoint", str(CHECKPOINTS / "task-driven-hardened.pt"), "--task",
+                 json.dumps(task.to_dict()), "--tool", json.dumps(tool.to_dict()), "--out", str(out),
+                 "--max-steps", "30"]) == 0
+    summary = json.loads((out / "verdict.json").read_text())
+    assert summary["space"] == "principal coordinates" and summary["lr"] == 0.1
+    assert not summary["warm_start_verdict"]["feasible"]  # a stick cannot reach round the wall

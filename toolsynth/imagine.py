@@ -122,7 +122,10 @@ def imagine_one(args: ImagineArgs, model=None) -> dict:
     with torch.no_grad():
         z0 = model.encode_tool(rgb_t, sil_t)
         zg = model.encode_task(task_t)
-    cfg = ImagineConfig(args.method, lr if args.lr is None else args.lr, args.max_steps, args.threshold, seed=args.seed, optimizer=args.optimizer,
+    if region is not None:
+        region = region.to(device)
+    cfg = ImagineConfig(args.method, lr if args.lr is None else args.lr, args.max_steps, args.threshold,
+                        seed=args.seed, optimizer=args.optimizer,
                         snapshots=tuple(s for s in ImagineConfig().snapshots if s <= args.max_steps))
     res = imagine_in_region(task_bound_logits(model, zg), z0, cfg, region)
     with torch.no_grad():

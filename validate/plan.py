@@ -3,7 +3,9 @@
 Every waypoint is a full 6-D target for the tool frame (flat, yaw ``theta``, the contact point over
 the target) solved by ``validate.ik`` (mink, with the arm's configuration limits and collision
 avoidance against the table, the obstacles and the boundary guard), each warm-started from the
-one before. Segment times follow the tool speed and the JACO's joint speed limits.
+one before. Segment times follow the tool speed and the JACO's joint speed limits. The heights
+are those of the tool's underside over the button cap (``underside_at``), which for a decoded
+mesh can lie a few millimetres above its lowest point elsewhere.
 
 A waypoint IK fails to converge for one of three reasons, found by relaxing the constraints in
 turn from the last good configuration: reachable without the guard (``boundary``), reachable
@@ -138,7 +140,8 @@ def underside_at(planes: list[tuple[np.ndarray, np.ndarray]], point: tuple[float
 def tool_targets(task: TaskSpec, pose: Pose, z_min: float, cfg: PlanConfig) -> tuple[list[mink.SE3], int]:
     """Tool-frame targets from the carry height down to the press; returns them and the press index.
 
-    ``z_min`` is the tool's lowest tool-frame z [m]: its underside is at ``z - z_min`` in the world.
+    ``z_min`` is the tool-frame z [m] of the underside that is driven onto the cap (``underside_at``;
+    the lowest point of a flat-bottomed tool): it is at ``z - z_min`` in the world.
     """
     top = max([b.height for b in task.obstacles], default=0.0) + cfg.carry_clearance
     heights = list(np.arange(top, BUTTON_HEIGHT + 0.5 * cfg.descent_step, -cfg.descent_step))
