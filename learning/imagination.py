@@ -15,6 +15,10 @@ steps as large as the gradient method's, in random directions. It stops by the s
 
 Everything is batched over instances; ``logits_fn(z, idx)`` gets the still-active rows and
 their instance indices, so the caller can pair them with each instance's task embedding.
+
+Two extensions keep z_T where training tools lie: ``LatentRegion`` clips it after every step;
+``PrincipalCoordinates`` with ``imagine_in_coordinates`` steps the whitened principal
+coordinates of the training latents instead of z_T itself.
 """
 
 from __future__ import annotations
