@@ -133,11 +133,15 @@ def stratified(groups: np.ndarray, limit: int) -> list[int]:
     return sorted(out)
 
 
+def item_labels(reader) -> np.ndarray:
+    """(N,) int64 label of every item of a split reader (its first tool's), without loading the items."""
+    return np.asarray(reader.labels).reshape(len(reader), -1)[:, 0].astype(np.int64)
+
+
 def item_groups(dataset: Dataset) -> np.ndarray | None:
     """scenario x label of every item of a sim split dataset, read without loading the items
     (None for a dataset without a split reader)."""
     reader = getattr(dataset, "reader", None)
     if reader is None:
         return None
-    labels = np.asarray(reader.labels).reshape(len(reader), -1)[:, 0]
-    return np.asarray(reader.scenario) * 2 + labels
+    return np.asarray(reader.scenario) * 2 + item_labels(reader)

@@ -20,7 +20,7 @@ import torch
 from torch import Tensor
 from torch.utils.data import DataLoader, Subset
 
-from learning.data import evenly_spaced
+from learning.data import evenly_spaced, item_labels
 from learning.errors import LearningError
 from learning.imagination import (ImagineConfig, ImagineResult, LatentRegion, PrincipalCoordinates, imagine,
                                   imagine_in_coordinates)
@@ -123,7 +123,7 @@ def balanced_subset(scenarios: np.ndarray, n: int) -> list[int]:
 def imagination_instances(reader, n: int) -> list[int]:
     """Indices of the split's infeasible (task, tool) items, n spread evenly over the types (0 = all).
     Every test-imagination item is one; in val they are the items labelled infeasible."""
-    infeasible = np.nonzero(np.asarray(reader.labels).reshape(len(reader), -1)[:, 0] == 0)[0]
+    infeasible = np.nonzero(item_labels(reader) == 0)[0]
     if len(infeasible) == 0:
         raise LearningError(f"{reader.split}: no infeasible (task, tool) items to imagine from")
     return [int(infeasible[k]) for k in balanced_subset(np.asarray(reader.scenario)[infeasible], n)]

@@ -28,7 +28,7 @@ from torch.utils.data import Subset
 
 from learning.checkpoint import Checkpoint, code_version, load_checkpoint, load_model, save_checkpoint
 from learning.config import to_dict
-from learning.data import item_groups, stratified
+from learning.data import item_groups, item_labels, stratified
 from learning.errors import LearningError
 from learning.experiments import (VARIANTS, check_region, decode, encode_instances, fit_region, imagine_in_region,
                                   judge_all, task_bound_logits)
@@ -145,14 +145,9 @@ def accuracy(model, pairs: _Pairs, batch: int = 1024) -> tuple[float, float]:
     return loss / len(pairs.y), hit / len(pairs.y)
 
 
-def _labels(dataset) -> np.ndarray:
-    reader = dataset.reader
-    return np.asarray(reader.labels).reshape(len(reader), -1)[:, 0].astype(np.int64)
-
-
 def _encoded_pairs(model, dataset, items: list[int], device) -> _Pairs:
     zt, zg = encode_instances(model, Subset(dataset, items), device)
-    return _Pairs(zg, zt, torch.as_tensor(_labels(dataset)[items], device=device))
+    return _Pairs(zg, zt, torch.as_tensor(item_labels(dataset.reader)[items], device=device))
 
 
 def harden(cfg: HardenConfig) -> dict:
@@ -171,7 +166,7 @@ def harden(cfg: HardenConfig) -> dict:
     opt = torch.optim.Adam(sigma.parameters(), lr=cfg.lr)
     train = ToolTaskDataset(Path(cfg.data) / "train", seed=cfg.seed)
     val = ToolTaskDataset(Path(cfg.data) / "val", seed=cfg.seed)
-    infeasible = np.nonzero(_labels(train) == 0)[0]
+    infeasible = np.nonzero(item_labels(train.reader) == 0)[0]
     order = np.random.default_rng(cfg.seed).permutation(infeasible)
     if cfg.rounds * cfg.items > len(order):
         raise LearningError(f"--rounds x --items = {cfg.rounds * cfg.items} exceeds the {len(order)} infeasible "

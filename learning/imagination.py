@@ -180,14 +180,18 @@ def imagine(logits_fn: LogitsFn, z0: Tensor, cfg: ImagineConfig = ImagineConfig(
                          torch.stack(history), snapshots)
 
 
-@torch.no_grad()
-def principal_axes(z: Tensor, variance: float, who: str = "principal_axes") -> tuple[Tensor, Tensor, Tensor]:
-    """(mean (D,), axes (D, k), standard deviations (k,)) of latents z (N, D): the fewest principal
-    axes holding a share ``variance`` of their variance, never one without spread."""
+def _check_fit(z: Tensor, variance: float, who: str) -> None:
     if z.dim() != 2 or len(z) < 2:
         raise LearningError(f"{who} needs (N >= 2, D) latents, got {tuple(z.shape)}")
     if not 0 < variance <= 1:
         raise LearningError(f"variance must be in (0, 1], got {variance}")
+
+
+@torch.no_grad()
+def principal_axes(z: Tensor, variance: float, who: str = "principal_axes") -> tuple[Tensor, Tensor, Tensor]:
+    """(mean (D,), axes (D, k), standard deviations (k,)) of latents z (N, D): the fewest principal
+    axes holding a share ``variance`` of their variance, never one without spread."""
+    _check_fit(z, variance, who)
     mean = z.mean(0)
     _, sv, vt = torch.linalg.svd(z - mean, full_matrices=False)
     sd = sv / (len(z) - 1) ** 0.5
@@ -211,9 +215,10 @@ class LatentRegion:
     @staticmethod
     @torch.no_grad()
     def fit(z: Tensor, variance: float = 1.0) -> LatentRegion:
-        mean, axes, _ = principal_axes(z, variance, "LatentRegion.fit")
+        _check_fit(z, variance, "LatentRegion.fit")
         if variance == 1:
             return LatentRegion(torch.zeros_like(z[0]), None, z.min(0).values, z.max(0).values)
+        mean, axes, _ = principal_axes(z, variance, "LatentRegion.fit")
         coords = (z - mean) @ axes
         return LatentRegion(mean, axes, coords.min(0).values, coords.max(0).values)
 

@@ -49,6 +49,13 @@ def table1_markdown(results: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _region_phrase(cfg: dict) -> str:
+    if not cfg.get("latent_region"):
+        return ""
+    space = " in whitened principal coordinates" if cfg.get("latent_space") == "principal" else ""
+    return f", latent region {cfg['latent_region']}{space} (an extension)"
+
+
 def write_table1(results: dict, path: Path) -> None:
     cfg = results["config"]
     t = results.get("timings", {})
@@ -56,9 +63,7 @@ def write_table1(results: dict, path: Path) -> None:
             f"Success in percent, mean ± 95% confidence interval (normal approximation, as the paper). "
             f"Imagination on {cfg.get('imagination_split', 'test-imagination')}: {cfg.get('optimizer', 'sgd')}, "
             f"lr {cfg['lr']}, up to {cfg['max_steps']} steps, stop at σ ≥ {cfg['threshold']}"
-            + (f", latent region {cfg['latent_region']}" + (" in whitened principal coordinates"
-               if cfg.get("latent_space") == "principal" else "") + " (an extension)" if cfg.get("latent_region") else "")
-            + "; "
+            + _region_phrase(cfg) + "; "
             "imagined meshes judged by the 2D check on their top-down silhouette; n/a = not run.", "",
             table1_markdown(results), "",
             "Checkpoints: " + ", ".join(f"{k} step {v['step']} ({v['path']})"

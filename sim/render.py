@@ -221,8 +221,8 @@ def render_topdown_silhouette(mesh: trimesh.Trimesh, size: int = IMAGE_SIZE) -> 
 class MeshViews:
     """Silhouettes of many meshes that share one face list (decoded meshes of one template).
 
-    The tool-view model is compiled once around ``mesh``; ``set_vertices`` writes new vertices
-    into it and re-uploads that one mesh, instead of compiling a model and an ``MjrContext`` per
+    The tool-view model is compiled once around ``mesh``; each call writes new vertices into it
+    and re-uploads that one mesh, instead of compiling a model and an ``MjrContext`` per
     mesh (about 11 ms instead of 55 ms per 512 x 512 silhouette on the 2-core CPU machine, pixel
     for pixel the same image). MuJoCo's compiler recentres a mesh on its centre of mass and turns
     it to its principal axes, moving the geom to compensate; the written vertices are in the tool
@@ -247,8 +247,8 @@ class MeshViews:
                               f"{len(self.faces)} -> {nf} faces); render it with render_topdown_silhouette")
         self._nv = nv
 
-    def set_vertices(self, vertices: np.ndarray) -> None:
-        """Makes the (V, 3) vertices [m] in the tool frame the mesh of every following view."""
+    def __call__(self, vertices: np.ndarray) -> np.ndarray:
+        """(size, size) bool top-down silhouette of the mesh with these (V, 3) vertices [m] (tool frame)."""
         import mujoco
 
         v = np.asarray(vertices, dtype=float)
@@ -261,15 +261,7 @@ class MeshViews:
         _gl_context(self._r.size)
         mujoco.mjr_uploadMesh(m, self._r._ctx, self._mesh)
         self._r.forward()
-
-    def silhouette(self, camera: int | str = "tool_top") -> np.ndarray:
-        """(size, size) bool silhouette of the current mesh."""
-        return self._r.geom_mask(camera, [self._geom])
-
-    def __call__(self, vertices: np.ndarray) -> np.ndarray:
-        """(size, size) bool top-down silhouette of the mesh with these vertices."""
-        self.set_vertices(vertices)
-        return self.silhouette("tool_top")
+        return self._r.geom_mask("tool_top", [self._geom])
 
     def close(self) -> None:
         self._r.close()
