@@ -7,6 +7,11 @@
 The evaluation itself is timed by ``learning.experiments.run_eval`` (``timings`` in its
 table1.json); this records those phases with the machine, the instance counts and the
 imagination cost per instance-step, and compares the total with the 15-minute target.
+
+``--floor`` also measures what the random walk cannot go below on this machine: its step is one
+forward and one backward pass of σ (with respect to z_T only) over every instance, i.e. two
+multiply-adds per weight of σ's two large layers per instance (its 2-way output layer is negligible). The floor divides that work by the
+machine's measured float32 matrix-multiply throughput at those shapes.
 """
 
 from __future__ import annotations
@@ -15,11 +20,28 @@ import argparse
 import json
 import os
 import platform
+import time
 from pathlib import Path
 
 import torch
 
 TARGET_S = 15 * 60  # the whole evaluation on 2 CPU cores
+SIGMA_TOOL_LAYERS = ((512, 1024), (1024, 512))  # σ's weights a z_T gradient passes (appendix B; z_G's part is constant)
+
+
+def matmul_floor(instances: int, steps: int, repeats: int = 50) -> dict:
+    """Measured float32 GEMM throughput at σ's shapes and the random walk's least possible time."""
+    a = torch.randn(instances, 1024)
+    w = torch.randn(1024, 512)
+    for _ in range(5):
+        a @ w
+    t0 = time.perf_counter()
+    for _ in range(repeats):
+        a @ w
+    flops_per_s = 2 * instances * 1024 * 512 / ((time.perf_counter() - t0) / repeats)
+    flops_per_step = 4 * instances * sum(i * o for i, o in SIGMA_TOOL_LAYERS)  # forward + input gradient
+    return {"gemm_gflops": flops_per_s / 1e9, "random_walk_flops_per_step": flops_per_step,
+            "random_walk_floor_s": steps * flops_per_step / flops_per_s}
 
 
 def summarise(table: dict, command: str) -> dict:
@@ -47,9 +69,12 @@ def main() -> None:
     p.add_argument("--table", type=Path, required=True, help="table1.json of a finished toolsynth eval")
     p.add_argument("--command", required=True, help="the toolsynth eval command that wrote it")
     p.add_argument("--note", default="", help="free text recorded with the figures (e.g. machine load)")
+    p.add_argument("--floor", action="store_true", help="also measure the random walk's floor on this machine")
     p.add_argument("--out", type=Path, default=Path("docs/benchmarks/eval.json"))
     args = p.parse_args()
     result = summarise(json.loads(args.table.read_text()), args.command)
+    if args.floor:
+        result["floor"] = matmul_floor(result["instances"]["imagination"], result["max_steps"])
     result["load_average_now"] = os.getloadavg()
     if args.note:
         result["note"] = args.note

@@ -138,13 +138,14 @@ def bench(device: torch.device, steps: int, warmup: int, batch_size: int = 16, d
     z = torch.randn(batch_size, cfg.model.tool_encoder.latent, device=device)
     zz = torch.randn(batch_size, 768, device=device)
     xp = torch.rand(2 * batch_size, 4, s, s, device=device)
-    paper_psi = paper.tool_encoder.to(device)
+    paper_psi, paper_phi = paper.tool_encoder.to(device), paper.task_encoder.to(device)
     parts = {
         "psi": lambda: model.tool_encoder(x).sum().backward(),
         "psi_prime": lambda: model.decoder(z).sum().backward(),
         "rasterizer_32_silhouettes": lambda: multiview_iou_loss(model.silhouettes(v, batch["view_index"]),
                                                                 batch["view_sil"]).backward(),
         "phi": lambda: model.task_encoder(batch["task_image"]).sum().backward(),
+        "phi_paper": lambda: paper_phi(batch["task_image"]).sum().backward(),
         "sigma": lambda: model.classifier(zz).sum().backward(),
         "psi_paper_sized_one_view": lambda: paper_psi(xp[:batch_size]).sum().backward(),
         "psi_paper_sized_both_views": lambda: paper_psi(xp).sum().backward(),
@@ -192,23 +193,23 @@ def bench(device: torch.device, steps: int, warmup: int, batch_size: int = 16, d
     return out
 
 
-def record_run(out: Path, run: Path, command: str, note: str = "") -> None:
-    """Adds ``actual_protocol`` (training seconds per stage of ``run``) to the benchmark JSON ``out``."""
+def record_run(out: Path, run: Path, command: str, note: str = "", key: str = "actual_protocol") -> None:
+    """Adds ``key`` (training seconds per stage of ``run``) to the benchmark JSON ``out``."""
     from learning.train import stage_seconds
 
     metrics = json.loads((run / "metrics.json").read_text())
     config = json.loads((run / "config.json").read_text())
     result = json.loads(out.read_text()) if out.is_file() else {}
     stages = stage_seconds(run)
-    result["actual_protocol"] = {
+    result[key] = {
         "command": command, "run": str(run), "device": metrics.get("device"),
         "recon_steps": config["recon_steps"], "predictor_steps": config["predictor_steps"],
         "training_seconds_per_stage": stages, "total_minutes": sum(stages.values()) / 60,
     }
     if note:
-        result["actual_protocol"]["note"] = note
+        result[key]["note"] = note
     out.write_text(json.dumps(result, indent=2))
-    print(json.dumps(result["actual_protocol"], indent=2))
+    print(json.dumps(result[key], indent=2))
 
 
 def main() -> None:
@@ -221,9 +222,10 @@ def main() -> None:
     p.add_argument("--record-run", type=Path, default=None, help="a finished run directory: record its wall time")
     p.add_argument("--command", default="", help="with --record-run: the command that made the run")
     p.add_argument("--note", default="", help="with --record-run: free text (e.g. how loaded the machine was)")
+    p.add_argument("--key", default="actual_protocol", help="with --record-run: the JSON key it is recorded under")
     args = p.parse_args()
     if args.record_run is not None:
-        record_run(args.out, args.record_run, args.command, args.note)
+        record_run(args.out, args.record_run, args.command, args.note, args.key)
         return
     device = torch.device(args.device)
     load0 = os.getloadavg()
@@ -235,6 +237,9 @@ def main() -> None:
         result["gpu"] = torch.cuda.get_device_name(device)
     result.update(bench(device, args.steps, args.warmup, data=args.data))
     result["load_average_end"] = os.getloadavg()
+    if args.out.is_file():  # runs recorded earlier stay
+        old = json.loads(args.out.read_text())
+        result.update({k: v for k, v in old.items() if k.startswith("actual_protocol")})
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=2))
     print(json.dumps(result, indent=2))

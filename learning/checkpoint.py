@@ -147,12 +147,11 @@ def load_model(path: str | os.PathLike, map_location: str | torch.device = "cpu"
     Returns:
       (model, checkpoint).
     """
-    from learning.config import from_dict
     from learning.networks import ModelConfig, ToolSynthModel
 
     ckpt = load_checkpoint(path, map_location)
     try:
-        cfg = from_dict(ModelConfig, ckpt.model_config)
+        cfg = ModelConfig.from_dict(ckpt.model_config)
     except LearningError as exc:
         raise CheckpointError(f"{path}: its model config does not match this code: {exc}") from exc
     model = ToolSynthModel(cfg)

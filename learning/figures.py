@@ -109,10 +109,11 @@ def draw_evolution(model, tasks: list, images: list, res, path: Path, n: int = 1
                             ax.fill(*p.exterior.xy, facecolor="red", edgecolor="none")
             p_s = float(res.trajectory[min(s, res.trajectory.shape[0] - 1), k])
             mark = "✓" if verdict.feasible else "✗"
-            ax.set_title(f"step {s} σ={p_s:.2f} {mark}", fontsize=6)
+            label = f"final (step {int(res.steps[k])})" if s == max(steps) else f"step {s}"
+            ax.set_title(f"{label} σ={p_s:.2f} {mark}", fontsize=6)
         axes[r, 0].set_ylabel(names[k] if names else task.scenario, fontsize=7)
     fig.suptitle(f"tool evolution: {title}", fontsize=9)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0, 1, 0.98))  # room for the suptitle
     fig.savefig(path, dpi=100)
     plt.close(fig)
     return Path(path)

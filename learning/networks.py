@@ -3,7 +3,8 @@
 - psi ``ToolEncoder``: 64 x 64 RGB + silhouette (4 channels) -> z_T (512), SoftRas' encoder
   (Liu et al. 2019, ``examples/recon/models.py``) with measured departures (``ToolEncoderConfig``).
 - psi' ``MeshDecoder``: z_T -> vertices of a deformed template [m] (SoftRas / NMR decoder).
-- phi ``TaskEncoder``: exactly appendix B; 128 x 128 task image -> z_G (256).
+- phi ``TaskEncoder``: appendix B with one measured departure (``TaskEncoderConfig``); 128 x 128
+  task image -> z_G (256).
 - sigma ``Classifier``: exactly appendix B; MLP 768 -> 1024 -> 512 -> 2 over h_cat = [z_G, z_T].
 
 Measured sizes and costs (``benchmarks/bench_train.py``, ``docs/benchmarks/train.json``).
@@ -18,6 +19,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from learning.config import from_dict, to_dict
 from learning.errors import LearningError
 from learning.template import TemplateConfig, edge_quads, make_template, uniform_laplacian
 
@@ -108,6 +110,38 @@ class MeshDecoderConfig:
 
 
 @dataclass(frozen=True)
+class TaskEncoderConfig:
+    """phi. Appendix B: five blocks of (5x5 conv stride 1 pad 2, 5x5 conv stride 2 pad 2) with
+    16, 32, 64, 64, 128 channels, then a 4x4 conv to 256, ELU after every conv (``paper()``).
+
+    Our default departs: the stride-1 convs of the first three blocks, at 128, 64 and 32 px, are
+    dropped (``same_convs`` = (0, 0, 0, 1, 1)). They were 64% of phi's multiply-adds, and phi was
+    most of a predictor step: forward + backward at batch 16 on the 2 CPU cores takes 0.11 s
+    instead of 0.37 s, and the whole protocol 64 min instead of 110-117 (``benchmarks/bench_train.py``). Every stride-2 5x5 conv still sees every
+    pixel, and task images are flat lines, boxes and a dot on an empty table. On val the A-D
+    accuracy stays within 0.6 points; E, never trained on, drops 2-8 points
+    (``assets/checkpoints/README.md``).
+
+    Attributes:
+      same_convs: per block, how many 5x5 stride-1 convs come before its stride-2 conv.
+    """
+
+    same_convs: tuple[int, ...] = field(default=(0, 0, 0, 1, 1), metadata={
+        "help": "phi: stride-1 convs before each of the five stride-2 convs (appendix B: 1 1 1 1 1)"})
+
+    def __post_init__(self) -> None:
+        n = len(TaskEncoder.CHANNELS)
+        if len(self.same_convs) != n or not all(isinstance(k, int) and k >= 0 for k in self.same_convs):
+            raise LearningError(f"TaskEncoderConfig.same_convs must be {n} ints >= 0 (one per block), "
+                                f"got {self.same_convs!r}")
+
+    @staticmethod
+    def paper() -> TaskEncoderConfig:
+        """Appendix B: one stride-1 conv in every block."""
+        return TaskEncoderConfig((1, 1, 1, 1, 1))
+
+
+@dataclass(frozen=True)
 class ModelConfig:
     """The whole model. ``sigma_ndc`` is SoftRas' rasterizer sharpness in NDC^2
     (``examples/recon/train.py`` SIGMA_VAL = 1e-4)."""
@@ -115,6 +149,7 @@ class ModelConfig:
     tool_encoder: ToolEncoderConfig = field(default_factory=ToolEncoderConfig)
     decoder: MeshDecoderConfig = field(default_factory=MeshDecoderConfig)
     sigma_ndc: float = 1e-4
+    task_encoder: TaskEncoderConfig = field(default_factory=TaskEncoderConfig)
 
     def __post_init__(self) -> None:
         if self.decoder.latent != self.tool_encoder.latent:
@@ -130,7 +165,13 @@ class ModelConfig:
 
     @staticmethod
     def paper() -> ModelConfig:
-        return ModelConfig(ToolEncoderConfig.paper(), MeshDecoderConfig.paper())
+        return ModelConfig(ToolEncoderConfig.paper(), MeshDecoderConfig.paper(), task_encoder=TaskEncoderConfig.paper())
+
+    @staticmethod
+    def from_dict(d: dict) -> ModelConfig:
+        """``to_dict`` output back to a config. A dict without ``task_encoder`` was written before
+        phi was configurable, when it was always the paper's."""
+        return from_dict(ModelConfig, {"task_encoder": to_dict(TaskEncoderConfig.paper()), **d})
 
 
 class ToolEncoder(nn.Module):
@@ -215,18 +256,22 @@ def _conv_elu(c_in: int, c_out: int, k: int, s: int, p: int) -> list[nn.Module]:
 
 
 class TaskEncoder(nn.Module):
-    """phi, appendix B: five blocks of (5x5 conv stride 1 pad 2, 5x5 conv stride 2 pad 2) with
+    """phi (``TaskEncoderConfig``): five blocks of 5x5 convs, each ending in a stride-2 one, with
     16, 32, 64, 64, 128 channels, then a 4x4 conv (stride 1, pad 0) to 256; ELU after every conv.
     (B, 3, 128, 128) in [0, 1] -> z_G (B, 256)."""
 
     CHANNELS = (16, 32, 64, 64, 128)  # appendix B
 
-    def __init__(self) -> None:
+    def __init__(self, cfg: TaskEncoderConfig | None = None) -> None:
         super().__init__()
+        cfg = cfg or TaskEncoderConfig()
         layers: list[nn.Module] = []
         c_in = 3
-        for c in self.CHANNELS:
-            layers += _conv_elu(c_in, c, 5, 1, 2) + _conv_elu(c, c, 5, 2, 2)
+        for c, same in zip(self.CHANNELS, cfg.same_convs):
+            for _ in range(same):
+                layers += _conv_elu(c_in, c, 5, 1, 2)
+                c_in = c
+            layers += _conv_elu(c_in, c, 5, 2, 2)
             c_in = c
         layers += _conv_elu(c_in, TASK_LATENT, 4, 1, 0) + [nn.Flatten()]
         self.net = nn.Sequential(*layers)
@@ -260,7 +305,7 @@ class ToolSynthModel(nn.Module):
         self.cfg = cfg = cfg or ModelConfig()
         self.tool_encoder = ToolEncoder(cfg.tool_encoder)
         self.decoder = MeshDecoder(cfg.decoder)
-        self.task_encoder = TaskEncoder()
+        self.task_encoder = TaskEncoder(cfg.task_encoder)
         self.classifier = Classifier(TASK_LATENT + cfg.tool_encoder.latent)
         rot, lookat, extent = camera_tensors([*tool_cameras(), tool_topdown_camera()])
         self.register_buffer("cam_rotation", rot, persistent=False)  # (13, 3, 3)

@@ -18,6 +18,7 @@ from learning.networks import (
     MeshDecoderConfig,
     ModelConfig,
     TaskEncoder,
+    TaskEncoderConfig,
     ToolEncoder,
     ToolEncoderConfig,
     ToolSynthModel,
@@ -33,20 +34,40 @@ def model() -> ToolSynthModel:
     return ToolSynthModel().eval()
 
 
+def _task_convs(phi: TaskEncoder) -> list[tuple]:
+    return [(c.out_channels, c.kernel_size, c.stride, c.padding) for c in phi.modules() if isinstance(c, nn.Conv2d)]
+
+
 def test_task_encoder_is_appendix_b():
-    phi = TaskEncoder()
-    convs = [m for m in phi.modules() if isinstance(m, nn.Conv2d)]
-    got = [(c.out_channels, c.kernel_size, c.stride, c.padding) for c in convs]
+    phi = TaskEncoder(TaskEncoderConfig.paper())
     expected = []
     for c in (16, 32, 64, 64, 128):
         expected += [(c, (5, 5), (1, 1), (2, 2)), (c, (5, 5), (2, 2), (2, 2))]
     expected.append((256, (4, 4), (1, 1), (0, 0)))
-    assert got == expected
-    assert sum(isinstance(m, nn.ELU) for m in phi.modules()) == len(convs)
+    assert _task_convs(phi) == expected
+    assert sum(isinstance(m, nn.ELU) for m in phi.modules()) == len(expected)
     z = phi(torch.rand(2, 3, 128, 128))
     assert z.shape == (2, 256) and torch.isfinite(z).all()
     with pytest.raises(LearningError, match="128"):
         phi(torch.rand(2, 3, 64, 64))
+
+
+def test_default_task_encoder_drops_the_first_three_stride_1_convs():
+    phi = TaskEncoder()
+    expected = [(c, (5, 5), (2, 2), (2, 2)) for c in (16, 32, 64)]
+    for c in (64, 128):
+        expected += [(c, (5, 5), (1, 1), (2, 2)), (c, (5, 5), (2, 2), (2, 2))]
+    assert _task_convs(phi) == expected + [(256, (4, 4), (1, 1), (0, 0))]
+    assert phi(torch.rand(2, 3, 128, 128)).shape == (2, 256)
+    with pytest.raises(LearningError, match="same_convs"):
+        TaskEncoderConfig((1, 1, 1))
+
+
+def test_model_config_without_task_encoder_is_the_papers_phi():
+    d = to_dict(ModelConfig())
+    del d["task_encoder"]
+    assert ModelConfig.from_dict(d).task_encoder == TaskEncoderConfig.paper()
+    assert ModelConfig.from_dict(to_dict(ModelConfig())) == ModelConfig()
 
 
 def test_classifier_is_appendix_b():
@@ -124,7 +145,9 @@ def test_template_config_rejects_bad_values():
 
 def test_default_model_fits_the_checkpoint_budget(model):
     counts = parameter_counts(model)
-    assert counts["phi"] == 1_543_952 and counts["sigma"] == 1_313_282  # appendix B, exact
+    assert counts["sigma"] == 1_313_282  # appendix B, exact
+    assert counts["phi"] == 1_409_440  # appendix B less three stride-1 convs (TaskEncoderConfig)
+    assert sum(p.numel() for p in TaskEncoder(TaskEncoderConfig.paper()).parameters()) == 1_543_952
     assert 2 * counts["total"] <= 20e6, counts  # fp16 shipping checkpoint <= 20 MB
     paper = ToolEncoder(ToolEncoderConfig.paper())
     assert sum(p.numel() for p in paper.parameters()) == 19_384_384  # SoftRas' encoder, for comparison
