@@ -8,10 +8,10 @@ The evaluation itself is timed by ``learning.experiments.run_eval`` (``timings``
 table1.json); this records those phases with the machine, the instance counts and the
 imagination cost per instance-step, and compares the total with the 15-minute target.
 
-``--floor`` also measures what the random walk cannot go below on this machine: its step is one
-forward and one backward pass of σ (with respect to z_T only) over every instance, i.e. two
-multiply-adds per weight of σ's two large layers per instance (its 2-way output layer is negligible). The floor divides that work by the
-machine's measured float32 matrix-multiply throughput at those shapes.
+``--floor`` also measures what the random walk cannot go below on this machine: each step is one
+forward and one backward pass of σ (with respect to z_T only) over every instance, two
+multiply-adds per weight of σ's two large layers (its 2-way output layer is negligible). The
+floor divides that work by the measured float32 matrix-multiply rate at those shapes.
 """
 
 from __future__ import annotations
@@ -26,7 +26,8 @@ from pathlib import Path
 import torch
 
 TARGET_S = 15 * 60  # the whole evaluation on 2 CPU cores
-SIGMA_TOOL_LAYERS = ((512, 1024), (1024, 512))  # σ's weights a z_T gradient passes (appendix B; z_G's part is constant)
+# σ's layers a z_T gradient passes through (appendix B; z_G's share of the first is constant)
+SIGMA_TOOL_LAYERS = ((512, 1024), (1024, 512))
 
 
 def matmul_floor(instances: int, steps: int, repeats: int = 50) -> dict:

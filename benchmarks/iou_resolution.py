@@ -54,7 +54,7 @@ def measure(checkpoint: Path, split: Path, n: int, seed: int = 0, batch_size: in
     for px, values in iou.items():
         v = torch.cat(values)
         out[f"iou_heldout_{px}px"] = float(v.mean())
-        out[f"iou_heldout_{px}px_by_type"] = {SCENARIO_NAMES[i]: float(v[t == i].mean()) for i in range(len(SCENARIO_NAMES))
+        out[f"iou_heldout_{px}px_by_type"] = {name: float(v[t == i].mean()) for i, name in enumerate(SCENARIO_NAMES)
                                               if (t == i).any()}
     return out
 
