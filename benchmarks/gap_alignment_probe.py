@@ -3,13 +3,17 @@
     python benchmarks/gap_alignment_probe.py --checkpoint assets/checkpoints/task-driven.pt \
         assets/checkpoints/task-unaware.pt --data data/val --out docs/results/gap_alignment.json
 
-B's sampler (``sim.scenarios.sample_b``) puts the target within a quarter of the gap's width of
-the gap's centre, so in training a thin enough stick always works and where the target sits
-along the band never matters. E's walls with narrow passages look like such a band, but the
-target is behind the solid part. This takes feasible (task, tool) items of type B, moves each
-target sideways by 8-15 cm behind the solid band (same depth), judges the same tool on the moved
-task with the 2D check, renders the moved task image and asks σ. If σ has learned the gap's
-relation to the target it should reject the moved tasks the 2D check rejects.
+The first version of B's sampler put the target within a quarter of the gap's width of the
+gap's centre, so in training a thin enough stick always worked and where the target sat along
+the band never mattered; E's walls with narrow passages look like such a band, but the target
+is behind the solid part (``sim.scenarios.B_TARGET_SPREAD`` now spreads B's targets along the
+band). The probe takes val B items in order, puts each target right behind the gap's centre
+(same depth) and keeps the first ``--n`` whose tool the 2D check accepts there ("centred").
+It then moves each target 8-15 cm sideways, behind the solid band ("moved"), judges the same
+tool again, renders both task images and asks σ. If σ has learned the gap's relation to the
+target it accepts the centred tasks and rejects the moved ones the 2D check rejects. The
+probe tasks depend only on the split's obstacles and tools, so checkpoints trained on data of
+either sampler version can be compared on the same tasks.
 """
 
 from __future__ import annotations
@@ -23,7 +27,6 @@ import torch
 from torch.utils.data import Subset
 
 from learning.checkpoint import load_model
-from learning.data import item_labels
 from learning.experiments import encode_instances
 from models.tools import footprint
 from sim.dataset.reader import SplitReader
@@ -36,25 +39,47 @@ SHIFT = (0.08, 0.15)  # [m] sideways move of the target, either direction
 X_LIMIT = 0.4  # [m] keep the moved target inside the workspace (half width 0.45)
 
 
-def moved_tasks(reader: SplitReader, items: list[int], seed: int) -> list[TaskSpec]:
+def _with_target(t: TaskSpec, x: float) -> TaskSpec:
+    return TaskSpec(t.scenario, (round(x, 4), t.target[1]), t.obstacles, t.boundary_y, t.target_radius)
+
+
+def gap_centre(t: TaskSpec) -> float:
+    left, right = sorted(t.obstacles, key=lambda b: b.bounds[0])
+    return (left.bounds[2] + right.bounds[0]) / 2
+
+
+def probe_tasks(reader: SplitReader, n: int, seed: int) -> tuple[list[int], list[TaskSpec], list[TaskSpec], np.ndarray]:
+    """(items, centred tasks, moved tasks, 2D verdict of each item's tool on its moved task)."""
     rng = np.random.default_rng(seed)
-    out = []
-    for i in items:
+    items, centred, moved, truth = [], [], [], []
+    for i in range(len(reader)):
         t = reader.task(i)
+        if t.scenario != "B":
+            continue
+        tool = footprint(reader.tool_spec(int(reader.tool_ids[i][0])))
+        c = _with_target(t, gap_centre(t))
+        if not check(c, tool).feasible:
+            continue
         off = rng.uniform(*SHIFT) * (1 if rng.random() < 0.5 else -1)
-        x = float(np.clip(t.target[0] + off, -X_LIMIT, X_LIMIT))
-        out.append(TaskSpec(t.scenario, (round(x, 4), t.target[1]), t.obstacles, t.boundary_y, t.target_radius))
-    return out
+        m = _with_target(c, float(np.clip(c.target[0] + off, -X_LIMIT, X_LIMIT)))
+        items.append(i)
+        centred.append(c)
+        moved.append(m)
+        truth.append(check(m, tool).feasible)
+        if len(items) == n:
+            break
+    return items, centred, moved, np.array(truth)
 
 
 @torch.no_grad()
-def probe(checkpoint: Path, reader: SplitReader, items: list[int], truth: np.ndarray, images: torch.Tensor) -> dict:
+def probe(checkpoint: Path, reader: SplitReader, items: list[int], truth: np.ndarray,
+          centred: torch.Tensor, moved: torch.Tensor) -> dict:
     model, ck = load_model(checkpoint)
-    z_tool, z_task = encode_instances(model, Subset(ToolTaskDataset(reader, seed=0), items), "cpu")
-    p_orig = model.success_probability(z_task, z_tool).numpy()
-    p_moved = model.success_probability(model.encode_task(images), z_tool).numpy()
-    out = {"checkpoint": str(checkpoint), "step": ck.step,
-           "original_called_feasible": float((p_orig > 0.5).mean()), "original_mean_p": float(p_orig.mean()),
+    z_tool, _ = encode_instances(model, Subset(ToolTaskDataset(reader, seed=0), items), "cpu", tasks=False)
+    p_centred = model.success_probability(model.encode_task(centred), z_tool).numpy()
+    p_moved = model.success_probability(model.encode_task(moved), z_tool).numpy()
+    out = {"checkpoint": str(checkpoint), "step": ck.step, "data_fingerprint": ck.data_fingerprint,
+           "centred_called_feasible": float((p_centred > 0.5).mean()), "centred_mean_p": float(p_centred.mean()),
            "moved_mean_p": float(p_moved.mean())}
     for name, mask in (("moved_2d_infeasible", ~truth), ("moved_2d_feasible", truth)):
         if mask.any():
@@ -63,26 +88,26 @@ def probe(checkpoint: Path, reader: SplitReader, items: list[int], truth: np.nda
     return out
 
 
+def _images(renderer: TaskRenderer, tasks: list[TaskSpec]) -> torch.Tensor:
+    return torch.from_numpy(np.stack([renderer.render(t) for t in tasks])).permute(0, 3, 1, 2).float() / 255
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--checkpoint", type=Path, nargs="+", required=True)
     p.add_argument("--data", type=Path, required=True, help="a split directory, e.g. data/val")
-    p.add_argument("--n", type=int, default=200, help="feasible B items to move (the split's first)")
+    p.add_argument("--n", type=int, default=200, help="B items to probe (the split's first that qualify)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", type=Path, default=Path("docs/results/gap_alignment.json"))
     args = p.parse_args()
     reader = SplitReader(args.data)
-    labels = item_labels(reader)
-    items = [i for i in range(len(reader)) if reader.task(i).scenario == "B" and labels[i] == 1][:args.n]
-    tasks = moved_tasks(reader, items, args.seed)
-    truth = np.array([check(t, footprint(reader.tool_spec(int(reader.tool_ids[i][0])))).feasible
-                      for t, i in zip(tasks, items)])
+    items, centred, moved, truth = probe_tasks(reader, args.n, args.seed)
     renderer = TaskRenderer()
-    images = torch.from_numpy(np.stack([renderer.render(t) for t in tasks])).permute(0, 3, 1, 2).float() / 255
+    images = _images(renderer, centred), _images(renderer, moved)
     renderer.close()
     result = {"split": str(args.data), "items": len(items), "shift_m": SHIFT, "seed": args.seed,
               "moved_2d_feasible_share": float(truth.mean()),
-              "runs": [probe(c, reader, items, truth, images) for c in args.checkpoint]}
+              "runs": [probe(c, reader, items, truth, *images) for c in args.checkpoint]}
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=2) + "\n")
     print(json.dumps(result, indent=2))

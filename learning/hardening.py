@@ -46,7 +46,8 @@ class HardenConfig:
     Attributes:
       checkpoint: a task-driven or task-unaware checkpoint whose σ is hardened.
       data: dataset root (its ``train`` split is imagined and replayed, ``val`` is reported).
-      out: run directory: ``round<k>.pt`` after every round, ``hardened.pt`` at the end (with
+      out: run directory: ``round<k>.pt`` after every round, ``hardened.pt`` at the end, the last
+        round with its weights in float16 for shipping, as ``toolsynth train``'s ``model.pt`` (with
         principal coordinates, each also stores them in its ``extras``, so the hardened σ can be
         used where no dataset is at hand, as in ``toolsynth demo``).
       rounds: imagine-judge-fine-tune rounds.
@@ -232,7 +233,7 @@ def harden(cfg: HardenConfig) -> dict:
         save_checkpoint(out / STATE, state)
         _write_json(out / "history.json", history)
     last = out / f"round{cfg.rounds}.pt"
-    save_checkpoint(out / "hardened.pt", load_checkpoint(last))
+    save_checkpoint(out / "hardened.pt", load_checkpoint(last), half=True)
     return {"rounds": history, "checkpoint": str(out / "hardened.pt")}
 
 

@@ -119,8 +119,9 @@ class TaskEncoderConfig:
     most of a predictor step: forward + backward at batch 16 on the 2 CPU cores takes 0.11 s
     instead of 0.37 s, and the whole protocol 64 min instead of 110-117 min
     (``benchmarks/bench_train.py``). Every stride-2 5x5 conv still sees every pixel, and task
-    images are flat lines, boxes and a dot on an empty table. On val the A-D accuracy stays
-    within 0.6 points; E, never trained on, drops 2-8 points (``assets/checkpoints/README.md``).
+    images are flat lines, boxes and a dot on an empty table. On val (sampler version 1) the A-D
+    accuracy stays within 0.6 points; E, never trained on, drops 2-8 points
+    (``assets/checkpoints/sampler-v1/README.md``).
 
     Attributes:
       same_convs: per block, how many 5x5 stride-1 convs come before its stride-2 conv.

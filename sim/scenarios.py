@@ -7,7 +7,8 @@ y_b = 0, workspace x in [-0.45, 0.45], y in [0, 0.6]).
 - A: the target alone beyond the boundary; target x ∈ [-0.25, 0.25], y ∈ [0.08, 0.55].
 - B: the target behind a gap in an obstacle band spanning the workspace; gap centre
   x ∈ [-0.2, 0.2], gap width ∈ [0.03, 0.09], band front y ∈ [0.10, 0.30], band depth
-  ∈ [0.03, 0.08], target 0.03–0.12 behind the band.
+  ∈ [0.03, 0.08], target 0.03–0.12 behind the band and up to ``B_TARGET_SPREAD`` to either
+  side of the gap centre (see there).
 - C: the target directly behind a wall, both ends open; target x ∈ [-0.1, 0.1],
   y ∈ [0.25, 0.50]; wall width ∈ [0.36, 0.44], depth ∈ [0.02, 0.04], target centre
   0.02–0.035 behind it.
@@ -38,6 +39,20 @@ TOOL_RANGES = {
 }
 OBSTACLE_HEIGHT = 0.12  # [m] taller than any tool is thick, so tools cannot pass over
 
+#: [m] B's target lies uniformly within this distance of the gap centre along the band. Sampler
+#: version 1 kept it within a quarter of the gap width: then no training pair made the target's
+#: place along the band matter, σ never learnt it and called tools feasible through any gap,
+#: also through E's narrow passages beside a wall (``benchmarks/gap_alignment_probe.py``). At
+#: 0.10 m a quarter of a 150-tool library is feasible for a B task, against a third before, and
+#: every task stays solvable. What it changed: ``docs/results/imagination-val/README.md``.
+B_TARGET_SPREAD = 0.10
+
+#: Versions of the task samplers; a dataset build records its version (``sim.dataset.build``),
+#: so a build made by other samplers is never resumed or mistaken for this one.
+#: 1: B's target within a quarter of the gap width of its centre; 2: within ``B_TARGET_SPREAD``.
+SAMPLER_VERSIONS = (1, 2)
+SAMPLER_VERSION = 2
+
 
 def sample_tool(rng: np.random.Generator) -> ToolSpec:
     """A stick or a hook (probability 1/2 each) with uniform dimensions in ``TOOL_RANGES``."""
@@ -57,10 +72,13 @@ def sample_a(rng: np.random.Generator) -> TaskSpec:
     return TaskSpec("A", (round(rng.uniform(-0.25, 0.25), 4), round(rng.uniform(0.08, 0.55), 4)))
 
 
-def sample_b(rng: np.random.Generator) -> TaskSpec:
+def sample_b(rng: np.random.Generator, spread: float | None = B_TARGET_SPREAD) -> TaskSpec:
+    """``spread``: the target's largest distance from the gap centre along the band [m];
+    None: a quarter of the gap width (sampler version 1)."""
     xg, gap = rng.uniform(-0.2, 0.2), rng.uniform(0.03, 0.09)
     y0, depth = rng.uniform(0.10, 0.30), rng.uniform(0.03, 0.08)
-    target = (round(xg + rng.uniform(-gap / 4, gap / 4), 4), round(y0 + depth + rng.uniform(0.03, 0.12), 4))
+    half = gap / 4 if spread is None else spread
+    target = (round(xg + rng.uniform(-half, half), 4), round(y0 + depth + rng.uniform(0.03, 0.12), 4))
     obstacles = (_box(-XW, y0, xg - gap / 2, y0 + depth), _box(xg + gap / 2, y0, XW, y0 + depth))
     return TaskSpec("B", target, obstacles)
 
@@ -106,8 +124,12 @@ SAMPLERS: dict[str, Callable[[np.random.Generator], TaskSpec]] = {
 }
 
 
-def sample_task(scenario: str, rng: np.random.Generator) -> TaskSpec:
-    """A task of the given scenario type."""
+def sample_task(scenario: str, rng: np.random.Generator, version: int = SAMPLER_VERSION) -> TaskSpec:
+    """A task of the given scenario type, drawn by the samplers of ``version``."""
     if scenario not in SAMPLERS:
         raise SpecError(f"unknown scenario type {scenario!r}; valid types are {list(SCENARIO_TYPES)}")
+    if version not in SAMPLER_VERSIONS:
+        raise SpecError(f"unknown sampler version {version!r}; valid versions are {list(SAMPLER_VERSIONS)}")
+    if scenario == "B" and version == 1:
+        return sample_b(rng, spread=None)
     return SAMPLERS[scenario](rng)

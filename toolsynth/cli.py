@@ -54,7 +54,8 @@ def cmd_data_info(args: argparse.Namespace) -> int:
         fp = r.verify() if args.verify else m["fingerprint"]
         fps.append(fp)
         print(f"[{m['split']}] {len(r)} tasks ({m['mode']}, {m['tools_per_task']} tool(s) each), "
-              f"library of {m['library']} tools, seed {m['seed']}, {m['bytes'] / 1e6:.1f} MB, code {m['code_version']}")
+              f"library of {m['library']} tools, seed {m['seed']}, samplers v{m['config'].get('sampler_version', 1)}, "
+              f"{m['bytes'] / 1e6:.1f} MB, code {m['code_version']}")
         print(f"  {'type':<5}{'feasible':>10}{'infeasible':>12}{'tasks':>8}")
         counts = r.counts()
         for t in sorted(counts):

@@ -26,7 +26,7 @@ from sim.dataset import store
 from sim.dataset.splits import SplitDef, get_split
 from sim.errors import DatasetError, SpecError
 from sim.feasibility import CheckConfig, check
-from sim.scenarios import sample_task, sample_tool
+from sim.scenarios import SAMPLER_VERSION, SAMPLER_VERSIONS, sample_task, sample_tool
 from sim.specs import SCENARIO_TYPES, TaskSpec, ToolSpec, dumps
 
 log = logging.getLogger(__name__)
@@ -49,6 +49,8 @@ class BuildConfig:
       workers: worker processes (1 runs in this process).
       library: unique tools rendered for the split (default: the split's, at most 4 per task).
       shard_size: tasks per task shard; tool_shard_size: tools per tool shard.
+      sampler_version: which version of the task samplers draws the tasks
+        (``sim.scenarios.SAMPLER_VERSIONS``; tools are the same in every version).
     """
 
     split: str
@@ -59,6 +61,7 @@ class BuildConfig:
     library: int | None = None
     shard_size: int = 500
     tool_shard_size: int = 200
+    sampler_version: int = SAMPLER_VERSION
 
     def __post_init__(self) -> None:
         sd = get_split(self.split)
@@ -80,6 +83,8 @@ class BuildConfig:
             raise SpecError(f"--workers must be >= 1, got {self.workers!r}")
         if self.shard_size < 1 or self.tool_shard_size < 1:
             raise SpecError("shard sizes must be >= 1")
+        if self.sampler_version not in SAMPLER_VERSIONS:
+            raise SpecError(f"--sampler-version must be one of {list(SAMPLER_VERSIONS)}, got {self.sampler_version!r}")
 
     @property
     def split_def(self) -> SplitDef:
@@ -173,7 +178,7 @@ def make_task(cfg: BuildConfig, lib: _Library, i: int, ccfg: CheckConfig = Check
     else:  # imagination: an infeasible warm start, plus a feasible library tool proving the task solvable
         want = (False, True)
     for _ in range(MAX_TASK_ATTEMPTS):
-        task = sample_task(scenario, rng)
+        task = sample_task(scenario, rng, cfg.sampler_version)
         found = _search(task, lib, rng.permutation(cfg.library), want, ccfg)
         if found is not None:
             break
@@ -256,9 +261,12 @@ def _prepare_dir(cfg: BuildConfig) -> None:
             old = json.loads(ident.read_text())
         except json.JSONDecodeError:
             old = None
-        if old != cfg.identity():
-            raise DatasetError(f"{d} holds a build with different settings ({old}); "
-                               f"use another --out or delete {d}")
+        old, new = old if isinstance(old, dict) else {}, cfg.identity()
+        old.setdefault("sampler_version", 1)  # builds from before the field were version 1
+        if old != new:
+            diff = ", ".join(f"{k}: {old.get(k)!r} there, {new.get(k)!r} now"
+                             for k in sorted(set(new) | set(old)) if old.get(k) != new.get(k))
+            raise DatasetError(f"{d} holds a build with different settings ({diff}); use another --out or delete {d}")
     else:
         store.write_json(ident, cfg.identity())
     for tmp in d.glob("*.tmp"):

@@ -57,10 +57,12 @@ def test_harden_changes_only_sigma_and_resumes(small_dataset, tiny_run, tmp_path
     assert (tmp_path / "round1.pt").read_bytes() == first
     history = json.loads((tmp_path / "history.json").read_text())
     assert [h["round"] for h in history] == [0, 1, 2] and history[2]["pool"] > history[1]["pool"] > 0
-    old, new = load_checkpoint(base).model, load_checkpoint(tmp_path / "hardened.pt")
+    old, last = load_checkpoint(base).model, load_checkpoint(tmp_path / "round2.pt").model
+    changed = {k.split(".")[0] for k in old if not torch.equal(old[k], last[k])}
+    assert changed == {"classifier"}
+    new = load_checkpoint(tmp_path / "hardened.pt")  # the last round in float16, for shipping
     assert new.config["hardening"]["round"] == 2 and new.stage == "task-driven"
     assert PrincipalCoordinates.from_state(new.extras).dims >= 1  # stored for use without a dataset
-    changed = {k.split(".")[0] for k in old if not torch.equal(old[k].float(), new.model[k].float())}
-    assert changed == {"classifier"}
+    assert all(torch.equal(new.model[k], v.half() if v.is_floating_point() else v) for k, v in last.items())
     assert main([*args, "--rounds", "99"]) == 2  # more items than the split has infeasible ones
     assert main([*args[:-2], "--imagine-lr", "0.2", "--rounds", "3"]) == 2  # resuming with other settings

@@ -131,6 +131,19 @@ def test_changed_settings_in_the_same_directory_are_refused(built, tmp_path):
         build(small("train", tmp_path, seed=5), progress=False)
 
 
+def test_a_build_made_by_other_task_samplers_is_refused(built, tmp_path):
+    import json
+    import shutil
+
+    shutil.copytree(built[0] / "train", tmp_path / "train")
+    ident = tmp_path / "train" / "build.json"
+    old = json.loads(ident.read_text())
+    old["sampler_version"] -= 1
+    ident.write_text(json.dumps(old))
+    with pytest.raises(DatasetError, match="sampler_version"):
+        build(small("train", tmp_path), progress=False)
+
+
 def test_bad_build_options(tmp_path):
     with pytest.raises(SpecError, match="--n"):
         BuildConfig("train", tmp_path, n=-3)
@@ -138,6 +151,8 @@ def test_bad_build_options(tmp_path):
         BuildConfig("train", tmp_path, n=10)
     with pytest.raises(SpecError, match="valid splits"):
         BuildConfig("training", tmp_path)
+    with pytest.raises(SpecError, match="--sampler-version must be one of \\[1, 2\\], got 0"):
+        BuildConfig("train", tmp_path, sampler_version=0)
     blocker = tmp_path / "a-file"
     blocker.write_text("x")
     with pytest.raises(DatasetError, match="cannot write"):

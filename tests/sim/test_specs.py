@@ -73,3 +73,34 @@ def test_samplers_stay_in_the_workspace():
                 assert -0.45 - 1e-9 <= x0 < x1 <= 0.45 + 1e-9 and 0.0 < y0 < y1 < 0.6
                 # no obstacle covers the target
                 assert not (x0 <= t.target[0] <= x1 and y0 <= t.target[1] <= y1)
+
+
+def _gap(t):
+    left, right = sorted(t.obstacles, key=lambda b: b.bounds[0])
+    return left.bounds[2], right.bounds[0]
+
+
+def test_b_targets_lie_behind_the_gap_and_behind_the_solid_band():
+    """B's target must sometimes sit behind the band, not the gap, or its place never matters."""
+    from sim.scenarios import B_TARGET_SPREAD
+
+    rng = np.random.default_rng(1)
+    behind_band = 0
+    for _ in range(400):
+        t = sample_task("B", rng)
+        gap_lo, gap_hi = _gap(t)
+        assert abs(t.target[0] - (gap_lo + gap_hi) / 2) <= B_TARGET_SPREAD + 1e-4
+        assert t.target[1] > t.obstacles[0].bounds[3]  # behind the band
+        behind_band += not gap_lo <= t.target[0] <= gap_hi
+    assert 0.3 < behind_band / 400 < 0.9
+
+
+def test_sampler_version_1_keeps_b_targets_behind_the_gap_and_other_types_unchanged():
+    for i in range(100):
+        t = sample_task("B", np.random.default_rng(i), version=1)
+        gap_lo, gap_hi = _gap(t)
+        assert abs(t.target[0] - (gap_lo + gap_hi) / 2) <= (gap_hi - gap_lo) / 4 + 1e-4
+        for s in "ACDE":
+            assert sample_task(s, np.random.default_rng(i), version=1) == sample_task(s, np.random.default_rng(i))
+    with pytest.raises(SpecError, match="sampler version 7.*valid versions are \\[1, 2\\]"):
+        sample_task("B", np.random.default_rng(0), version=7)
