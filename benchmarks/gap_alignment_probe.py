@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -40,7 +41,7 @@ X_LIMIT = 0.4  # [m] keep the moved target inside the workspace (half width 0.45
 
 
 def _with_target(t: TaskSpec, x: float) -> TaskSpec:
-    return TaskSpec(t.scenario, (round(x, 4), t.target[1]), t.obstacles, t.boundary_y, t.target_radius)
+    return replace(t, target=(round(x, 4), t.target[1]))
 
 
 def gap_centre(t: TaskSpec) -> float:
