@@ -12,19 +12,21 @@ from __future__ import annotations
 import json
 import logging
 import time
+from concurrent.futures import Executor
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 import torch
-from torch import Tensor
+import torch.nn.functional as F
+from torch import Tensor, nn
 from torch.utils.data import DataLoader, Subset
 
 from learning.data import evenly_spaced, item_labels
 from learning.errors import LearningError
 from learning.imagination import (ImagineConfig, ImagineResult, LatentRegion, PrincipalCoordinates, imagine,
                                   imagine_in_coordinates)
-from learning.judge import judge_mesh
+from learning.judge import judge_meshes, judge_workers, parallel_map
 from learning.stats import rates_by_type
 from sim.specs import SCENARIO_TYPES
 
@@ -63,6 +65,8 @@ class EvalConfig:
       latent_space: an extension: ``z`` steps z_T itself (the paper); ``principal`` steps the
         whitened principal coordinates of the training latents on the axes that ``latent_region``
         selects, clipped to their range (``learning.imagination.PrincipalCoordinates``).
+      workers: processes that judge the imagined meshes and run the oracle (1 = this one); the
+        results are the same for any number.
     """
 
     checkpoints: tuple[Path, ...]
@@ -81,8 +85,11 @@ class EvalConfig:
     selection: bool = True
     latent_region: float = 0.0
     latent_space: str = "z"
+    workers: int = 1
 
     def __post_init__(self) -> None:
+        if self.workers < 1:
+            raise LearningError(f"--workers must be >= 1, got {self.workers}")
         if len(self.checkpoints) != 2:
             raise LearningError(f"--checkpoints needs the two variants' files, got {len(self.checkpoints)}")
         if self.n < 0 or self.strips < 0:
@@ -129,21 +136,57 @@ def imagination_instances(reader, n: int) -> list[int]:
     return [int(infeasible[k]) for k in balanced_subset(np.asarray(reader.scenario)[infeasible], n)]
 
 
-def task_bound_logits(model, z_task: Tensor):
+class TaskBoundSigma:
     """σ's logits as a function of z_T alone, the task's share of the first layer computed once.
 
-    h_cat = [z_G, z_T] enters a Linear layer, so W h_cat + b = W_G z_G + b + W_T z_T.
+    h_cat = [z_G, z_T] enters a Linear layer, so W h_cat + b = W_G z_G + b + W_T z_T. Called as
+    ``fn(z, idx)`` it gives differentiable logits. ``success_and_grad`` gives σ's success
+    probability p and ∂L/∂z_T of L = -log p in closed form for appendix B's MLP (Linear, ELU,
+    Linear, ELU, Linear), which ``imagine`` uses in place of autograd: the same four matrix
+    products, with the elementwise work done in place (on the 2 CPU cores, 77 against 81 ms
+    per random-walk step of 1,250 instances, of which the products take 62).
     """
-    first = model.classifier.net[0]
-    d_task = z_task.shape[1]
-    const = (z_task @ first.weight[:, :d_task].T + first.bias).detach()
-    w_tool = first.weight[:, d_task:].detach()
-    rest = model.classifier.net[1:]
 
-    def fn(z: Tensor, idx: Tensor) -> Tensor:
-        return rest(z @ w_tool.T + const[idx])
+    def __init__(self, model, z_task: Tensor) -> None:
+        net = model.classifier.net
+        first, d_task = net[0], z_task.shape[1]
+        self.const = (z_task @ first.weight[:, :d_task].T + first.bias).detach()  # (N, H1)
+        self.w_tool = first.weight[:, d_task:].detach()  # (H1, D)
+        self._every = torch.arange(len(z_task), device=z_task.device)
+        self.rest = net[1:]
+        kinds = [type(m) for m in net]
+        if kinds != [nn.Linear, nn.ELU, nn.Linear, nn.ELU, nn.Linear] or any(m.alpha != 1 for m in net[1::2]):
+            raise LearningError(f"σ must be appendix B's Linear-ELU-Linear-ELU-Linear MLP, got {kinds}")
+        self.w2, self.b2 = net[2].weight.detach(), net[2].bias.detach()
+        w3, b3 = net[4].weight.detach(), net[4].bias.detach()
+        self.w3 = w3[1] - w3[0]  # success minus failure logit, (H2,)
+        self.b3 = b3[1] - b3[0]
 
-    return fn
+    def _const(self, idx: Tensor) -> Tensor:
+        every = len(idx) == len(self.const) and torch.equal(idx, self._every)
+        return self.const if every else self.const[idx]  # no copy while every instance is active
+
+    def __call__(self, z: Tensor, idx: Tensor) -> Tensor:
+        return self.rest(z @ self.w_tool.T + self._const(idx))
+
+    @torch.no_grad()
+    def success_and_grad(self, z: Tensor, idx: Tensor) -> tuple[Tensor, Tensor]:
+        """(p (B,), ∂L/∂z (B, D)) for L = -log p, summed over rows (each row's gradient is its own).
+
+        With d = logit_success - logit_failure, p = sigmoid(d) and ∂L/∂d = p - 1; an ELU's
+        derivative is min(h + 1, 1) of its output h (exp(a) below 0, 1 above).
+        """
+        h1 = F.elu_(torch.addmm(self._const(idx), z, self.w_tool.T))
+        h2 = F.elu_(torch.addmm(self.b2, h1, self.w2.T))
+        p = torch.sigmoid(h2 @ self.w3 + self.b3)
+        g = h2.add_(1).clamp_(max=1).mul_(self.w3).mul_((p - 1)[:, None])  # ∂L/∂a2
+        g = torch.mm(g, self.w2).mul_(h1.add_(1).clamp_(max=1))  # ∂L/∂a1
+        return p, g @ self.w_tool
+
+
+def task_bound_logits(model, z_task: Tensor) -> TaskBoundSigma:
+    """σ of ``model`` bound to the task latents ``z_task`` (N, 256): see ``TaskBoundSigma``."""
+    return TaskBoundSigma(model, z_task)
 
 
 Region = LatentRegion | PrincipalCoordinates | None
@@ -186,9 +229,10 @@ def decode(model, z: Tensor, batch_size: int = 256) -> np.ndarray:
     return np.concatenate(out)
 
 
-def judge_all(reader, indices: list[int], vertices: np.ndarray, faces: np.ndarray, template: np.ndarray) -> list:
-    """Verdicts (and silhouette polygons) of every decoded mesh on its task."""
-    return [judge_mesh(reader.task(i), v, faces, template) for i, v in zip(indices, vertices)]
+def judge_all(reader, indices: list[int], vertices: np.ndarray, faces: np.ndarray, template: np.ndarray,
+              executor: Executor | None = None) -> list:
+    """Verdicts (and silhouette polygons) of every decoded mesh on its task (``judge_meshes``)."""
+    return judge_meshes([reader.task(i) for i in indices], vertices, faces, template, executor)
 
 
 def export_meshes(out: Path, reader, indices: list[int], vertices: np.ndarray, faces: np.ndarray, verdicts) -> None:
@@ -206,18 +250,24 @@ def export_meshes(out: Path, reader, indices: list[int], vertices: np.ndarray, f
 
 def run_eval(cfg: EvalConfig) -> dict:
     """Runs both experiments and writes Table 1, the figures and the meshes into ``cfg.out``."""
+    from learning.train_config import resolve_device
+
+    device = resolve_device(cfg.device)
+    out = Path(cfg.out)
+    out.mkdir(parents=True, exist_ok=True)
+    with judge_workers(cfg.workers) as executor:
+        return _run_eval(cfg, device, out, executor)
+
+
+def _run_eval(cfg: EvalConfig, device, out: Path, executor: Executor | None) -> dict:
     from learning.checkpoint import load_model
     from learning.figures import draw_evolution, draw_trajectories
     from learning.oracle import oracle
     from learning.selection import select_tools
     from learning.tables import write_table1
-    from learning.train_config import resolve_device
     from sim.dataset.reader import SplitReader
     from sim.dataset.torch_data import ToolTaskDataset
 
-    device = resolve_device(cfg.device)
-    out = Path(cfg.out)
-    out.mkdir(parents=True, exist_ok=True)
     timings: dict[str, float] = {}
     models = {}
     meta = {}
@@ -271,7 +321,7 @@ def run_eval(cfg: EvalConfig) -> dict:
         faces = model.faces.cpu().numpy()
         template = model.decoder.template_vertices.cpu().numpy()
         verts = decode(model, res.z.to(device))
-        verdicts = judge_all(img, idx, verts, faces, template)
+        verdicts = judge_all(img, idx, verts, faces, template, executor)
         timings[f"{method}_judge_s"] = time.perf_counter() - t2
         success = [v.feasible for v, _ in verdicts]
         results["imagination"][method] = {k: v.to_dict() for k, v in rates_by_type(success, types).items()}
@@ -293,7 +343,7 @@ def run_eval(cfg: EvalConfig) -> dict:
                        names=[f"#{i} {SCENARIO_TYPES[int(img.scenario[i])]}" for i in picks])
     if "oracle" in cfg.methods:
         t3 = time.perf_counter()
-        found = [oracle(img.task(i))[0] is not None for i in idx]
+        found = [tool is not None for tool, _, _ in parallel_map(oracle, [(img.task(i),) for i in idx], executor)]
         results["imagination"]["oracle"] = {k: v.to_dict() for k, v in rates_by_type(found, types).items()}
         timings["oracle_s"] = time.perf_counter() - t3
     timings["total_s"] = time.perf_counter() - t0

@@ -17,6 +17,7 @@ import json
 import logging
 import os
 import time
+from concurrent.futures import Executor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -33,10 +34,14 @@ from learning.errors import LearningError
 from learning.experiments import (VARIANTS, check_region, decode, encode_instances, fit_region, imagine_in_region,
                                   judge_all, task_bound_logits)
 from learning.imagination import ImagineConfig, PrincipalCoordinates
+from learning.judge import judge_workers
 from learning.networks import TASK_LATENT
 
 log = logging.getLogger(__name__)
 STATE = "state.pt"  # resume state: the last finished round's σ, optimiser and labelled latents
+# settings a resumed run may change: more rounds, the worker count, and where the files lie (a run
+# folder, dataset or checkpoint may be moved or renamed; the checkpoint is matched by its identity)
+MOVABLE = ("rounds", "checkpoint", "data", "out", "workers")
 
 
 @dataclass(frozen=True)
@@ -66,6 +71,8 @@ class HardenConfig:
       val_items: validation items on which σ's accuracy on real tools is reported per round.
       seed: item order and batch draws.
       device: auto (CUDA when present), cpu or cuda.
+      workers: processes that judge the imagined latents (1 = this one); the labels are the same
+        for any number.
     """
 
     checkpoint: Path
@@ -86,9 +93,10 @@ class HardenConfig:
     val_items: int = 1000
     seed: int = 0
     device: str = "auto"
+    workers: int = 1
 
     def __post_init__(self) -> None:
-        for name in ("rounds", "items", "max_steps", "steps", "batch_size", "real_items", "val_items"):
+        for name in ("rounds", "workers", "items", "max_steps", "steps", "batch_size", "real_items", "val_items"):
             if getattr(self, name) < 1:
                 raise LearningError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(self, name)}")
         if not 0 <= self.real_share < 1:
@@ -153,6 +161,11 @@ def _encoded_pairs(model, dataset, items: list[int], device) -> _Pairs:
 
 def harden(cfg: HardenConfig) -> dict:
     """Runs (or resumes) the rounds; returns the per-round history (also in ``out/history.json``)."""
+    with judge_workers(cfg.workers) as executor:
+        return _harden(cfg, executor)
+
+
+def _harden(cfg: HardenConfig, executor: Executor | None) -> dict:
     from learning.train_config import resolve_device
     from sim.dataset.torch_data import ToolTaskDataset
 
@@ -182,10 +195,12 @@ def harden(cfg: HardenConfig) -> dict:
     settings = json.loads(json.dumps(to_dict(cfg), default=str))  # plain types only
     if (out / STATE).is_file():
         state = load_checkpoint(out / STATE, device)
-        differ = sorted(k for k, v in settings.items() if k != "rounds" and state.config.get(k) != v)
+        differ = {k: state.config.get(k) for k, v in settings.items() if k not in MOVABLE and state.config.get(k) != v}
+        differ |= {f"checkpoint {k}": getattr(state, k) for k in ("stage", "step", "data_fingerprint")
+                   if getattr(state, k) != getattr(base, k)}
         if differ:
-            raise LearningError(f"{out / STATE}: this run was started with other settings ({', '.join(differ)}: "
-                                f"{[state.config.get(k) for k in differ]}); resume with the same flags or a new --out")
+            raise LearningError(f"{out / STATE}: this run was started with other settings (there {differ}); resume "
+                                f"with the same flags and checkpoint, or a new --out")
         sigma.load_state_dict({k[len("classifier."):]: v for k, v in state.model.items()})
         opt.load_state_dict(state.optimizer)
         t = state.trainer
@@ -208,7 +223,8 @@ def harden(cfg: HardenConfig) -> dict:
         res = imagine_in_region(task_bound_logits(model, mined.zg), mined.zt, icfg, region)
         sigma.requires_grad_(True)
         rows, z = imagined_latents(res, cfg.max_steps)
-        verdicts = judge_all(train.reader, [items[k] for k in rows], decode(model, z.to(device)), faces, template)
+        verdicts = judge_all(train.reader, [items[k] for k in rows], decode(model, z.to(device)), faces, template,
+                             executor)
         y = torch.tensor([int(v.feasible) for v, _ in verdicts], device=device)
         pool = _Pairs(torch.cat([pool.zg, mined.zg[torch.as_tensor(rows, device=device)]]),
                       torch.cat([pool.zt, z.to(device)]), torch.cat([pool.y, y]))

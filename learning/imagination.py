@@ -14,7 +14,9 @@ scaled per dimension by the magnitude of the same gradient, η |∂L/∂z_T| ⊙
 steps as large as the gradient method's, in random directions. It stops by the same rule.
 
 Everything is batched over instances; ``logits_fn(z, idx)`` gets the still-active rows and
-their instance indices, so the caller can pair them with each instance's task embedding.
+their instance indices (sorted), so the caller can pair them with each instance's task
+embedding. A ``logits_fn`` that also has ``success_and_grad(z, idx)`` -> (σ_success, ∂L/∂z)
+is stepped with that instead of autograd (``learning.experiments.TaskBoundSigma``).
 
 Two extensions keep z_T where training tools lie: ``LatentRegion`` clips it after every step;
 ``PrincipalCoordinates`` with ``imagine_in_coordinates`` steps the whitened principal
@@ -100,7 +102,11 @@ class ImagineResult:
 
 
 def _loss_and_grad(logits_fn: LogitsFn, z: Tensor, idx: Tensor) -> tuple[Tensor, Tensor]:
-    """Per-instance success probability and ∂L/∂z of L = -log σ_success."""
+    """Per-instance success probability and ∂L/∂z of L = -log σ_success: from the function's own
+    ``success_and_grad(z, idx)`` if it has one (a closed form), else by autograd."""
+    closed = getattr(logits_fn, "success_and_grad", None)
+    if closed is not None:
+        return closed(z.detach(), idx)
     z = z.detach().requires_grad_(True)
     with torch.enable_grad():
         logits = logits_fn(z, idx)
@@ -147,14 +153,15 @@ def imagine(logits_fn: LogitsFn, z0: Tensor, cfg: ImagineConfig = ImagineConfig(
     z = z0.detach().clone()
     steps = torch.full((B,), cfg.max_steps, dtype=torch.long)
     active = torch.ones(B, dtype=torch.bool)
-    prob = torch.zeros(B, device=z.device)
+    prob = torch.zeros(B, device=z.device, dtype=z.dtype)
     history = []
     snapshots: dict[int, Tensor] = {}
     gen = torch.Generator(device=z.device).manual_seed(cfg.seed) if cfg.method == "random-walk" else None
     adam = _Adam(z) if cfg.optimizer == "adam" else None
     for step in range(cfg.max_steps + 1):
         idx = torch.nonzero(active).squeeze(1)
-        p, g = _loss_and_grad(logits_fn, z[idx], idx.to(z.device))
+        full = len(idx) == B  # every row still active: no gathers and scatters
+        p, g = _loss_and_grad(logits_fn, z if full else z[idx], idx.to(z.device))
         prob[idx] = p
         history.append(prob.detach().cpu().clone())
         if step in cfg.snapshots:
@@ -167,14 +174,17 @@ def imagine(logits_fn: LogitsFn, z0: Tensor, cfg: ImagineConfig = ImagineConfig(
             break
         if step % 1000 == 0 and step:
             log.info("%s step %d: %d of %d instances still below γ", cfg.method, step, int(active.sum()), B)
-        keep = ~done
-        idx, g = idx[keep], g[keep.to(g.device)]
+        if done.any():
+            keep = ~done
+            idx, g, full = idx[keep], g[keep.to(g.device)], False
         if cfg.method == "gradient":
-            z[idx] = z[idx] + (adam.step(idx, g, cfg.lr) if adam is not None else -cfg.lr * g)
+            delta = adam.step(idx, g, cfg.lr) if adam is not None else -cfg.lr * g
         else:
-            z[idx] = z[idx] + random_walk_step(g, cfg.lr, gen)
-        if project is not None:
-            z[idx] = project(z[idx])
+            delta = random_walk_step(g, cfg.lr, gen)
+        if full:
+            z = z.add_(delta) if project is None else project(z + delta)
+        else:
+            z[idx] = z[idx] + delta if project is None else project(z[idx] + delta)
     snapshots[int(steps.max())] = z.detach().cpu().clone()
     return ImagineResult(z.detach(), prob.detach().cpu(), steps, ~active | (prob.cpu() >= cfg.threshold),
                          torch.stack(history), snapshots)
@@ -291,13 +301,29 @@ def imagine_in_coordinates(logits_fn: LogitsFn, z0: Tensor, cfg: ImagineConfig,
     """``imagine`` on the principal coordinates c of z, clipped to the training range after every
     step. The part of each warm start off the k axes is kept as it is; results are latents z."""
     c0 = coords.coords(z0)
-    rest = z0 - coords.mean - c0 @ coords.basis.T
-
-    def latent(c: Tensor, idx: Tensor) -> Tensor:
-        return coords.mean + rest[idx.to(rest.device)] + c @ coords.basis.T
-
-    res = imagine(lambda c, idx: logits_fn(latent(c, idx), idx), c0, cfg, coords.clip)
+    fn = _InCoordinates(logits_fn, coords, z0 - coords.mean - c0 @ coords.basis.T)
+    res = imagine(fn, c0, cfg, coords.clip)
     every = torch.arange(len(z0))
-    res.z = latent(res.z, every).detach()
-    res.snapshots = {s: latent(c.to(z0.device), every).cpu() for s, c in res.snapshots.items()}
+    res.z = fn.latent(res.z, every).detach()
+    res.snapshots = {s: fn.latent(c.to(z0.device), every).cpu() for s, c in res.snapshots.items()}
     return res
+
+
+class _InCoordinates:
+    """``logits_fn`` of z as a function of the coordinates c (B, k), z = μ + rest + c basisᵀ; with
+    the closed-form gradient of ``logits_fn`` when it has one (∂L/∂c = ∂L/∂z basis)."""
+
+    def __init__(self, logits_fn: LogitsFn, coords: PrincipalCoordinates, rest: Tensor) -> None:
+        self.fn, self.coords, self.rest = logits_fn, coords, rest
+        if hasattr(logits_fn, "success_and_grad"):
+            self.success_and_grad = self._success_and_grad
+
+    def latent(self, c: Tensor, idx: Tensor) -> Tensor:
+        return self.coords.mean + self.rest[idx.to(self.rest.device)] + c @ self.coords.basis.T
+
+    def __call__(self, c: Tensor, idx: Tensor) -> Tensor:
+        return self.fn(self.latent(c, idx), idx)
+
+    def _success_and_grad(self, c: Tensor, idx: Tensor) -> tuple[Tensor, Tensor]:
+        p, g = self.fn.success_and_grad(self.latent(c, idx), idx)
+        return p, g @ self.coords.basis

@@ -7,9 +7,19 @@ from the top-down tool camera (0.75 m across, ``JUDGE_SIZE`` px), the silhouette
 polygon (``sim.silhouette``) and the 2D check of ``sim.feasibility`` judges it, exactly as the
 dataset's tools are judged. No exception escapes: a failure becomes an infeasible verdict
 with its reason, so one bad mesh never stops a batch.
+
+``judge_meshes`` judges many meshes, optionally in worker processes (``judge_workers``): the same
+verdicts in the same order for any number of workers, since each mesh is judged on its own.
 """
 
 from __future__ import annotations
+
+import multiprocessing
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import Executor, ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
+from contextlib import contextmanager
+from itertools import pairwise
 
 import numpy as np
 import trimesh
@@ -95,3 +105,56 @@ def judge_mesh(task: TaskSpec, vertices: np.ndarray, faces: np.ndarray, template
     if poly.is_empty:
         return Verdict(False, "empty top-down silhouette"), poly
     return check(task, poly, cfg), poly
+
+
+@contextmanager
+def judge_workers(workers: int) -> Iterator[Executor | None]:
+    """A pool of ``workers`` processes for ``judge_meshes`` and ``parallel_map`` while the block
+    runs (None for 1: judge here). Spawned, so no worker inherits this process's OpenGL context
+    or torch threads."""
+    if workers < 1:
+        raise ValueError(f"workers must be >= 1, got {workers}")
+    if workers == 1:
+        yield None
+        return
+    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+        yield pool
+
+
+def parallel_map(fn: Callable, items: Sequence, executor: Executor | None = None, chunks: int = 16) -> list:
+    """[fn(*item) for item in items], split into contiguous chunks over ``executor``'s workers.
+
+    ``fn`` must be a module-level function. A chunk whose worker died (a crash in native code)
+    is run again here, so one crash costs time, never the batch (the pool stays broken: later
+    calls run here).
+    """
+    items = list(items)
+    if executor is None or len(items) < 2:
+        return [fn(*it) for it in items]
+    bounds = np.linspace(0, len(items), min(len(items), chunks) + 1).astype(int)
+    parts = [items[a:b] for a, b in pairwise(bounds)]
+    try:
+        futures = [executor.submit(_run_chunk, fn, c) for c in parts]
+    except BrokenProcessPool:  # an earlier crash left the pool unusable
+        return _run_chunk(fn, items)
+    out: list = []
+    for fut, chunk in zip(futures, parts):
+        try:
+            out += fut.result()
+        except BrokenProcessPool:
+            out += _run_chunk(fn, chunk)
+    return out
+
+
+def _run_chunk(fn: Callable, chunk: list) -> list:
+    return [fn(*it) for it in chunk]
+
+
+def judge_meshes(tasks: Sequence[TaskSpec], vertices: np.ndarray, faces: np.ndarray,
+                 template_vertices: np.ndarray | None = None, executor: Executor | None = None) -> list:
+    """``judge_mesh`` of every (task, mesh) pair, in order; over ``executor``'s workers if given."""
+    if len(tasks) != len(vertices):
+        raise ValueError(f"{len(tasks)} tasks for {len(vertices)} meshes")
+    f = np.asarray(faces)
+    return parallel_map(judge_mesh, [(t, np.asarray(v), f, template_vertices) for t, v in zip(tasks, vertices)],
+                        executor)

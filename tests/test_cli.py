@@ -56,7 +56,7 @@ def test_train_eval_imagine_end_to_end(small_dataset, tiny_run, tmp_path):
     assert td.exists() and tu.exists()
     out = tmp_path / "eval"
     assert main(["eval", "--checkpoints", str(td), str(tu), "--data", str(root), "--out", str(out),
-                 "--n", "5", "--max-steps", "20", "--strips", "2"]) == 0
+                 "--n", "5", "--max-steps", "20", "--strips", "2", "--workers", "2"]) == 0
     table = json.loads((out / "table1.json").read_text())
     for method in ("task-driven", "task-unaware", "random-walk", "oracle"):
         assert table["imagination"][method]["total"]["n"] == 5

@@ -1,6 +1,7 @@
 """Hardening σ on imagined tools: which latents get judged, that σ learns their labels, resume."""
 
 import json
+import shutil
 
 import pytest
 import torch
@@ -44,12 +45,12 @@ def test_harden_config_rejects_bad_values():
         HardenConfig("x.pt", "data", "out", rounds=0)
 
 
-def test_harden_changes_only_sigma_and_resumes(small_dataset, tiny_run, tmp_path):
+def test_harden_changes_only_sigma_and_resumes(small_dataset, tiny_run, tmp_path, capsys):
     from toolsynth.cli import main
 
     base = tiny_run / "task-driven" / "best.pt"
     args = ["harden", "--checkpoint", str(base), "--data", str(small_dataset[0]), "--out", str(tmp_path),
-            "--items", "2", "--max-steps", "12", "--snapshots", "4", "8", "--steps", "5", "--real-items", "8",
+            "--items", "1", "--max-steps", "12", "--snapshots", "4", "8", "--steps", "5", "--real-items", "8",
             "--val-items", "10", "--latent-space", "principal", "--latent-region", "1", "--imagine-lr", "0.1"]
     assert main([*args, "--rounds", "1"]) == 0
     first = (tmp_path / "round1.pt").read_bytes()
@@ -65,4 +66,15 @@ def test_harden_changes_only_sigma_and_resumes(small_dataset, tiny_run, tmp_path
     assert PrincipalCoordinates.from_state(new.extras).dims >= 1  # stored for use without a dataset
     assert all(torch.equal(new.model[k], v.half() if v.is_floating_point() else v) for k, v in last.items())
     assert main([*args, "--rounds", "99"]) == 2  # more items than the split has infeasible ones
+    capsys.readouterr()
     assert main([*args[:-2], "--imagine-lr", "0.2", "--rounds", "3"]) == 2  # resuming with other settings
+    assert "'imagine_lr': 0.1" in capsys.readouterr().err
+    moved = tmp_path.parent / f"{tmp_path.name}-moved"
+    shutil.copytree(tmp_path, moved)  # a run folder moved elsewhere still resumes
+    moved_args = [a if a != str(tmp_path) else str(moved) for a in args]
+    assert main([*moved_args, "--rounds", "3"]) == 0
+    assert json.loads((moved / "history.json").read_text())[2] == history[2]
+    other = [a if a != str(base) else str(tiny_run / "task-unaware" / "best.pt") for a in moved_args]
+    assert main([*other, "--rounds", "4"]) == 2  # but not from another checkpoint
+    assert "'checkpoint stage': 'task-driven'" in capsys.readouterr().err
+

@@ -1,6 +1,7 @@
 """Imagination, its random-walk baseline, confidence intervals and the mesh judge."""
 
 import math
+import os
 
 import numpy as np
 import pytest
@@ -10,7 +11,7 @@ import trimesh
 from learning.errors import LearningError
 from learning.imagination import (ImagineConfig, LatentRegion, PrincipalCoordinates, imagine,
                                   imagine_in_coordinates, random_walk_step)
-from learning.judge import judge_mesh, mesh_defect
+from learning.judge import judge_mesh, judge_meshes, judge_workers, mesh_defect, parallel_map
 from learning.oracle import oracle
 from learning.stats import Rate, rates_by_type, separated, wald_halfwidth
 from models.tools import tool_mesh
@@ -123,6 +124,53 @@ def test_imagination_in_principal_coordinates_moves_only_along_the_training_axes
     assert torch.allclose(res.snapshots[0], z0, atol=1e-5)
 
 
+def _sigma_model(seed: int = 0):
+    from types import SimpleNamespace
+
+    from learning.networks import Classifier
+
+    torch.manual_seed(seed)
+    return SimpleNamespace(classifier=Classifier(24).double())
+
+
+def test_closed_form_sigma_gradient_matches_autograd():
+    from learning.experiments import task_bound_logits
+    from learning.imagination import _loss_and_grad
+
+    model = _sigma_model()
+    zg, z = torch.randn(6, 8, dtype=torch.float64), torch.randn(6, 16, dtype=torch.float64)
+    fn = task_bound_logits(model, zg)
+
+    def sigma_of_h_cat(zz, ii):  # σ on [z_G, z_T] itself, by autograd
+        return model.classifier(torch.cat([zg[ii], zz], 1))
+
+    for idx in (torch.arange(6), torch.tensor([1, 4]), torch.tensor([5, 4, 3, 2, 1, 0])):  # every row, some, permuted
+        p, g = fn.success_and_grad(z[idx], idx)
+        p_ref, g_ref = _loss_and_grad(sigma_of_h_cat, z[idx], idx)
+        torch.testing.assert_close(fn(z[idx], idx), sigma_of_h_cat(z[idx], idx))
+        assert 0.05 < float(p.min()) and float(p.max()) < 0.95
+        h = fn.const[idx] + z[idx] @ fn.w_tool.T
+        assert (h > 0).any() and (h < 0).any()  # both branches of the ELU
+        torch.testing.assert_close(p, p_ref, rtol=1e-12, atol=1e-12)
+        torch.testing.assert_close(g, g_ref, rtol=1e-10, atol=1e-12)
+    coords = PrincipalCoordinates.fit(torch.randn(40, 16, dtype=torch.float64) @ torch.randn(16, 16, dtype=torch.float64),
+                                      0.9)
+    cfg = ImagineConfig(lr=0.05, max_steps=30, threshold=1.0)
+    fast = imagine_in_coordinates(fn, z, cfg, coords)
+    slow = imagine_in_coordinates(sigma_of_h_cat, z, cfg, coords)
+    torch.testing.assert_close(fast.z, slow.z, rtol=1e-9, atol=1e-10)
+    torch.testing.assert_close(fast.trajectory, slow.trajectory, rtol=1e-9, atol=1e-10)
+
+
+def test_closed_form_needs_appendix_b_sigma():
+    from learning.experiments import task_bound_logits
+
+    model = _sigma_model()
+    model.classifier.net[1] = torch.nn.ReLU()
+    with pytest.raises(LearningError, match="Linear-ELU-Linear-ELU-Linear"):
+        task_bound_logits(model, torch.zeros(2, 8, dtype=torch.float64))
+
+
 def test_instances_stop_independently():
     w = torch.ones(4)
     z0 = torch.stack([torch.full((4,), 2.0), torch.full((4,), -1.0)])  # first already at gamma
@@ -198,6 +246,35 @@ def test_degenerate_meshes_are_infeasible_with_a_reason():
     assert "self-intersecting" in mesh_defect(folded, f, template_vertices=v)
     verdict, poly = judge_mesh(task, v, f, template_vertices=v)
     assert verdict.feasible and poly.area == pytest.approx(0.4 * 0.03, rel=0.1)
+
+
+def test_judging_in_worker_processes_gives_the_same_verdicts_in_order():
+    f_tasks = [TaskSpec("A", (0.0, y)) for y in (0.15, 0.2, 0.45, 0.59)]
+    tasks = [f_tasks[k % 4] for k in range(10)]
+    good = tool_mesh(ToolSpec("stick", 0.4, 0.03, 0.02))
+    v, f = np.asarray(good.vertices), np.asarray(good.faces)
+    meshes = np.stack([v * s for s in (1.0, 0.5, 1.3, 1e-3, 1.0, 0.8, 1.1, 0.7, 1.0, 0.9)])
+    meshes[4, 0, 0] = np.nan
+    here = judge_meshes(tasks, meshes, f, v)
+    with judge_workers(2) as pool:
+        there = judge_meshes(tasks, meshes, f, v, pool)
+    assert [(a.feasible, a.reason) for a, _ in here] == [(b.feasible, b.reason) for b, _ in there]
+    assert len({a.feasible for a, _ in here}) == 2  # the batch holds both verdicts
+    assert [p is None or p.area for _, p in here] == [p is None or p.area for _, p in there]
+    with pytest.raises(ValueError, match="3 tasks for 10 meshes"):
+        judge_meshes(tasks[:3], meshes, f)
+
+
+def _exits_in_a_worker(parent: int, x: int) -> int:
+    if os.getpid() != parent:
+        os._exit(3)  # a crash in native code, as far as the pool can tell
+    return x * x
+
+
+def test_a_worker_that_dies_costs_its_chunk_time_not_the_batch():
+    with judge_workers(2) as pool:
+        assert parallel_map(_exits_in_a_worker, [(os.getpid(), x) for x in range(6)], pool) == [0, 1, 4, 9, 16, 25]
+        assert parallel_map(_exits_in_a_worker, [(os.getpid(), 7)] * 2, pool) == [49, 49]  # the broken pool
 
 
 def test_oracle_solves_what_the_family_can():
