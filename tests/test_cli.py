@@ -93,6 +93,8 @@ def test_eval_on_val_with_a_latent_region(small_dataset, tiny_run, tmp_path):
     assert "n/a" in (out / "table1.md").read_text()
     assert main(["eval", "--checkpoints", str(td), str(tu), "--data", str(root), "--out", str(out),
                  "--methods", "genetic"]) == 2
+    assert main(["eval", "--checkpoints", str(td), str(tu), "--data", str(root), "--out", str(out),
+                 "--workers", "0"]) == 2
     principal = ["eval", "--checkpoints", str(td), str(tu), "--data", str(root), "--out", str(tmp_path / "pc"),
                  "--n", "5", "--max-steps", "20", "--strips", "1", "--imagination-split", "val", "--no-selection",
                  "--methods", "task-unaware", "--latent-space", "principal"]

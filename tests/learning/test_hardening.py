@@ -43,6 +43,8 @@ def test_harden_config_rejects_bad_values():
         HardenConfig("x.pt", "data", "out", real_share=1.0)
     with pytest.raises(LearningError, match="--rounds"):
         HardenConfig("x.pt", "data", "out", rounds=0)
+    with pytest.raises(LearningError, match="--workers"):
+        HardenConfig("x.pt", "data", "out", workers=0)
 
 
 def test_harden_changes_only_sigma_and_resumes(small_dataset, tiny_run, tmp_path, capsys):
