@@ -10,6 +10,7 @@ resuming.
 
 from __future__ import annotations
 
+import json
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -22,7 +23,7 @@ from learning.errors import LearningError
 from toolsynth.version import code_version  # one definition of the recorded code version
 
 __all__ = ["Checkpoint", "CheckpointError", "code_version", "load_checkpoint", "load_model", "load_weights",
-           "save_checkpoint"]
+           "save_checkpoint", "write_json"]
 
 FORMAT = "toolsynth-checkpoint"
 FORMAT_VERSION = 1
@@ -88,6 +89,14 @@ def save_checkpoint(path: str | os.PathLike, ckpt: Checkpoint, half: bool = Fals
         if tmp.exists():
             tmp.unlink()
     return path
+
+
+def write_json(path: str | os.PathLike, obj: Any) -> None:
+    """Writes ``obj`` as indented JSON to ``path`` atomically (temporary file, ``os.replace``)."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(json.dumps(obj, indent=2) + "\n")
+    os.replace(tmp, path)
 
 
 def load_checkpoint(path: str | os.PathLike, map_location: str | torch.device = "cpu") -> Checkpoint:

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import json
 import logging
-import os
 import time
 from concurrent.futures import Executor
 from dataclasses import dataclass
@@ -27,7 +26,7 @@ import torch.nn.functional as F
 from torch import Tensor
 from torch.utils.data import Subset
 
-from learning.checkpoint import Checkpoint, code_version, load_checkpoint, load_model, save_checkpoint
+from learning.checkpoint import Checkpoint, code_version, load_checkpoint, load_model, save_checkpoint, write_json
 from learning.config import to_dict
 from learning.data import item_groups, item_labels, stratified
 from learning.errors import LearningError
@@ -193,6 +192,8 @@ def _harden(cfg: HardenConfig, executor: Executor | None) -> dict:
                   torch.empty(0, dtype=torch.long, device=device))
     start = 0
     settings = json.loads(json.dumps(to_dict(cfg), default=str))  # plain types only
+    # the 2D check judges decoded meshes, so a refined ψ' (learning.decoder_refine) makes another run
+    settings["decoder_refine"] = base.config.get("decoder_refine")
     if (out / STATE).is_file():
         state = load_checkpoint(out / STATE, device)
         differ = {k: state.config.get(k) for k, v in settings.items() if k not in MOVABLE and state.config.get(k) != v}
@@ -247,7 +248,7 @@ def _harden(cfg: HardenConfig, executor: Executor | None) -> dict:
                            trainer={"round": r + 1, "pool_zg": pool.zg.cpu(), "pool_zt": pool.zt.cpu(),
                                     "pool_y": pool.y.cpu(), "history": json.dumps(history)})
         save_checkpoint(out / STATE, state)
-        _write_json(out / "history.json", history)
+        write_json(out / "history.json", history)
     last = out / f"round{cfg.rounds}.pt"
     save_checkpoint(out / "hardened.pt", load_checkpoint(last), half=True)
     return {"rounds": history, "checkpoint": str(out / "hardened.pt")}
@@ -270,9 +271,3 @@ def _fine_tune(sigma, opt, real: _Pairs, pool: _Pairs, cfg: HardenConfig, round_
 def _report(model, round_: int, held: _Pairs, extra: dict) -> dict:
     loss, acc = accuracy(model, held)
     return {"round": round_, "val_task_loss": loss, "val_acc": acc} | extra
-
-
-def _write_json(path: Path, obj) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(obj, indent=2) + "\n")
-    os.replace(tmp, path)

@@ -5,6 +5,7 @@
     toolsynth data info D                        counts per type x label and the fingerprint
     toolsynth data show D --out sheet.png        contact sheet of examples
     toolsynth train --data D --variant both --out RUN   train the model (paper protocol)
+    toolsynth refine-decoder --checkpoint TD.pt --data D --out RUN   sharpen psi' (extension)
     toolsynth eval --checkpoints TD.pt TU.pt --data D --out DIR   Table 1 and figures
     toolsynth imagine --checkpoint TD.pt --data D/test-imagination --index 0 --out DIR
     toolsynth validate --mesh tool.obj --task task.json   try a tool with the JACO arm in MuJoCo
@@ -126,6 +127,17 @@ def cmd_train(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_refine_decoder(args: argparse.Namespace) -> int:
+    from learning.decoder_refine import DecoderRefineConfig, refine_decoder
+
+    cfg = dataclass_from_args(DecoderRefineConfig, args)
+    result = refine_decoder(cfg, _open_split(cfg.data, "train"), _open_split(cfg.data, "val"))
+    val = result["val"]
+    print(f"ψ' of step {result['best_step']} kept: held-out silhouette IoU {val['iou_heldout']:.3f} on "
+          f"validation; wrote {', '.join(result['checkpoints'])}")
+    return 0
+
+
 def cmd_eval(args: argparse.Namespace) -> int:
     from learning.experiments import EvalConfig, run_eval
 
@@ -162,6 +174,7 @@ def cmd_imagine(args: argparse.Namespace) -> int:
 def build_parser() -> argparse.ArgumentParser:
     from sim.dataset.build import BuildConfig
     import validate
+    from learning.decoder_refine import DecoderRefineConfig
     from learning.experiments import EvalConfig
     from learning.hardening import HardenConfig
     from learning.train_cli import add_train_arguments
@@ -199,6 +212,10 @@ def build_parser() -> argparse.ArgumentParser:
     tr = sub.add_parser("train", help="train psi, psi', phi and sigma with the paper's curriculum")
     add_train_arguments(tr)
     tr.set_defaults(func=cmd_train)
+
+    rd = sub.add_parser("refine-decoder", help="extension: train psi' further, alone, at a sharper rasterizer sigma")
+    add_dataclass_args(rd, DecoderRefineConfig)
+    rd.set_defaults(func=cmd_refine_decoder)
 
     ev = sub.add_parser("eval", help="tool selection and tool imagination: Table 1, figures, meshes")
     add_dataclass_args(ev, EvalConfig)

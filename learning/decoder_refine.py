@@ -1,0 +1,292 @@
+"""Sharpening ψ' (an extension): the decoder alone trained on at a smaller rasterizer σ.
+
+The curriculum trains ψ' on SoftRas' soft IoU at σ = 1e-4 NDC² (0.1 px² at 64 px), where a
+silhouette bleeds past the mesh by up to a pixel (``learning.evaluate.EVAL_SIGMA``). Against
+binary targets the decoder learns to shrink its meshes, which the sharp silhouette of the
+held-out IoU, and the top-down polygon the 2D check judges, then show: decoded val tools cover a
+median 80-85% of their true top-down area (``benchmarks/decoder_footprint.py``). Here ψ' alone is
+trained on for a few thousand steps at a sharper σ (half the curriculum's by default) with a
+cosine-decaying learning rate. ψ runs in eval mode, frozen, as in ``toolsynth eval``, and φ and σ
+are untouched, so every encoding, every task score and tool selection stay bit for bit those of
+the checkpoint; only the meshes decoded from a latent change. The step with the best held-out
+validation IoU is kept (step 0, the checkpoint's own decoder, is a candidate).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import torch
+from torch.utils.data import DataLoader, Dataset, Subset
+
+from learning.checkpoint import (Checkpoint, CheckpointError, code_version, load_checkpoint, load_model,
+                                 save_checkpoint, write_json)
+from learning.config import to_dict
+from learning.data import (EpochIndexed, StepBatchSampler, check_item, data_fingerprint, evenly_spaced, item_groups,
+                           stratified, to_device)
+from learning.errors import LearningError
+from learning.evaluate import evaluate
+from learning.losses import LAMBDA_FLATTEN, LAMBDA_LAPLACIAN, reconstruction_loss
+from learning.train import adam
+from learning.train_config import STAGES, resolve_device
+
+log = logging.getLogger(__name__)
+LATEST, BEST, MODEL = "latest.pt", "best.pt", "model.pt"
+KEY = "decoder_refine"  # the checkpoint config entry that records a refinement
+
+
+@dataclass(frozen=True)
+class DecoderRefineConfig:
+    """``toolsynth refine-decoder`` options.
+
+    Attributes:
+      checkpoint: a task-driven or task-unaware checkpoint (``toolsynth train``'s ``model.pt``) whose
+        ψ' is refined.
+      data: dataset root (its ``train`` split trains ψ', ``val`` selects and reports).
+      out: run directory: ``latest.pt`` (resumable), ``best.pt``, ``refine.json`` and ``model.pt``, the
+        checkpoint with the selected ψ' (float16).
+      also: other checkpoints with the same ψ (e.g. a hardened one of the same variant) that get the
+        selected ψ' too, written as ``out/<name>``.
+      steps: decoder training steps.
+      batch_size: appendix B: 16.
+      lr: Adam's starting learning rate, decayed to 0 on a cosine over ``steps`` (appendix B trains at
+        1e-4; this, ``sigma_px2`` and ``steps`` were chosen on val, ``assets/checkpoints/README.md``).
+      sigma_px2: rasterizer sharpness while training [px²] (the curriculum's is 0.1 at 64 px; 0.003 is
+        too sharp for the gradients to reach).
+      lambda_laplacian, lambda_flatten: regulariser weights (SoftRas' defaults, as ``toolsynth train``).
+      val_every: steps between validations (selection).
+      val_items: stratified validation items per validation (0 = all).
+      final_val_items: validation items for the metrics of the written checkpoints (0 = all).
+      seed: batch order.
+      device: auto (CUDA when present), cpu, cuda or cuda:N.
+      num_workers: DataLoader worker processes.
+      checkpoint_every: steps between resumable checkpoints.
+      log_every: steps between progress lines (and TensorBoard training scalars).
+      tensorboard: write training and validation scalars under ``out/tensorboard``.
+    """
+
+    checkpoint: Path
+    data: Path
+    out: Path
+    also: tuple[Path, ...] = ()
+    steps: int = 3000
+    batch_size: int = 16
+    lr: float = 3e-4
+    sigma_px2: float = 0.05
+    lambda_laplacian: float = LAMBDA_LAPLACIAN
+    lambda_flatten: float = LAMBDA_FLATTEN
+    val_every: int = 500
+    val_items: int = 500
+    final_val_items: int = 0
+    seed: int = 0
+    device: str = "auto"
+    num_workers: int = 0
+    checkpoint_every: int = 250
+    log_every: int = 100
+    tensorboard: bool = True
+
+    def __post_init__(self) -> None:
+        for name in ("steps", "batch_size", "val_every", "checkpoint_every", "log_every"):
+            if getattr(self, name) < 1:
+                raise LearningError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(self, name)}")
+        for name in ("val_items", "final_val_items", "num_workers"):
+            if getattr(self, name) < 0:
+                raise LearningError(f"--{name.replace('_', '-')} must be >= 0, got {getattr(self, name)}")
+        if not (self.lr > 0 and self.sigma_px2 > 0):
+            raise LearningError(f"--lr and --sigma-px2 must be positive, got {self.lr}, {self.sigma_px2}")
+        object.__setattr__(self, "also", tuple(Path(p) for p in self.also))
+        names = [p.name for p in self.also]
+        clash = sorted({n for n in names if n in (LATEST, BEST, MODEL) or names.count(n) > 1})
+        if clash:
+            raise LearningError(f"--also: refined copies are written as <out>/<file name>; the names {clash} repeat "
+                                f"or are the run's own {[LATEST, BEST, MODEL]}; copy those checkpoints to other names")
+
+    def settings(self) -> dict[str, Any]:
+        """What decides the refined weights (recorded in checkpoints; a resume must match it)."""
+        return {k: v for k, v in to_dict(self).items()
+                if k not in ("checkpoint", "data", "out", "also", "device", "num_workers", "log_every", "tensorboard")}
+
+
+def cosine_lr(lr: float, step: int, steps: int) -> float:
+    """The learning rate of step ``step`` (0-based) of ``steps``: ``lr`` decayed to 0 on a half cosine."""
+    return 0.5 * lr * (1.0 + math.cos(math.pi * step / steps))
+
+
+def refine_decoder(cfg: DecoderRefineConfig, train_set: Dataset, val_set: Dataset,
+                   callback: Callable[[int], None] | None = None) -> dict[str, Any]:
+    """Trains ψ' of ``cfg.checkpoint`` (or resumes ``out/latest.pt``); writes ``out/model.pt`` and the
+    ``also`` checkpoints with the selected ψ'. Returns the selection and validation metrics."""
+    device = resolve_device(cfg.device)
+    out = Path(cfg.out)
+    model, base = load_model(cfg.checkpoint, device)
+    if base.stage not in STAGES[1:]:  # a predictor stage: its ψ is the one σ scores
+        raise LearningError(f"{cfg.checkpoint}: a {base.stage!r} checkpoint; expected one of {list(STAGES[1:])}")
+    if KEY in base.config:
+        raise LearningError(f"{cfg.checkpoint}: its ψ' was refined already ({base.config[KEY]}); refine the "
+                            f"checkpoint it came from")
+    others = [_same_encoder(base, p) for p in cfg.also]
+    check_item(train_set[0], model.cfg.view_size)
+    fingerprint = data_fingerprint(train_set)
+    if fingerprint != base.data_fingerprint:
+        raise LearningError(f"{cfg.checkpoint} was trained on data {base.data_fingerprint}; {cfg.data}/train is "
+                            f"{fingerprint}")
+    model.requires_grad_(False)
+    params = list(model.decoder.parameters())
+    for p in params:
+        p.requires_grad_(True)
+    opt = adam(params, cfg.lr)
+    step, state = 0, {"best_iou": -math.inf, "best_step": -1, "seconds": 0.0, "history": []}
+    if (out / LATEST).is_file():
+        step, state = _resume(out / LATEST, base, cfg.settings(), model, opt, device)
+        log.info("resuming at step %d of %d", step, cfg.steps)
+
+    writer = None
+    if cfg.tensorboard:
+        from torch.utils.tensorboard import SummaryWriter
+
+        writer = SummaryWriter(str(out / "tensorboard"))
+    try:
+        _train(cfg, model, base, opt, train_set, _items(val_set, cfg.val_items), device, step, state, writer, callback)
+    finally:
+        if writer is not None:
+            writer.close()
+    best = load_checkpoint(out / BEST, device)
+    model.load_state_dict({k: v.to(device) for k, v in best.model.items()})
+    final = _held_out(model, _items(val_set, cfg.final_val_items), device)
+    decoder = {k: v for k, v in best.model.items() if k.startswith("decoder.")}
+    written = []
+    for src, ck in [(cfg.checkpoint, base), *zip(cfg.also, others)]:
+        path = out / (MODEL if src == cfg.checkpoint else Path(src).name)
+        refined = Checkpoint(ck.step, ck.stage, ck.config | {KEY: best.config[KEY]}, ck.model_config, ck.seed,
+                             ck.data_fingerprint, code_version(), ck.model | decoder,
+                             metrics=ck.metrics | {f"refined_{k}": v for k, v in final.items()}, extras=ck.extras)
+        written.append(str(save_checkpoint(path, refined, half=True)))
+    result = {"best_step": state["best_step"], "seconds": state["seconds"], "val": final,
+              "history": state["history"], "checkpoints": written}
+    write_json(out / "refine.json", result)
+    return result
+
+
+def _train(cfg: DecoderRefineConfig, model, base: Checkpoint, opt: torch.optim.Optimizer, train_set: Dataset,
+           held: Dataset, device: torch.device, step: int, state: dict, writer,
+           callback: Callable[[int], None] | None) -> None:
+    """Steps ``step`` .. ``cfg.steps``: validation (and ``best.pt``) every ``val_every``, ``latest.pt``
+    every ``checkpoint_every``; ``state`` is updated in place."""
+    out, settings = Path(cfg.out), cfg.settings()
+
+    def scalars(kind: str, values: dict, at: int) -> None:
+        if writer is not None:
+            for k, v in values.items():
+                writer.add_scalar(f"refine/{kind}/{k}", float(v), at)
+
+    def validate(at: int) -> None:
+        metrics = _held_out(model, held, device)
+        state["history"].append({"step": at, **metrics})
+        scalars("val", metrics, at)
+        log.info("step %d validation: %s", at, {k: round(v, 4) for k, v in metrics.items()})
+        if metrics["iou_heldout"] > state["best_iou"]:
+            state.update(best_iou=metrics["iou_heldout"], best_step=at)
+            save_checkpoint(out / BEST, _refined(base, model, settings, at, state))
+
+    if step == 0:
+        validate(0)
+    if step >= cfg.steps:
+        return
+    sampler = StepBatchSampler(len(train_set), cfg.batch_size, cfg.seed, step, cfg.steps)  # type: ignore[arg-type]
+    t_last = time.perf_counter()
+    for raw in DataLoader(EpochIndexed(train_set), batch_sampler=sampler, num_workers=cfg.num_workers):
+        model.eval()
+        model.decoder.train()
+        for g in opt.param_groups:
+            g["lr"] = cosine_lr(cfg.lr, step, cfg.steps)
+        losses = _losses(model, to_device(raw, device), cfg)
+        opt.zero_grad(set_to_none=True)
+        losses["recon"].backward()
+        opt.step()
+        losses = {k: v.detach() for k, v in losses.items()}
+        step += 1
+        now = time.perf_counter()
+        state["seconds"] += now - t_last
+        t_last = now
+        if not math.isfinite(float(losses["recon"])):
+            raise LearningError(f"decoder refinement step {step}: the loss is not finite "
+                                f"({ {k: float(v) for k, v in losses.items()} })")
+        if step % cfg.log_every == 0:
+            scalars("train", losses, step)
+            log.info("step %d/%d (%.3f s/step): %s", step, cfg.steps, state["seconds"] / step,
+                     {k: round(float(v), 4) for k, v in losses.items()})
+        if step % cfg.val_every == 0 or step == cfg.steps:
+            validate(step)
+        if step % cfg.checkpoint_every == 0 or step == cfg.steps:
+            save_checkpoint(out / LATEST, _refined(base, model, settings, step, state, opt))
+        if callback is not None:
+            callback(step)
+
+
+def _items(dataset: Dataset, n: int) -> Dataset:
+    """``n`` items stratified over type x label (all for 0)."""
+    groups = item_groups(dataset)
+    picks = stratified(groups, n) if groups is not None else evenly_spaced(len(dataset), n)  # type: ignore[arg-type]
+    return Subset(dataset, picks)
+
+
+def _same_encoder(base: Checkpoint, path: Path) -> Checkpoint:
+    other = load_checkpoint(path)
+    psi = [k for k in base.model if k.startswith("tool_encoder.")]
+    same = other.model_config == base.model_config and all(k in other.model and torch.equal(_half(other.model[k]),
+                                                                                          _half(base.model[k]))
+                                                           for k in psi)
+    if not same:
+        raise LearningError(f"--also {path}: its ψ differs from that of the refined checkpoint, so the refined ψ' "
+                            f"would decode other latents; give checkpoints of the same variant")
+    return other
+
+
+def _half(t: torch.Tensor) -> torch.Tensor:
+    """Weights as a float16 file stores them, so a checkpoint and its shipped copy compare equal."""
+    return t.half() if t.is_floating_point() else t
+
+
+def _losses(model, batch: dict[str, torch.Tensor], cfg: DecoderRefineConfig) -> dict[str, torch.Tensor]:
+    rgb, sil = batch["view_rgb"], batch["view_sil"]
+    with torch.no_grad():
+        z = model.encode_tool(rgb[:, 0], sil[:, 0])
+    vertices = model.decoder(z)
+    pred = model.silhouettes(vertices, batch["view_index"], sigma=cfg.sigma_px2)
+    return reconstruction_loss(pred, sil[:, :, 0], vertices, model.decoder.laplacian, model.decoder.quads,
+                               cfg.lambda_laplacian, cfg.lambda_flatten)
+
+
+def _held_out(model, dataset: Dataset, device: torch.device) -> dict[str, float]:
+    metrics, _ = evaluate(model, DataLoader(dataset, batch_size=64), device, task=False)
+    return metrics
+
+
+def _refined(base: Checkpoint, model, settings: dict, step: int, state: dict,
+             opt: torch.optim.Optimizer | None = None) -> Checkpoint:
+    record = settings | {"step": step, "base_code_version": base.code_version}
+    return Checkpoint(base.step, base.stage, base.config | {KEY: record}, base.model_config, base.seed,
+                      base.data_fingerprint, code_version(), model.state_dict(),
+                      optimizer=opt.state_dict() if opt else None, trainer=dict(state) if opt else None,
+                      metrics=dict(state["history"][-1]) if state["history"] else {}, extras=base.extras)
+
+
+def _resume(path: Path, base: Checkpoint, settings: dict, model, opt, device) -> tuple[int, dict]:
+    ck = load_checkpoint(path, device)
+    old = {k: v for k, v in ck.config.get(KEY, {}).items() if k not in ("step", "base_code_version")}
+    same = (ck.stage, ck.step, ck.data_fingerprint) == (base.stage, base.step, base.data_fingerprint)
+    if not same or old != settings:
+        raise CheckpointError(f"{path}: this run refines another checkpoint or has other settings (there "
+                              f"{ {k: v for k, v in old.items() if settings.get(k) != v} }, checkpoint {ck.stage} "
+                              f"step {ck.step}); resume with the same flags and checkpoint, or a new --out")
+    if ck.optimizer is None or ck.trainer is None:
+        raise CheckpointError(f"{path} has no optimizer state to resume from")
+    model.load_state_dict({k: v.to(device) for k, v in ck.model.items()})
+    opt.load_state_dict(ck.optimizer)
+    return int(ck.config[KEY]["step"]), ck.trainer

@@ -1,0 +1,100 @@
+"""ψ' refinement: only the decoder changes, the selected step is the best on validation, runs resume."""
+
+import itertools
+import json
+import math
+import shutil
+
+import pytest
+import torch
+
+from learning.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
+from learning.decoder_refine import KEY, DecoderRefineConfig, cosine_lr, refine_decoder
+from learning.errors import LearningError
+from sim.dataset.torch_data import ToolTaskDataset
+
+
+def test_cosine_learning_rate_falls_from_lr_to_zero():
+    assert cosine_lr(1e-4, 0, 100) == pytest.approx(1e-4)
+    assert cosine_lr(1e-4, 50, 100) == pytest.approx(5e-5)
+    assert cosine_lr(1e-4, 100, 100) == pytest.approx(0.0, abs=1e-20)
+    lrs = [cosine_lr(1.0, s, 10) for s in range(11)]
+    assert all(a > b for a, b in itertools.pairwise(lrs))
+
+
+def test_config_rejects_bad_values(tmp_path):
+    for bad in ({"steps": 0}, {"sigma_px2": 0.0}, {"lr": -1.0}, {"also": (tmp_path / "model.pt",)},
+                {"also": (tmp_path / "a" / "x.pt", tmp_path / "b" / "x.pt")}):
+        with pytest.raises(LearningError):
+            DecoderRefineConfig(tmp_path, tmp_path, tmp_path, **bad)
+
+
+def _args(ckpt, data, out, *extra):
+    return ["refine-decoder", "--checkpoint", str(ckpt), "--data", str(data), "--out", str(out), "--steps", "6",
+            "--val-every", "2", "--checkpoint-every", "2", "--val-items", "10", *extra]
+
+
+def test_refine_changes_only_the_decoder_and_copies_it(small_dataset, tiny_run, tmp_path, capsys):
+    from toolsynth.cli import main
+
+    base = tiny_run / "task-driven" / "model.pt"
+    ck = load_checkpoint(base)
+    sibling = tmp_path / "hardened.pt"  # the same ψ with another σ, as a hardened checkpoint has
+    other_sigma = {k: (v + 1 if k.startswith("classifier.") else v) for k, v in ck.model.items()}
+    save_checkpoint(sibling, Checkpoint(ck.step, ck.stage, ck.config, ck.model_config, ck.seed, ck.data_fingerprint,
+                                        ck.code_version, other_sigma), half=True)
+    out = tmp_path / "run"
+    assert main(_args(base, small_dataset[0], out, "--also", str(sibling), "--lr", "1e-3")) == 0
+    result = json.loads((out / "refine.json").read_text())
+    history = result["history"]
+    assert [h["step"] for h in history] == [0, 2, 4, 6]
+    assert result["best_step"] == max(history, key=lambda h: h["iou_heldout"])["step"]
+    new, copy = load_checkpoint(out / "model.pt"), load_checkpoint(out / "hardened.pt")
+    assert new.config[KEY]["step"] == result["best_step"] and new.stage == ck.stage and new.step == ck.step
+    for name, old, refined in (("model", ck.model, new.model), ("copy", other_sigma, copy.model)):
+        changed = {k.split(".")[0] for k in old if not torch.equal(old[k].half(), refined[k])}
+        assert changed <= {"decoder"}, name
+    assert all(torch.equal(new.model[k], copy.model[k]) for k in new.model if k.startswith("decoder."))
+    if result["best_step"]:  # a trained step won: its decoder is in the files
+        assert any(not torch.equal(ck.model[k], new.model[k]) for k in ck.model if k.startswith("decoder."))
+    assert main(_args(out / "model.pt", small_dataset[0], tmp_path / "again")) == 2  # refined already
+    assert "refined already" in capsys.readouterr().err
+    harden = ["harden", "--data", str(small_dataset[0]), "--out", str(tmp_path / "harden"), "--items", "1",
+              "--max-steps", "4", "--snapshots", "2", "--steps", "2", "--real-items", "8", "--val-items", "10"]
+    assert main([*harden, "--checkpoint", str(base), "--rounds", "1"]) == 0
+    capsys.readouterr()  # the 2D check judges decoded meshes: a refined ψ' is another hardening run
+    assert main([*harden, "--checkpoint", str(out / "model.pt"), "--rounds", "2"]) == 2
+    assert "'decoder_refine': None" in capsys.readouterr().err
+    unaware = tmp_path / "unaware.pt"  # ψ frozen at recon there, trained on in task-driven
+    shutil.copy(tiny_run / "task-unaware" / "model.pt", unaware)
+    assert main(_args(base, small_dataset[0], tmp_path / "other", "--also", str(unaware))) == 2
+    assert "ψ differs" in capsys.readouterr().err
+
+
+def test_refine_resumes_where_it_stopped(small_dataset, tiny_run, tmp_path):
+    root = small_dataset[0]
+    cfg = DecoderRefineConfig(tiny_run / "task-unaware" / "model.pt", root, tmp_path / "whole", steps=6, val_every=2,
+                              checkpoint_every=2, val_items=10, lr=1e-3)
+    train, val = ToolTaskDataset(root / "train"), ToolTaskDataset(root / "val")
+    whole = refine_decoder(cfg, train, val)
+
+    class Killed(Exception):
+        pass
+
+    def kill(step):
+        if step == 3:
+            raise Killed
+
+    cut = DecoderRefineConfig(**{**cfg.__dict__, "out": tmp_path / "cut"})
+    with pytest.raises(Killed):
+        refine_decoder(cut, train, val, callback=kill)
+    assert load_checkpoint(tmp_path / "cut" / "latest.pt").config[KEY]["step"] == 2
+    assert not (tmp_path / "cut" / "model.pt").exists()
+    resumed = refine_decoder(cut, train, val)
+    assert [h["step"] for h in resumed["history"]] == [0, 2, 4, 6]  # step 2 validated once, before the kill
+    assert resumed["history"] == whole["history"] and resumed["best_step"] == whole["best_step"]
+    a, b = load_checkpoint(tmp_path / "whole" / "model.pt").model, load_checkpoint(tmp_path / "cut" / "model.pt").model
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    with pytest.raises(LearningError, match="sigma_px2"):
+        refine_decoder(DecoderRefineConfig(**{**cut.__dict__, "sigma_px2": 0.5}), train, val)
+    assert math.isfinite(resumed["val"]["iou_heldout"])
