@@ -110,7 +110,8 @@ class DecoderRefineConfig:
     def settings(self) -> dict[str, Any]:
         """What decides the refined weights (recorded in checkpoints; a resume must match it)."""
         return {k: v for k, v in to_dict(self).items()
-                if k not in ("checkpoint", "data", "out", "also", "device", "num_workers", "log_every", "tensorboard")}
+                if k not in ("checkpoint", "data", "out", "also", "device", "num_workers", "log_every", "tensorboard",
+                             "checkpoint_every", "final_val_items")}
 
 
 def cosine_lr(lr: float, step: int, steps: int) -> float:
@@ -131,6 +132,11 @@ def refine_decoder(cfg: DecoderRefineConfig, train_set: Dataset, val_set: Datase
         raise LearningError(f"{cfg.checkpoint}: its ψ' was refined already ({base.config[KEY]}); refine the "
                             f"checkpoint it came from")
     others = [_same_encoder(base, p) for p in cfg.also]
+    inputs = {Path(p).resolve() for p in (cfg.checkpoint, *cfg.also)}
+    clobbered = [str(out / n) for n in (MODEL, *(p.name for p in cfg.also)) if (out / n).resolve() in inputs]
+    if clobbered:
+        raise LearningError(f"--out {out}: the refined checkpoints {clobbered} would overwrite their own inputs; "
+                            f"give another --out")
     check_item(train_set[0], model.cfg.view_size)
     fingerprint = data_fingerprint(train_set)
     if fingerprint != base.data_fingerprint:
@@ -150,7 +156,7 @@ def refine_decoder(cfg: DecoderRefineConfig, train_set: Dataset, val_set: Datase
     if cfg.tensorboard:
         from torch.utils.tensorboard import SummaryWriter
 
-        writer = SummaryWriter(str(out / "tensorboard"))
+        writer = SummaryWriter(str(out / "tensorboard"), purge_step=step or None)  # drop steps a resume replays
     try:
         _train(cfg, model, base, opt, train_set, _items(val_set, cfg.val_items), device, step, state, writer, callback)
     finally:
@@ -167,7 +173,7 @@ def refine_decoder(cfg: DecoderRefineConfig, train_set: Dataset, val_set: Datase
                              ck.data_fingerprint, code_version(), ck.model | decoder,
                              metrics=ck.metrics | {f"refined_{k}": v for k, v in final.items()}, extras=ck.extras)
         written.append(str(save_checkpoint(path, refined, half=True)))
-    result = {"best_step": state["best_step"], "seconds": state["seconds"], "val": final,
+    result = {"best_step": best.config[KEY]["step"], "seconds": state["seconds"], "val": final,
               "history": state["history"], "checkpoints": written}
     write_json(out / "refine.json", result)
     return result
@@ -177,7 +183,7 @@ def _train(cfg: DecoderRefineConfig, model, base: Checkpoint, opt: torch.optim.O
            held: Dataset, device: torch.device, step: int, state: dict, writer,
            callback: Callable[[int], None] | None) -> None:
     """Steps ``step`` .. ``cfg.steps``: validation (and ``best.pt``) every ``val_every``, ``latest.pt``
-    every ``checkpoint_every``; ``state`` is updated in place."""
+    every ``checkpoint_every`` and after every validation; ``state`` is updated in place."""
     out, settings = Path(cfg.out), cfg.settings()
 
     def scalars(kind: str, values: dict, at: int) -> None:
@@ -223,7 +229,8 @@ def _train(cfg: DecoderRefineConfig, model, base: Checkpoint, opt: torch.optim.O
                      {k: round(float(v), 4) for k, v in losses.items()})
         if step % cfg.val_every == 0 or step == cfg.steps:
             validate(step)
-        if step % cfg.checkpoint_every == 0 or step == cfg.steps:
+        if step % cfg.checkpoint_every == 0 or step % cfg.val_every == 0 or step == cfg.steps:
+            # also after every validation, so best.pt is never newer than the state a resume starts from
             save_checkpoint(out / LATEST, _refined(base, model, settings, step, state, opt))
         if callback is not None:
             callback(step)
@@ -238,6 +245,8 @@ def _items(dataset: Dataset, n: int) -> Dataset:
 
 def _same_encoder(base: Checkpoint, path: Path) -> Checkpoint:
     other = load_checkpoint(path)
+    if KEY in other.config:
+        raise LearningError(f"--also {path}: its ψ' was refined already; give the checkpoint it came from")
     psi = [k for k in base.model if k.startswith("tool_encoder.")]
     same = other.model_config == base.model_config and all(k in other.model and torch.equal(_half(other.model[k]),
                                                                                           _half(base.model[k]))
@@ -279,14 +288,17 @@ def _refined(base: Checkpoint, model, settings: dict, step: int, state: dict,
 
 def _resume(path: Path, base: Checkpoint, settings: dict, model, opt, device) -> tuple[int, dict]:
     ck = load_checkpoint(path, device)
-    old = {k: v for k, v in ck.config.get(KEY, {}).items() if k not in ("step", "base_code_version")}
-    same = (ck.stage, ck.step, ck.data_fingerprint) == (base.stage, base.step, base.data_fingerprint)
-    if not same or old != settings:
-        raise CheckpointError(f"{path}: this run refines another checkpoint or has other settings (there "
-                              f"{ {k: v for k, v in old.items() if settings.get(k) != v} }, checkpoint {ck.stage} "
-                              f"step {ck.step}); resume with the same flags and checkpoint, or a new --out")
-    if ck.optimizer is None or ck.trainer is None:
-        raise CheckpointError(f"{path} has no optimizer state to resume from")
+    if KEY not in ck.config or ck.optimizer is None or ck.trainer is None:
+        raise CheckpointError(f"{path} is not the resumable state of a refine-decoder run; give another --out")
+    old = {k: v for k, v in ck.config[KEY].items() if k not in ("step", "base_code_version")}
+    differ = {k: (old.get(k), settings.get(k)) for k in set(old) | set(settings) if old.get(k) != settings.get(k)}
+    identity = ("stage", "step", "seed", "data_fingerprint")
+    same_base = ([getattr(ck, k) for k in identity] == [getattr(base, k) for k in identity]
+                 and {k: v for k, v in ck.config.items() if k != KEY} == base.config)
+    if differ or not same_base:
+        raise CheckpointError(f"{path}: this run refines another checkpoint or has other settings (setting: "
+                              f"(there, now) {differ}; its checkpoint: {ck.stage} step {ck.step}, seed {ck.seed}, data "
+                              f"{ck.data_fingerprint}); resume with the same flags and checkpoint, or a new --out")
     model.load_state_dict({k: v.to(device) for k, v in ck.model.items()})
     opt.load_state_dict(ck.optimizer)
     return int(ck.config[KEY]["step"]), ck.trainer

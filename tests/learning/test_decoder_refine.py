@@ -69,12 +69,15 @@ def test_refine_changes_only_the_decoder_and_copies_it(small_dataset, tiny_run, 
     shutil.copy(tiny_run / "task-unaware" / "model.pt", unaware)
     assert main(_args(base, small_dataset[0], tmp_path / "other", "--also", str(unaware))) == 2
     assert "ψ differs" in capsys.readouterr().err
+    assert main(_args(base, small_dataset[0], base.parent)) == 2  # out/model.pt would be the checkpoint itself
+    assert "overwrite their own inputs" in capsys.readouterr().err
 
 
 def test_refine_resumes_where_it_stopped(small_dataset, tiny_run, tmp_path):
     root = small_dataset[0]
+    base = load_checkpoint(tiny_run / "task-unaware" / "model.pt")
     cfg = DecoderRefineConfig(tiny_run / "task-unaware" / "model.pt", root, tmp_path / "whole", steps=6, val_every=2,
-                              checkpoint_every=2, val_items=10, lr=1e-3)
+                              checkpoint_every=4, val_items=10, lr=1e-3)
     train, val = ToolTaskDataset(root / "train"), ToolTaskDataset(root / "val")
     whole = refine_decoder(cfg, train, val)
 
@@ -93,8 +96,11 @@ def test_refine_resumes_where_it_stopped(small_dataset, tiny_run, tmp_path):
     resumed = refine_decoder(cut, train, val)
     assert [h["step"] for h in resumed["history"]] == [0, 2, 4, 6]  # step 2 validated once, before the kill
     assert resumed["history"] == whole["history"] and resumed["best_step"] == whole["best_step"]
-    a, b = load_checkpoint(tmp_path / "whole" / "model.pt").model, load_checkpoint(tmp_path / "cut" / "model.pt").model
-    assert all(torch.equal(a[k], b[k]) for k in a)
+    for name in ("model.pt", "latest.pt"):  # the selected and the last weights are those of the whole run
+        a, b = (load_checkpoint(tmp_path / run / name).model for run in ("whole", "cut"))
+        assert all(torch.equal(a[k], b[k]) for k in a), name
+    last = load_checkpoint(tmp_path / "cut" / "latest.pt").model
+    assert any(not torch.equal(last[k].half(), base.model[k]) for k in base.model if k.startswith("decoder."))
     with pytest.raises(LearningError, match="sigma_px2"):
         refine_decoder(DecoderRefineConfig(**{**cut.__dict__, "sigma_px2": 0.5}), train, val)
     assert math.isfinite(resumed["val"]["iou_heldout"])
