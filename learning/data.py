@@ -133,6 +133,15 @@ def stratified(groups: np.ndarray, limit: int) -> list[int]:
     return sorted(out)
 
 
+def balanced_items(dataset: Dataset, limit: int) -> list[int]:
+    """``limit`` indices of ``dataset`` stratified over type x label (``stratified``), evenly spaced for a
+    dataset without a split reader; all when limit is 0."""
+    groups = item_groups(dataset)
+    if groups is None:
+        return evenly_spaced(len(dataset), limit)  # type: ignore[arg-type]
+    return stratified(groups, limit)
+
+
 def item_labels(reader) -> np.ndarray:
     """(N,) int64 label of every item of a split reader (its first tool's), without loading the items."""
     return np.asarray(reader.labels).reshape(len(reader), -1)[:, 0].astype(np.int64)

@@ -28,12 +28,11 @@ from torch.utils.data import DataLoader, Dataset, Subset
 from learning.checkpoint import (Checkpoint, CheckpointError, code_version, load_checkpoint, load_model,
                                  save_checkpoint, write_json)
 from learning.config import to_dict
-from learning.data import (EpochIndexed, StepBatchSampler, check_item, data_fingerprint, evenly_spaced, item_groups,
-                           stratified, to_device)
+from learning.data import EpochIndexed, StepBatchSampler, balanced_items, check_item, data_fingerprint, to_device
 from learning.errors import LearningError
 from learning.evaluate import evaluate
-from learning.losses import LAMBDA_FLATTEN, LAMBDA_LAPLACIAN, reconstruction_loss
-from learning.train import adam
+from learning.losses import LAMBDA_FLATTEN, LAMBDA_LAPLACIAN
+from learning.train import adam, decoder_loss
 from learning.train_config import STAGES, resolve_device
 
 log = logging.getLogger(__name__)
@@ -158,13 +157,14 @@ def refine_decoder(cfg: DecoderRefineConfig, train_set: Dataset, val_set: Datase
 
         writer = SummaryWriter(str(out / "tensorboard"), purge_step=step or None)  # drop steps a resume replays
     try:
-        _train(cfg, model, base, opt, train_set, _items(val_set, cfg.val_items), device, step, state, writer, callback)
+        held = Subset(val_set, balanced_items(val_set, cfg.val_items))
+        _train(cfg, model, base, opt, train_set, held, device, step, state, writer, callback)
     finally:
         if writer is not None:
             writer.close()
     best = load_checkpoint(out / BEST, device)
     model.load_state_dict({k: v.to(device) for k, v in best.model.items()})
-    final = _held_out(model, _items(val_set, cfg.final_val_items), device)
+    final = _held_out(model, Subset(val_set, balanced_items(val_set, cfg.final_val_items)), device)
     decoder = {k: v for k, v in best.model.items() if k.startswith("decoder.")}
     written = []
     for src, ck in [(cfg.checkpoint, base), *zip(cfg.also, others)]:
@@ -236,13 +236,6 @@ def _train(cfg: DecoderRefineConfig, model, base: Checkpoint, opt: torch.optim.O
             callback(step)
 
 
-def _items(dataset: Dataset, n: int) -> Dataset:
-    """``n`` items stratified over type x label (all for 0)."""
-    groups = item_groups(dataset)
-    picks = stratified(groups, n) if groups is not None else evenly_spaced(len(dataset), n)  # type: ignore[arg-type]
-    return Subset(dataset, picks)
-
-
 def _same_encoder(base: Checkpoint, path: Path) -> Checkpoint:
     other = load_checkpoint(path)
     if KEY in other.config:
@@ -263,13 +256,9 @@ def _half(t: torch.Tensor) -> torch.Tensor:
 
 
 def _losses(model, batch: dict[str, torch.Tensor], cfg: DecoderRefineConfig) -> dict[str, torch.Tensor]:
-    rgb, sil = batch["view_rgb"], batch["view_sil"]
     with torch.no_grad():
-        z = model.encode_tool(rgb[:, 0], sil[:, 0])
-    vertices = model.decoder(z)
-    pred = model.silhouettes(vertices, batch["view_index"], sigma=cfg.sigma_px2)
-    return reconstruction_loss(pred, sil[:, :, 0], vertices, model.decoder.laplacian, model.decoder.quads,
-                               cfg.lambda_laplacian, cfg.lambda_flatten)
+        z = model.encode_tool(batch["view_rgb"][:, 0], batch["view_sil"][:, 0])
+    return decoder_loss(model, z, batch, cfg.lambda_laplacian, cfg.lambda_flatten, sigma=cfg.sigma_px2)
 
 
 def _held_out(model, dataset: Dataset, device: torch.device) -> dict[str, float]:

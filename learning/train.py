@@ -38,11 +38,9 @@ from learning.config import from_dict, to_dict
 from learning.data import (
     EpochIndexed,
     StepBatchSampler,
+    balanced_items,
     check_item,
     data_fingerprint,
-    evenly_spaced,
-    item_groups,
-    stratified,
     to_device,
 )
 from learning.errors import LearningError
@@ -52,7 +50,8 @@ from learning.networks import ToolSynthModel
 from learning.train_config import STAGES, VARIANTS, TrainConfig, resolve_device
 
 log = logging.getLogger(__name__)
-__all__ = ["STAGES", "VARIANTS", "TrainConfig", "adam", "resolve_device", "stage_seconds", "train", "train_step"]
+__all__ = ["STAGES", "VARIANTS", "TrainConfig", "adam", "decoder_loss", "resolve_device", "stage_seconds", "train",
+           "train_step"]
 
 #: Fields that may change when a run is resumed (they do not change what is computed).
 _RESUMABLE_CHANGES = {"device", "num_workers", "resume", "tensorboard", "log_every", "image_every", "out"}
@@ -69,10 +68,7 @@ def train_step(model: ToolSynthModel, batch: dict[str, torch.Tensor], stage: str
         z_tool = model.encode_tool(rgb[:, 0], sil[:, 0])
     total = torch.zeros((), device=rgb.device)
     if stage == "recon" or (stage == "task-driven" and cfg.recon_in_predictor):
-        vertices = model.decoder(z_tool)
-        pred = model.silhouettes(vertices, batch["view_index"])
-        rec = reconstruction_loss(pred, sil[:, :, 0], vertices, model.decoder.laplacian, model.decoder.quads,
-                                  cfg.lambda_laplacian, cfg.lambda_flatten)
+        rec = decoder_loss(model, z_tool, batch, cfg.lambda_laplacian, cfg.lambda_flatten)
         out.update(rec)
         total = total + rec["recon"]
     if stage != "recon":
@@ -82,6 +78,16 @@ def train_step(model: ToolSynthModel, batch: dict[str, torch.Tensor], stage: str
         total = total + out["task"]
     out["total"] = total
     return out
+
+
+def decoder_loss(model: ToolSynthModel, z_tool: torch.Tensor, batch: dict[str, torch.Tensor], lambda_laplacian: float,
+                 lambda_flatten: float, sigma: float | None = None) -> dict[str, torch.Tensor]:
+    """L_recon of ψ'(z_tool) against the batch's view silhouettes, rendered at ``sigma`` [px²]
+    (default: the model's training sharpness)."""
+    vertices = model.decoder(z_tool)
+    pred = model.silhouettes(vertices, batch["view_index"], sigma=sigma)
+    return reconstruction_loss(pred, batch["view_sil"][:, :, 0], vertices, model.decoder.laplacian,
+                               model.decoder.quads, lambda_laplacian, lambda_flatten)
 
 
 def _trainable(model: ToolSynthModel, stage: str) -> list[torch.nn.Parameter]:
@@ -138,9 +144,7 @@ class _Run:
                           persistent_workers=False, **kw)
 
     def validate(self, model: ToolSynthModel, stage: str, step: int, items: int) -> dict[str, float]:
-        groups = item_groups(self.val_set)
-        picks = stratified(groups, items) if groups is not None else evenly_spaced(len(self.val_set), items)  # type: ignore[arg-type]
-        subset = Subset(self.val_set, picks)
+        subset = Subset(self.val_set, balanced_items(self.val_set, items))
         loader = self._loader(subset, batch_size=self.cfg.val_batch_size, shuffle=False)
         t0 = time.perf_counter()
         metrics, images = evaluate(model, loader, self.device, task=stage != "recon",
