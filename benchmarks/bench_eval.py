@@ -45,15 +45,27 @@ def matmul_floor(instances: int, steps: int, repeats: int = 50) -> dict:
             "random_walk_floor_s": steps * flops_per_step / flops_per_s}
 
 
+def cpu_model() -> str:
+    """The CPU's model name (Linux), else the platform's processor string."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
 def summarise(table: dict, command: str) -> dict:
     t = table["timings"]
     img = table["imagination"]
-    out = {"command": command, "machine": platform.processor() or platform.machine(), "cpu_count": os.cpu_count(),
+    out = {"command": command, "machine": cpu_model(), "cpu_count": os.cpu_count(),
            "torch": torch.__version__, "threads": torch.get_num_threads(),
            "omp_wait_policy": os.environ.get("OMP_WAIT_POLICY"),
            "instances": {"selection": table["n_selection"], "imagination": table["n_imagination"]},
            "max_steps": table["config"]["max_steps"], "optimizer": table["config"].get("optimizer", "sgd"),
            "timings_s": {k: round(v, 1) for k, v in t.items()}, "total_minutes": t["total_s"] / 60,
+           "peak_memory_gb": table.get("peak_memory_gb"),
            "target_minutes": TARGET_S / 60, "meets_target": t["total_s"] <= TARGET_S, "median_steps": {}}
     for method, r in img.items():
         if "median_steps" in r:

@@ -348,11 +348,22 @@ def _run_eval(cfg: EvalConfig, device, out: Path, executor: Executor | None) -> 
         timings["oracle_s"] = time.perf_counter() - t3
     timings["total_s"] = time.perf_counter() - t0
     results["timings"] = timings
+    results["peak_memory_gb"] = peak_memory_gb()
     results["n_selection"], results["n_imagination"] = len(sel_idx), len(idx)
     (out / "table1.json").write_text(json.dumps(results, indent=2) + "\n")
     (out / "partial.json").unlink(missing_ok=True)
     write_table1(results, out / "table1.md")
     return results
+
+
+def peak_memory_gb() -> float | None:
+    """This process's peak resident memory [GiB], judging workers not included (None where the
+    platform does not say)."""
+    try:
+        import resource
+    except ImportError:
+        return None
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20  # Linux: KiB
 
 
 def _reason_counts(verdicts) -> dict[str, int]:

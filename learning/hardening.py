@@ -48,7 +48,8 @@ class HardenConfig:
     """``toolsynth harden`` options.
 
     Attributes:
-      checkpoint: a task-driven or task-unaware checkpoint whose σ is hardened.
+      checkpoint: a task-driven or task-unaware checkpoint whose σ is hardened; a hardened one
+        hardens on, and its own hardening settings are kept under ``previous_hardening``.
       data: dataset root (its ``train`` split is imagined and replayed, ``val`` is reported).
       out: run directory: ``round<k>.pt`` after every round, ``hardened.pt`` at the end, the last
         round with its weights in float16 for shipping, as ``toolsynth train``'s ``model.pt`` (with
@@ -194,6 +195,9 @@ def _harden(cfg: HardenConfig, executor: Executor | None) -> dict:
     settings = json.loads(json.dumps(to_dict(cfg), default=str))  # plain types only
     # the 2D check judges decoded meshes, so a refined ψ' (learning.decoder_refine) makes another run
     settings["decoder_refine"] = base.config.get("decoder_refine")
+    # an already hardened checkpoint hardens on: its rounds stay on record, and a run of the
+    # checkpoint it came from is not resumed with it
+    settings["previous_hardening"] = base.config.get("hardening")
     if (out / STATE).is_file():
         state = load_checkpoint(out / STATE, device)
         differ = {k: state.config.get(k) for k, v in settings.items() if k not in MOVABLE and state.config.get(k) != v}

@@ -154,7 +154,9 @@ def imagine(logits_fn: LogitsFn, z0: Tensor, cfg: ImagineConfig = ImagineConfig(
     steps = torch.full((B,), cfg.max_steps, dtype=torch.long)
     active = torch.ones(B, dtype=torch.bool)
     prob = torch.zeros(B, device=z.device, dtype=z.dtype)
-    history = []
+    # one allocation up front: a small tensor kept from every step would land in the holes the
+    # step's large temporaries leave, and fragment the heap by about one batch of z per step
+    history = torch.zeros(cfg.max_steps + 1, B, dtype=z.dtype)
     snapshots: dict[int, Tensor] = {}
     gen = torch.Generator(device=z.device).manual_seed(cfg.seed) if cfg.method == "random-walk" else None
     adam = _Adam(z) if cfg.optimizer == "adam" else None
@@ -163,7 +165,7 @@ def imagine(logits_fn: LogitsFn, z0: Tensor, cfg: ImagineConfig = ImagineConfig(
         full = len(idx) == B  # every row still active: no gathers and scatters
         p, g = _loss_and_grad(logits_fn, z if full else z[idx], idx.to(z.device))
         prob[idx] = p
-        history.append(prob.detach().cpu().clone())
+        history[step] = prob.detach().cpu()
         if step in cfg.snapshots:
             snapshots[step] = z.detach().cpu().clone()
         done = (p >= cfg.threshold).cpu()
@@ -187,7 +189,7 @@ def imagine(logits_fn: LogitsFn, z0: Tensor, cfg: ImagineConfig = ImagineConfig(
             z[idx] = z[idx] + delta if project is None else project(z[idx] + delta)
     snapshots[int(steps.max())] = z.detach().cpu().clone()
     return ImagineResult(z.detach(), prob.detach().cpu(), steps, ~active | (prob.cpu() >= cfg.threshold),
-                         torch.stack(history), snapshots)
+                         history[:step + 1].clone(), snapshots)
 
 
 def _check_fit(z: Tensor, variance: float, who: str) -> None:

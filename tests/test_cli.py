@@ -63,6 +63,7 @@ def test_train_eval_imagine_end_to_end(small_dataset, tiny_run, tmp_path):
     for variant in ("task-driven", "task-unaware"):
         assert table["selection"][variant]["total"]["n"] == 5
     assert table["imagination"]["oracle"]["total"]["mean"] == 1.0  # every imagination task is solvable
+    assert 0 < table["peak_memory_gb"] < 8
     assert "Img. task-driven" in (out / "table1.md").read_text()
     assert len(list((out / "meshes" / "task-driven").glob("*.json"))) == 5
     assert (out / "evolution_task-driven.png").exists() and (out / "sigma_random-walk.png").exists()

@@ -79,4 +79,13 @@ def test_harden_changes_only_sigma_and_resumes(small_dataset, tiny_run, tmp_path
     other = [a if a != str(base) else str(tiny_run / "task-unaware" / "best.pt") for a in moved_args]
     assert main([*other, "--rounds", "4"]) == 2  # but not from another checkpoint
     assert "'checkpoint stage': 'task-driven'" in capsys.readouterr().err
+    again = [a if a != str(moved) else str(tmp_path.parent / f"{tmp_path.name}-again") for a in moved_args]
+    again = [a if a != str(base) else str(moved / "hardened.pt") for a in again]
+    assert main([*again, "--rounds", "1"]) == 0  # a hardened checkpoint hardens on, its rounds on record
+    chained = load_checkpoint(tmp_path.parent / f"{tmp_path.name}-again" / "hardened.pt").config["hardening"]
+    assert chained["round"] == 1 and chained["previous_hardening"]["round"] == 3
+    assert chained["previous_hardening"]["previous_hardening"] is None
+    resumed = [a if a != str(base) else str(moved / "hardened.pt") for a in moved_args]
+    assert main([*resumed, "--rounds", "4"]) == 2  # the plain checkpoint's run is not resumed with it
+    assert "previous_hardening" in capsys.readouterr().err
 
