@@ -44,6 +44,8 @@ def test_imagination_moves_along_the_gradient_and_stops_at_gamma():
     for b in range(5):
         s = int(res.steps[b])
         assert res.trajectory[s, b] >= 0.997 and res.trajectory[s - 1, b] < 0.997
+        assert torch.all(res.trajectory[s:, b] == res.trajectory[s, b])  # held once stopped
+    assert res.trajectory.shape == (int(res.steps.max()) + 1, 5)  # steps taken, not the budget
 
 
 def test_adam_imagination_takes_torch_adams_steps_per_instance():
