@@ -27,7 +27,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from learning.data import SCENARIO_NAMES
+from learning.data import SCENARIO_NAMES, item_labels
 from models.cameras import IMAGE_SIZE, TASK_VIEW_EXTENT, TOOL_VIEW_EXTENT
 from models.tools import footprint
 from sim.dataset.reader import SplitReader
@@ -56,13 +56,13 @@ def jitter_tool(s: ToolSpec, h: float, rng: np.random.Generator) -> ToolSpec:
                    hook_length=float(hook))
 
 
-def flips(reader: SplitReader, items: np.ndarray, draws: int, tool_half_pixel: float, seed: int) -> np.ndarray:
-    """(items,) number of the ``draws`` jittered copies whose verdict differs from the label."""
+def flips(reader: SplitReader, items: np.ndarray, labels: np.ndarray, draws: int, tool_half_pixel: float,
+          seed: int) -> np.ndarray:
+    """(items,) number of the ``draws`` jittered copies whose verdict differs from the item's label."""
     out = np.zeros(len(items), dtype=int)
-    for k, i in enumerate(tqdm(items, desc="jittered checks", unit="item")):
+    for k, (i, label) in enumerate(zip(tqdm(items, desc="jittered checks", unit="item"), labels)):
         rng = np.random.default_rng([seed, int(i)])
         task, tool = reader.task(int(i)), reader.tool_spec(int(reader.tool_ids[i][0]))
-        label = bool(reader.labels[i][0])
         out[k] = sum(check(jitter_task(task, TASK_HALF_PIXEL, rng),
                            footprint(jitter_tool(tool, tool_half_pixel, rng))).feasible != label
                      for _ in range(draws))
@@ -126,13 +126,13 @@ def main() -> None:
     reader = SplitReader(args.data)
     scenario = np.asarray(reader.scenario)
     items = np.concatenate([np.nonzero(scenario == s)[0][:args.per_type] for s in range(len(SCENARIO_NAMES))])
-    labels = np.array([bool(reader.labels[i][0]) for i in items])
+    labels = item_labels(reader)[items].astype(bool)
     preds = [predictions(c, args.data, items) for c in args.checkpoint]
     tool_pixels = {size for _, size in preds} or {args.tool_pixels}
     if len(tool_pixels) > 1:
         p.error(f"the checkpoints see tools at different sizes {sorted(tool_pixels)}; give one size at a time")
     tool_half_pixel = TOOL_VIEW_EXTENT / tool_pixels.pop() / 2
-    n_flips = flips(reader, items, args.draws, tool_half_pixel, args.seed)
+    n_flips = flips(reader, items, labels, args.draws, tool_half_pixel, args.seed)
     result = {"split": str(args.data), "draws": args.draws, "seed": args.seed, "task_half_pixel_m": TASK_HALF_PIXEL,
               "tool_half_pixel_m": tool_half_pixel, "cpu_count": os.cpu_count(),
               "by_type": sensitivity(scenario[items], labels, n_flips),
