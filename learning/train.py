@@ -11,6 +11,10 @@ Stages, each in its own folder of the run directory, each resumable from ``lates
 
 Steps are global: predictor steps run from ``recon_steps`` to ``recon_steps + predictor_steps``.
 A fresh Adam (lr 1e-4, appendix B) starts each stage.
+
+Extensions: ``init`` trains one variant on from a checkpoint of it (no reconstruction stage;
+its steps count on from the checkpoint's), and ``lr_schedule = "cosine"`` takes each stage's
+learning rate to 0 over its steps.
 """
 
 from __future__ import annotations
@@ -50,8 +54,8 @@ from learning.networks import ToolSynthModel
 from learning.train_config import STAGES, VARIANTS, TrainConfig, resolve_device
 
 log = logging.getLogger(__name__)
-__all__ = ["STAGES", "VARIANTS", "TrainConfig", "adam", "decoder_loss", "resolve_device", "stage_seconds", "train",
-           "train_step"]
+__all__ = ["STAGES", "VARIANTS", "TrainConfig", "adam", "decoder_loss", "resolve_device", "stage_lr", "stage_seconds",
+           "train", "train_step"]
 
 #: Fields that may change when a run is resumed (they do not change what is computed).
 _RESUMABLE_CHANGES = {"device", "num_workers", "resume", "tensorboard", "log_every", "image_every", "out"}
@@ -109,6 +113,14 @@ def adam(params: list[torch.nn.Parameter], lr: float) -> torch.optim.Adam:
         return torch.optim.Adam(params, lr=lr, fused=True)
     except (RuntimeError, TypeError, ValueError):
         return torch.optim.Adam(params, lr=lr)
+
+
+def stage_lr(cfg: TrainConfig, done: int, steps: int) -> float:
+    """Learning rate of a stage's step after ``done`` of its ``steps``: ``cfg.lr`` throughout, or
+    with ``lr_schedule = "cosine"`` lr · (1 + cos(π · done / steps)) / 2, from lr down towards 0."""
+    if cfg.lr_schedule == "constant":
+        return cfg.lr
+    return cfg.lr * 0.5 * (1.0 + math.cos(math.pi * done / steps))
 
 
 def _set_mode(model: ToolSynthModel, stage: str) -> None:
@@ -177,8 +189,9 @@ class _Run:
         opt.load_state_dict(ck.optimizer)
         return ck.step, ck.trainer
 
-    def stage(self, stage: str, init: Path | None) -> Path:
-        """Runs (or resumes, or skips when done) one stage; returns its final checkpoint."""
+    def stage(self, stage: str, init: Path | None, begin: int | None = None) -> Path:
+        """Runs (or resumes, or skips when done) one stage from the weights of ``init`` (None: fresh
+        ones) and global step ``begin`` (None: the curriculum's); returns its final checkpoint."""
         cfg, sdir = self.cfg, self.out / stage
         final = sdir / "final.pt"
         if cfg.resume and final.is_file():
@@ -187,7 +200,9 @@ class _Run:
         if not cfg.resume:  # start over: files of an earlier run must not be mistaken for this one's
             for name in ("latest.pt", "best.pt", "final.pt", "model.pt"):
                 (sdir / name).unlink(missing_ok=True)
-        begin, end = (0, cfg.recon_steps) if stage == "recon" else (cfg.recon_steps, cfg.recon_steps + cfg.predictor_steps)
+        if begin is None:
+            begin = 0 if stage == "recon" else cfg.recon_steps
+        end = begin + (cfg.recon_steps if stage == "recon" else cfg.predictor_steps)
         torch.manual_seed(cfg.seed)
         model = ToolSynthModel(cfg.model).to(self.device)
         if init is not None:
@@ -205,6 +220,8 @@ class _Run:
         t_last = t_log = time.perf_counter()
         for raw in self._loader(EpochIndexed(self.train_set), batch_sampler=sampler):
             _set_mode(model, stage)
+            for group in opt.param_groups:
+                group["lr"] = stage_lr(cfg, step - begin, end - begin)
             losses = train_step(model, to_device(raw, self.device), stage, cfg)
             opt.zero_grad(set_to_none=True)
             losses["total"].backward()
@@ -282,6 +299,21 @@ def _check_run_dir(cfg: TrainConfig, out: Path) -> None:
     path.write_text(json.dumps(to_dict(cfg), indent=2))
 
 
+def _check_init(cfg: TrainConfig, fingerprint: str) -> int:
+    """The step of ``cfg.init`` once it is known to fit the run: a checkpoint of ``cfg.variant``,
+    trained on the same data, with the same model config."""
+    ck = load_checkpoint(cfg.init)
+    if ck.stage != cfg.variant:
+        raise CheckpointError(f"--init {cfg.init} is a {ck.stage!r} checkpoint; --variant is {cfg.variant!r}")
+    if ck.data_fingerprint != fingerprint:
+        raise CheckpointError(f"--init {cfg.init} was trained on data {ck.data_fingerprint}, now given {fingerprint}")
+    if ck.model_config != to_dict(cfg.model):
+        diff = sorted(k for k in set(ck.model_config) | set(to_dict(cfg.model))
+                      if ck.model_config.get(k) != to_dict(cfg.model).get(k))
+        raise CheckpointError(f"--init {cfg.init} has another model config (fields {diff} differ)")
+    return ck.step
+
+
 def train(cfg: TrainConfig, train_set: Dataset, val_set: Dataset,
           callback: Callable[[str, int], None] | None = None) -> dict[str, Any]:
     """Runs the curriculum of ``cfg`` into ``cfg.out``; resumes whatever a killed run left.
@@ -303,16 +335,21 @@ def train(cfg: TrainConfig, train_set: Dataset, val_set: Dataset,
              len(val_set), run.fingerprint)  # type: ignore[arg-type]
     try:
         t0 = time.perf_counter()
-        recon = run.stage("recon", None)
         results: dict[str, Any] = {"data_fingerprint": run.fingerprint, "code_version": run.code,
-                                   "device": str(run.device), "recon_seconds": time.perf_counter() - t0}
-        rck = load_checkpoint(recon)
-        model = ToolSynthModel(cfg.model).to(run.device)
-        load_weights(model, rck.model)
-        results["recon"] = run.validate(model, "recon", rck.step, cfg.final_val_items)
+                                   "device": str(run.device)}
+        if cfg.init:
+            init, begin = Path(cfg.init), _check_init(cfg, run.fingerprint)
+            results["init"] = {"path": cfg.init, "step": begin}
+        else:
+            init, begin = run.stage("recon", None), None
+            results["recon_seconds"] = time.perf_counter() - t0
+            rck = load_checkpoint(init)
+            model = ToolSynthModel(cfg.model).to(run.device)
+            load_weights(model, rck.model)
+            results["recon"] = run.validate(model, "recon", rck.step, cfg.final_val_items)
         for variant in (("task-driven", "task-unaware") if cfg.variant == "both" else (cfg.variant,)):
             t1 = time.perf_counter()
-            run.stage(variant, recon)
+            run.stage(variant, init, begin)
             results[variant] = run.finish_variant(variant, time.perf_counter() - t1)
         results["seconds"] = time.perf_counter() - t0
     finally:

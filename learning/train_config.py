@@ -13,6 +13,7 @@ from learning.networks import MeshDecoderConfig, ModelConfig, ToolEncoderConfig
 from learning.template import TemplateConfig
 
 VARIANTS = ("task-driven", "task-unaware", "both")
+LR_SCHEDULES = ("constant", "cosine")
 STAGES = ("recon", "task-driven", "task-unaware")
 
 
@@ -39,6 +40,12 @@ class TrainConfig:
     predictor_steps: int = field(default=5_000, metadata=_h("predictor steps per variant (paper §4: 5,000)"))
     batch_size: int = field(default=16, metadata=_h("appendix B: 16"))
     lr: float = field(default=1e-4, metadata=_h("Adam learning rate (appendix B: 1e-4)"))
+    lr_schedule: str = field(default="constant", metadata=_h(
+        f"one of {list(LR_SCHEDULES)}; the paper keeps the rate constant, cosine takes it to 0 over each stage's steps "
+        "(an extension)"))
+    init: str = field(default="", metadata=_h(
+        "a task-driven or task-unaware checkpoint of --variant to train on: its weights start the predictor stage in "
+        "place of the reconstruction stage, which is skipped, and the steps count on from its step (an extension)"))
     lambda_laplacian: float = field(default=LAMBDA_LAPLACIAN, metadata=_h("SoftRas default 5e-3"))
     lambda_flatten: float = field(default=LAMBDA_FLATTEN, metadata=_h("SoftRas default 5e-4"))
     recon_in_predictor: bool = field(default=True, metadata=_h("task-driven predictor loss = L_recon + L_task (eq. 4)"))
@@ -79,6 +86,11 @@ class TrainConfig:
             v = getattr(self, name)
             if not isinstance(v, int) or v < 0:
                 raise LearningError(f"TrainConfig.{name} must be an int >= 0, got {v!r}")
+        if self.lr_schedule not in LR_SCHEDULES:
+            raise LearningError(f"TrainConfig.lr_schedule must be one of {list(LR_SCHEDULES)}, got {self.lr_schedule!r}")
+        if self.init and self.variant == "both":
+            raise LearningError(f"TrainConfig.init ({self.init}) trains on one variant's checkpoint; set variant to "
+                                f"task-driven or task-unaware, not 'both'")
         if not self.lr > 0:
             raise LearningError(f"TrainConfig.lr must be positive, got {self.lr!r}")
         if self.lambda_laplacian < 0 or self.lambda_flatten < 0:

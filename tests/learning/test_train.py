@@ -18,7 +18,8 @@ from torch.utils.data import Dataset, default_collate
 from learning.checkpoint import Checkpoint, CheckpointError, load_checkpoint, load_model, load_weights, save_checkpoint
 from learning.config import to_dict
 from learning.networks import ToolSynthModel
-from learning.train import TrainConfig, _trainable, stage_seconds, train, train_step
+from learning.errors import LearningError
+from learning.train import TrainConfig, _trainable, stage_lr, stage_seconds, train, train_step
 from sim.specs import ToolSpec
 
 VIEW = 32
@@ -192,6 +193,42 @@ def test_tiny_preset_trains_both_variants_end_to_end(tmp_path, data):
     assert list((run / "tensorboard").glob("events.out.tfevents.*"))
     seconds = stage_seconds(run)
     assert list(seconds) == ["recon", "task-driven", "task-unaware"] and all(0 < s < 600 for s in seconds.values())
+
+
+def test_init_trains_a_variant_on_from_its_checkpoint(tmp_path, data):
+    train_set, val_set = data
+    common = {"view_size": VIEW, "variant": "task-driven", "recon_steps": 10, "predictor_steps": 6, "tensorboard": False}
+    train(TrainConfig.tiny(str(tmp_path / "base"), **common), train_set, val_set)
+    init = tmp_path / "base" / "task-driven" / "final.pt"
+    seen: list[tuple[str, int]] = []
+    metrics = train(TrainConfig.tiny(str(tmp_path / "on"), init=str(init), **common), train_set, val_set,
+                    callback=lambda s, k: seen.append((s, k)))
+    assert seen == [("task-driven", k) for k in range(17, 23)]  # no reconstruction stage; steps 16 + 1 .. 16 + 6
+    assert not (tmp_path / "on" / "recon").exists() and metrics["init"] == {"path": str(init), "step": 16}
+    assert load_checkpoint(tmp_path / "on" / "task-driven" / "final.pt").step == 22
+    # zero steps keep the initial weights: the stage starts from the checkpoint, not from fresh ones
+    train(TrainConfig.tiny(str(tmp_path / "zero"), init=str(init), **{**common, "predictor_steps": 0}),
+          train_set, val_set)
+    a, b = _weights(init), _weights(tmp_path / "zero" / "task-driven" / "best.pt")
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    with pytest.raises(CheckpointError, match="is a 'task-driven' checkpoint; --variant is 'task-unaware'"):
+        train(TrainConfig.tiny(str(tmp_path / "tu"), init=str(init), **{**common, "variant": "task-unaware"}),
+              train_set, val_set)
+    with pytest.raises(CheckpointError, match="trained on data"):
+        train(TrainConfig.tiny(str(tmp_path / "other"), init=str(init), **common), data[1], val_set)
+    with pytest.raises(LearningError, match="not 'both'"):
+        TrainConfig.tiny(str(tmp_path / "both"), init=str(init), variant="both")
+
+
+def test_cosine_schedule_runs_from_lr_to_zero():
+    cosine = TrainConfig.tiny("unused", lr=2e-4, lr_schedule="cosine")
+    rates = [stage_lr(cosine, k, 10) for k in range(11)]
+    assert rates[0] == pytest.approx(2e-4) and rates[5] == pytest.approx(1e-4) and rates[10] == pytest.approx(0.0)
+    assert all(a > b for a, b in zip(rates, rates[1:]))
+    assert rates[2] + rates[8] == pytest.approx(2e-4)  # symmetric about the midpoint
+    assert stage_lr(TrainConfig.tiny("unused", lr=2e-4), 7, 10) == 2e-4
+    with pytest.raises(LearningError, match="lr_schedule must be one of"):
+        TrainConfig.tiny("unused", lr_schedule="linear")
 
 
 def test_step_sampler_is_a_function_of_the_step_and_covers_each_epoch():

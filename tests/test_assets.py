@@ -1,0 +1,32 @@
+"""The shipped checkpoints: within the size budget, loadable, and with the provenance their card gives."""
+
+from pathlib import Path
+
+import pytest
+
+from learning.checkpoint import load_model
+from toolsynth.demo import CHECKPOINTS
+
+SHIPPED = sorted(CHECKPOINTS.glob("*.pt"))
+
+
+def test_every_shipped_checkpoint_fits_the_budget_and_loads():
+    assert {p.name for p in SHIPPED} >= {f"{v}{s}.pt" for v in ("task-driven", "task-unaware")
+                                         for s in ("", "-hardened", "-long")}
+    fingerprints = set()
+    for path in SHIPPED:
+        assert path.stat().st_size <= 20e6, path  # each shipped file at most 20 MB (half precision)
+        _, ck = load_model(path)
+        assert ck.stage in ("task-driven", "task-unaware"), path
+        fingerprints.add(ck.data_fingerprint)
+    assert len(fingerprints) == 1  # all trained on the one dataset of the README's build commands
+
+
+@pytest.mark.parametrize("variant", ["task-driven", "task-unaware"])
+def test_long_checkpoints_train_on_from_the_protocol_ones(variant):
+    _, base = load_model(CHECKPOINTS / f"{variant}.pt")
+    _, long = load_model(CHECKPOINTS / f"{variant}-long.pt")
+    assert long.stage == variant and Path(long.config["init"]).name == f"{variant}.pt"
+    assert long.config["lr_schedule"] == "cosine"
+    assert base.step < long.step <= base.step + long.config["predictor_steps"]
+    assert long.metrics["acc"] > base.metrics["acc"]  # val A-D accuracy, the card's table
