@@ -7,6 +7,7 @@ tool length, and the label says whether the tool's handle is that long.
 
 from __future__ import annotations
 
+import itertools
 import json
 
 import numpy as np
@@ -17,8 +18,8 @@ from torch.utils.data import Dataset, default_collate
 
 from learning.checkpoint import Checkpoint, CheckpointError, load_checkpoint, load_model, load_weights, save_checkpoint
 from learning.config import to_dict
-from learning.networks import ToolSynthModel
 from learning.errors import LearningError
+from learning.networks import ToolSynthModel
 from learning.train import TrainConfig, _trainable, stage_lr, stage_seconds, train, train_step
 from sim.specs import ToolSpec
 
@@ -224,7 +225,7 @@ def test_cosine_schedule_runs_from_lr_to_zero():
     cosine = TrainConfig.tiny("unused", lr=2e-4, lr_schedule="cosine")
     rates = [stage_lr(cosine, k, 10) for k in range(11)]
     assert rates[0] == pytest.approx(2e-4) and rates[5] == pytest.approx(1e-4) and rates[10] == pytest.approx(0.0)
-    assert all(a > b for a, b in zip(rates, rates[1:]))
+    assert all(a > b for a, b in itertools.pairwise(rates))
     assert rates[2] + rates[8] == pytest.approx(2e-4)  # symmetric about the midpoint
     assert stage_lr(TrainConfig.tiny("unused", lr=2e-4), 7, 10) == 2e-4
     with pytest.raises(LearningError, match="lr_schedule must be one of"):
