@@ -283,6 +283,11 @@ def stage_seconds(run: Path) -> dict[str, float]:
     return out
 
 
+def _differing(old: dict[str, Any], new: dict[str, Any]) -> list[str]:
+    """The sorted keys whose values differ between two config dicts (missing counts as None)."""
+    return sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k))
+
+
 def _check_run_dir(cfg: TrainConfig, out: Path) -> None:
     path = out / "config.json"
     if cfg.resume and path.is_file():
@@ -290,8 +295,7 @@ def _check_run_dir(cfg: TrainConfig, out: Path) -> None:
             old = to_dict(from_dict(TrainConfig, json.loads(path.read_text())))
         except (LearningError, ValueError, TypeError) as exc:
             raise LearningError(f"{path} is not a config this code can resume ({exc}); use another --out") from exc
-        new = to_dict(cfg)
-        diff = sorted(k for k in set(old) | set(new) if k not in _RESUMABLE_CHANGES and old.get(k) != new.get(k))
+        diff = [k for k in _differing(old, to_dict(cfg)) if k not in _RESUMABLE_CHANGES]
         if diff:
             raise LearningError(f"{out} holds a run with another config (fields {diff} differ); "
                                 f"use another --out, or --no-resume to start over")
@@ -307,9 +311,8 @@ def _check_init(cfg: TrainConfig, fingerprint: str) -> int:
         raise CheckpointError(f"--init {cfg.init} is a {ck.stage!r} checkpoint; --variant is {cfg.variant!r}")
     if ck.data_fingerprint != fingerprint:
         raise CheckpointError(f"--init {cfg.init} was trained on data {ck.data_fingerprint}, now given {fingerprint}")
-    if ck.model_config != to_dict(cfg.model):
-        diff = sorted(k for k in set(ck.model_config) | set(to_dict(cfg.model))
-                      if ck.model_config.get(k) != to_dict(cfg.model).get(k))
+    diff = _differing(ck.model_config, to_dict(cfg.model))
+    if diff:
         raise CheckpointError(f"--init {cfg.init} has another model config (fields {diff} differ)")
     return ck.step
 
