@@ -27,7 +27,7 @@ from learning.errors import LearningError
 from learning.imagination import (ImagineConfig, ImagineResult, LatentRegion, PrincipalCoordinates, imagine,
                                   imagine_in_coordinates)
 from learning.judge import judge_meshes, judge_workers, parallel_map
-from learning.stats import rates_by_type
+from learning.stats import Rate, rates_by_type
 from sim.specs import SCENARIO_TYPES
 
 log = logging.getLogger(__name__)
@@ -67,6 +67,9 @@ class EvalConfig:
         selects, clipped to their range (``learning.imagination.PrincipalCoordinates``).
       workers: processes that judge the imagined meshes and run the oracle (1 = this one); the
         results are the same for any number.
+      sigmas: an extension: σ ensemble files (``toolsynth ensemble``), each matched to the
+        checkpoint it was built for; that variant's imagination then follows the least convinced
+        of its σ (``learning.ensemble``). Selection and the random walk keep the checkpoint's σ.
     """
 
     checkpoints: tuple[Path, ...]
@@ -86,6 +89,7 @@ class EvalConfig:
     latent_region: float = 0.0
     latent_space: str = "z"
     workers: int = 1
+    sigmas: tuple[Path, ...] = ()
 
     def __post_init__(self) -> None:
         if self.workers < 1:
@@ -147,8 +151,8 @@ class TaskBoundSigma:
     per random-walk step of 1,250 instances, of which the products take 62).
     """
 
-    def __init__(self, model, z_task: Tensor) -> None:
-        net = model.classifier.net
+    def __init__(self, sigma: nn.Module, z_task: Tensor) -> None:
+        net = sigma.net
         first, d_task = net[0], z_task.shape[1]
         self.const = (z_task @ first.weight[:, :d_task].T + first.bias).detach()  # (N, H1)
         self.w_tool = first.weight[:, d_task:].detach()  # (H1, D)
@@ -184,9 +188,14 @@ class TaskBoundSigma:
         return p, g @ self.w_tool
 
 
-def task_bound_logits(model, z_task: Tensor) -> TaskBoundSigma:
-    """σ of ``model`` bound to the task latents ``z_task`` (N, 256): see ``TaskBoundSigma``."""
-    return TaskBoundSigma(model, z_task)
+def task_bound_logits(model, z_task: Tensor, sigmas: list[nn.Module] | None = None):
+    """σ of ``model`` bound to the task latents ``z_task`` (N, 256), see ``TaskBoundSigma``; with
+    ``sigmas`` (``learning.ensemble.load_sigmas``), their ``SigmaEnsemble`` instead."""
+    from learning.ensemble import SigmaEnsemble
+
+    if sigmas is None:
+        return TaskBoundSigma(model.classifier, z_task)
+    return SigmaEnsemble([TaskBoundSigma(s, z_task) for s in sigmas])
 
 
 Region = LatentRegion | PrincipalCoordinates | None
@@ -235,17 +244,19 @@ def judge_all(reader, indices: list[int], vertices: np.ndarray, faces: np.ndarra
     return judge_meshes([reader.task(i) for i in indices], vertices, faces, template, executor)
 
 
-def export_meshes(out: Path, reader, indices: list[int], vertices: np.ndarray, faces: np.ndarray, verdicts) -> None:
-    """OBJ per imagined tool with a JSON sidecar holding its task and verdict."""
+def export_meshes(out: Path, reader, indices: list[int], vertices: np.ndarray, faces: np.ndarray, verdicts,
+                  res: ImagineResult) -> None:
+    """OBJ per imagined tool with a JSON sidecar holding its task, verdict, final σ and steps."""
     import trimesh
 
     out.mkdir(parents=True, exist_ok=True)
-    for i, v, (verdict, _) in zip(indices, vertices, verdicts):
+    for k, (i, v, (verdict, _)) in enumerate(zip(indices, vertices, verdicts)):
         stem = out / f"{i:04d}_{SCENARIO_TYPES[int(reader.scenario[i])]}"
         if np.isfinite(v).all():
             trimesh.Trimesh(v, faces, process=False).export(stem.with_suffix(".obj"))
-        stem.with_suffix(".json").write_text(json.dumps({"task": reader.task(i).to_dict(), "index": i,
-                                                         "verdict": verdict.to_dict()}, indent=2))
+        stem.with_suffix(".json").write_text(json.dumps(
+            {"task": reader.task(i).to_dict(), "index": i, "verdict": verdict.to_dict(), "sigma": float(res.prob[k]),
+             "steps": int(res.steps[k]), "sigma_reached": bool(res.reached[k])}, indent=2))
 
 
 def run_eval(cfg: EvalConfig) -> dict:
@@ -281,9 +292,11 @@ def _run_eval(cfg: EvalConfig, device, out: Path, executor: Executor | None) -> 
                           "code_version": ck.code_version}
     if set(models) != set(VARIANTS):
         raise LearningError(f"--checkpoints must hold one task-driven and one task-unaware model, got {list(models)}")
-    results: dict = {"config": {k: str(v) if isinstance(v, Path) else v for k, v in asdict(cfg).items()},
+    sigmas = ensembles_for(models, cfg.sigmas)
+    for variant, path in zip(sigmas, cfg.sigmas):  # in the order of the files
+        meta[variant]["sigmas"] = str(path)
+    results: dict = {"config": json.loads(json.dumps(asdict(cfg), default=str)),  # plain types only
                      "checkpoints": meta, "selection": {}, "imagination": {}}
-    results["config"]["checkpoints"] = [str(p) for p in cfg.checkpoints]
 
     t0 = time.perf_counter()
     sel_idx: list[int] = []
@@ -315,7 +328,8 @@ def _run_eval(cfg: EvalConfig, device, out: Path, executor: Executor | None) -> 
         z0, zg, region = encoded[variant]
         icfg = ImagineConfig(kind, cfg.lr, cfg.max_steps, cfg.threshold, seed=cfg.seed, optimizer=cfg.optimizer,
                              snapshots=tuple(s for s in ImagineConfig().snapshots if s <= cfg.max_steps))
-        res = imagine_in_region(task_bound_logits(model, zg), z0, icfg, region)
+        members = sigmas.get(variant) if kind == "gradient" else None
+        res = imagine_in_region(task_bound_logits(model, zg, members), z0, icfg, region)
         timings[f"{method}_imagine_s"] = time.perf_counter() - t1
         t2 = time.perf_counter()
         faces = model.faces.cpu().numpy()
@@ -327,10 +341,14 @@ def _run_eval(cfg: EvalConfig, device, out: Path, executor: Executor | None) -> 
         results["imagination"][method] = {k: v.to_dict() for k, v in rates_by_type(success, types).items()}
         results["imagination"][method]["sigma_reached"] = float(res.reached.float().mean())
         results["imagination"][method]["median_steps"] = float(res.steps.float().median())
+        reached = res.reached.tolist()
+        results["imagination"][method]["success_given_reached"] = {
+            key: Rate(sum(ok for ok, r in zip(success, reached) if r == want), sum(r == want for r in reached)).to_dict()
+            for key, want in (("reached", True), ("not_reached", False))}
         results["imagination"][method]["reasons"] = _reason_counts(verdicts)
         if region is not None:
             results["imagination"][method]["latent_region_dims"] = region.dims
-        export_meshes(out / "meshes" / method, img, idx, verts, faces, verdicts)
+        export_meshes(out / "meshes" / method, img, idx, verts, faces, verdicts, res)
         runs[method] = (model, res)
         (out / "partial.json").write_text(json.dumps(results, indent=2) + "\n")  # survives a stopped run
         draw_trajectories(res, types, out / f"sigma_{method}.png", title=f"σ during imagination: {method}")
@@ -354,6 +372,30 @@ def _run_eval(cfg: EvalConfig, device, out: Path, executor: Executor | None) -> 
     (out / "partial.json").unlink(missing_ok=True)
     write_table1(results, out / "table1.md")
     return results
+
+
+def ensembles_for(models: dict[str, nn.Module], paths: tuple[Path, ...]) -> dict[str, list[nn.Module]]:
+    """{variant: its σ} for σ ensemble files, each given to the model it was built for, in the
+    order of ``paths``; raises for a file that fits neither or a variant given two."""
+    from learning.checkpoint import CheckpointError
+    from learning.ensemble import load_sigmas
+
+    out: dict[str, list[nn.Module]] = {}
+    for path in paths:
+        errors = []
+        for variant, model in models.items():
+            try:
+                found = load_sigmas(path, model)
+            except CheckpointError as exc:
+                errors.append(str(exc))
+                continue
+            if variant in out:
+                raise LearningError(f"--sigmas: two files for the {variant} checkpoint (the second is {path})")
+            out[variant] = found
+            break
+        else:
+            raise LearningError(f"--sigmas {path} fits neither checkpoint: {errors[0]}")
+    return out
 
 
 def peak_memory_gb() -> float | None:

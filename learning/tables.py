@@ -40,13 +40,22 @@ def table1_markdown(results: dict) -> str:
         name = "**total**" if r == "total" else r
         lines.append(f"| {name} | {n_sel} | {n_img} | " + " | ".join(cells) + " |")
     lines += [""] + [f"- {m}: σ reached γ in {100 * d['sigma_reached']:.1f}% of instances, median "
-                     f"{d['median_steps']:.0f} steps" for m, d in results["imagination"].items() if "sigma_reached" in d]
+                     f"{d['median_steps']:.0f} steps{_given_reached(d)}" for m, d in results["imagination"].items()
+                     if "sigma_reached" in d]
     lines += ["", "The paper's Table 1 (percent) for comparison:", "", head.replace("N sel. | N img. | ", ""),
               "|" + "---|" * (len(COLUMNS) + 1)]
     for r in ("A", "B", "C", "D", "E", "total"):
         cells = [f"{PAPER[exp][m][r]:.1f}" if m in PAPER[exp] else "–" for exp, m, _ in COLUMNS]
         lines.append(f"| {r} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
+
+
+def _given_reached(d: dict) -> str:
+    g = d.get("success_given_reached")
+    if not g:
+        return ""
+    return (f"; success {_rate(g['reached']).percent()} of those that reached γ (N {g['reached']['n']}), "
+            f"{_rate(g['not_reached']).percent()} of the rest (N {g['not_reached']['n']})")
 
 
 def _region_phrase(cfg: dict) -> str:
@@ -66,7 +75,9 @@ def write_table1(results: dict, path: Path) -> None:
             + _region_phrase(cfg) + "; "
             "imagined meshes judged by the 2D check on their top-down silhouette; n/a = not run.", "",
             table1_markdown(results), "",
-            "Checkpoints: " + ", ".join(f"{k} step {v['step']} ({v['path']})"
+            "Checkpoints: " + ", ".join(f"{k} step {v['step']} ({v['path']}"
+                                        + (f" with the σ ensemble {v['sigmas']}, an extension" if "sigmas" in v else "")
+                                        + ")"
                                         for k, v in results["checkpoints"].items()),
             f"Evaluation wall time {t.get('total_s', float('nan')):.0f} s.", ""]
     Path(path).write_text("\n".join(text))

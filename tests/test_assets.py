@@ -4,19 +4,25 @@ from pathlib import Path
 
 import pytest
 
-from learning.checkpoint import load_model
+from learning.checkpoint import load_checkpoint, load_model
+from learning.ensemble import load_sigmas
 from toolsynth.demo import CHECKPOINTS
 
 SHIPPED = sorted(CHECKPOINTS.glob("*.pt"))
+SIGMAS = "-sigmas.pt"  # σ ensemble files (toolsynth ensemble), each for the checkpoint its name starts with
 
 
 def test_every_shipped_checkpoint_fits_the_budget_and_loads():
     assert {p.name for p in SHIPPED} >= {f"{v}{s}.pt" for v in ("task-driven", "task-unaware")
-                                         for s in ("", "-hardened", "-long")}
+                                         for s in ("", "-hardened", "-long", "-hardened-sigmas")}
     fingerprints = set()
     for path in SHIPPED:
         assert path.stat().st_size <= 20e6, path  # each shipped file at most 20 MB (half precision)
-        _, ck = load_model(path)
+        if path.name.endswith(SIGMAS):
+            model, ck = load_model(path.with_name(path.name[:-len(SIGMAS)] + ".pt"))
+            assert len(load_sigmas(path, model)) == 1 + len(load_checkpoint(path).config["ensemble"]["members"])
+        else:
+            _, ck = load_model(path)
         assert ck.stage in ("task-driven", "task-unaware"), path
         fingerprints.add(ck.data_fingerprint)
     assert len(fingerprints) == 1  # all trained on the one dataset of the README's build commands

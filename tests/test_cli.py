@@ -5,10 +5,12 @@ import json
 import pytest
 
 from toolsynth.cli import build_parser, main
+from toolsynth.demo import CHECKPOINTS
 
 
 def test_demo_writes_a_report(tmp_path):
-    assert main(["demo", "--out", str(tmp_path / "demo")]) == 0
+    sigmas = CHECKPOINTS / "task-driven-hardened-sigmas.pt"  # the default checkpoint's σ ensemble
+    assert main(["demo", "--out", str(tmp_path / "demo"), "--sigmas", str(sigmas)]) == 0
     report = (tmp_path / "demo" / "report.md").read_text()
     assert "verdicts.png" in report
     assert (tmp_path / "demo" / "verdicts.png").stat().st_size > 10_000
@@ -18,6 +20,7 @@ def test_demo_writes_a_report(tmp_path):
         assert 0 < sum(v["feasible"] for v in row) < len(row)
     imagined = summary["imagined"]  # the shipped hardened σ imagines in its stored principal coordinates
     assert len(imagined) == 5 and {r["space"] for r in imagined} == {"principal coordinates"}
+    assert {r["sigmas"] for r in imagined} == {3} and "task-driven-hardened-sigmas.pt" in report  # and its σ ensemble
     assert any(r["verdict"]["feasible"] for r in imagined)
 
 
@@ -37,7 +40,8 @@ def test_help_lists_every_command(capsys):
 
 
 @pytest.mark.parametrize("command", [["demo"], ["data", "build"], ["data", "info"], ["data", "show"], ["train"],
-                                     ["eval"], ["imagine"], ["validate"], ["doctor"]])
+                                     ["eval"], ["harden"], ["ensemble"], ["imagine"], ["validate"],
+                                     ["doctor"]])
 def test_every_subcommand_help_renders(command, capsys):
     with pytest.raises(SystemExit) as exc:
         build_parser().parse_args([*command, "--help"])
@@ -65,7 +69,12 @@ def test_train_eval_imagine_end_to_end(small_dataset, tiny_run, tmp_path):
     assert table["imagination"]["oracle"]["total"]["mean"] == 1.0  # every imagination task is solvable
     assert 0 < table["peak_memory_gb"] < 8
     assert "Img. task-driven" in (out / "table1.md").read_text()
-    assert len(list((out / "meshes" / "task-driven").glob("*.json"))) == 5
+    sidecars = [json.loads(p.read_text()) for p in (out / "meshes" / "task-driven").glob("*.json")]
+    assert len(sidecars) == 5 and all(0 <= s["sigma"] <= 1 and 0 <= s["steps"] <= 20 for s in sidecars)
+    given = table["imagination"]["task-driven"]["success_given_reached"]
+    assert given["reached"]["n"] == sum(s["sigma_reached"] for s in sidecars) == 5 - given["not_reached"]["n"]
+    assert given["reached"]["successes"] + given["not_reached"]["successes"] == \
+        table["imagination"]["task-driven"]["total"]["successes"]
     assert (out / "evolution_task-driven.png").exists() and (out / "sigma_random-walk.png").exists()
     im = tmp_path / "imagine"
     assert main(["imagine", "--checkpoint", str(td), "--data", str(root / "test-imagination"), "--index", "1",

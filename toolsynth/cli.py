@@ -7,6 +7,8 @@
     toolsynth train --data D --variant both --out RUN   train the model (paper protocol)
     toolsynth refine-decoder --checkpoint TD.pt --data D --out RUN   sharpen psi' (extension)
     toolsynth eval --checkpoints TD.pt TU.pt --data D --out DIR   Table 1 and figures
+    toolsynth harden --checkpoint TD.pt --data D --out RUN   fine-tune σ on its imagined tools (extension)
+    toolsynth ensemble --checkpoint TD.pt --members R4.pt R8.pt --out S.pt   several σ for imagination (extension)
     toolsynth imagine --checkpoint TD.pt --data D/test-imagination --index 0 --out DIR
     toolsynth validate --mesh tool.obj --task task.json   try a tool with the JACO arm in MuJoCo
     toolsynth validate --data D --split val --n 1000 --out OUT   2D-vs-sim cross-check
@@ -158,6 +160,15 @@ def cmd_harden(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_ensemble(args: argparse.Namespace) -> int:
+    from learning.ensemble import EnsembleConfig, build_ensemble
+
+    cfg = dataclass_from_args(EnsembleConfig, args)
+    path = build_ensemble(cfg.checkpoint, list(cfg.members), cfg.out)
+    print(f"wrote {path}: the σ of {cfg.checkpoint} and of {len(cfg.members)} more ({path.stat().st_size / 1e6:.1f} MB)")
+    return 0
+
+
 def cmd_imagine(args: argparse.Namespace) -> int:
     import json
 
@@ -175,6 +186,7 @@ def build_parser() -> argparse.ArgumentParser:
     from sim.dataset.build import BuildConfig
     import validate
     from learning.decoder_refine import DecoderRefineConfig
+    from learning.ensemble import EnsembleConfig
     from learning.experiments import EvalConfig
     from learning.hardening import HardenConfig
     from learning.train_cli import add_train_arguments
@@ -224,6 +236,10 @@ def build_parser() -> argparse.ArgumentParser:
     hd = sub.add_parser("harden", help="extension: fine-tune σ on its own imagined tools, judged by the 2D check")
     add_dataclass_args(hd, HardenConfig)
     hd.set_defaults(func=cmd_harden)
+
+    en = sub.add_parser("ensemble", help="extension: one file of several σ that imagination must all convince")
+    add_dataclass_args(en, EnsembleConfig)
+    en.set_defaults(func=cmd_ensemble)
 
     im = sub.add_parser("imagine", help="imagine a tool for one task from one warm-start tool")
     add_dataclass_args(im, ImagineArgs, choices={"method": ["gradient", "random-walk"]})

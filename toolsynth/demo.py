@@ -42,12 +42,16 @@ class DemoConfig:
         principal coordinates stored with it; a checkpoint without them (the paper-protocol
         ``task-driven.pt``) imagines on z_T with the paper's lr.
       max_steps: imagination step budget (paper §4: 10,000).
+      sigmas: a σ ensemble file built for the checkpoint (``toolsynth ensemble``; the default
+        checkpoint's is assets/checkpoints/task-driven-hardened-sigmas.pt): imagination then
+        stops only when all its σ reach 0.997 (an extension); default: the checkpoint's σ alone.
     """
 
     out: Path = Path("toolsynth-demo")
     seed: int = 0
     checkpoint: Path = CHECKPOINTS / "task-driven-hardened.pt"
     max_steps: int = 10_000
+    sigmas: Path | None = None
 
 
 def imagine_for_tasks(cfg: DemoConfig, tasks: list, images: list, warm: list[ToolSpec], out: Path) -> list[dict]:
@@ -56,6 +60,7 @@ def imagine_for_tasks(cfg: DemoConfig, tasks: list, images: list, warm: list[Too
     import trimesh
 
     from learning.checkpoint import load_model
+    from learning.ensemble import load_sigmas
     from learning.experiments import imagine_in_region, task_bound_logits
     from learning.figures import draw_evolution, draw_trajectories
     from learning.hardening import stored_imagination
@@ -79,7 +84,9 @@ def imagine_for_tasks(cfg: DemoConfig, tasks: list, images: list, warm: list[Too
     with torch.no_grad():
         z0, zg = model.encode_tool(rgb_t, sil_t), model.encode_task(task_t)
     region, lr = stored_imagination(ck)
-    res = imagine_in_region(task_bound_logits(model, zg), z0, ImagineConfig(lr=lr, max_steps=cfg.max_steps), region)
+    sigmas = load_sigmas(cfg.sigmas, model) if cfg.sigmas is not None else None
+    res = imagine_in_region(task_bound_logits(model, zg, sigmas), z0, ImagineConfig(lr=lr, max_steps=cfg.max_steps),
+                            region)
     with torch.no_grad():
         verts = model.decode(res.z)[0].numpy()
     faces = model.faces.numpy()
@@ -93,7 +100,8 @@ def imagine_for_tasks(cfg: DemoConfig, tasks: list, images: list, warm: list[Too
         trimesh.Trimesh(verts[k], faces, process=False).export(path)
         results.append({"scenario": task.scenario, "steps": int(res.steps[k]), "sigma": float(res.prob[k]),
                         "verdict": verdict.to_dict(), "mesh": path.name, "vertices": verts[k], "lr": lr,
-                        "space": "principal coordinates" if region is not None else "z_T"})
+                        "space": "principal coordinates" if region is not None else "z_T",
+                        "sigmas": 1 if sigmas is None else len(sigmas)})
     return results
 
 
@@ -217,10 +225,13 @@ def run_demo(cfg: DemoConfig) -> Path:
         how = (f"on z_T (Adam, lr {imagined[0]['lr']}" if imagined[0]["space"] == "z_T" else
                f"on the whitened principal coordinates stored with the hardened σ (an extension; Adam, lr "
                f"{imagined[0]['lr']}")
+        k = imagined[0]["sigmas"]
+        ensemble = (f" for all {k} σ of {Path(cfg.sigmas).name}, following the least convinced"
+                    if k > 1 else "")
         lines += ["## Imagined tools", "",
                   f"From each task's first infeasible toolkit tool, the task-driven model ({cfg.checkpoint.name}) "
                   f"imagines a tool by activation maximisation {how}, up to {cfg.max_steps} steps, stop at "
-                  "σ ≥ 0.997); the decoded mesh is judged by the 2D check on its top-down silhouette.", "",
+                  f"σ ≥ 0.997{ensemble}); the decoded mesh is judged by the 2D check on its top-down silhouette.", "",
                   "| type | warm start | steps | σ | 2D verdict | mesh |", "|---|---|---|---|---|---|"]
         for name, r in zip(warm_names, imagined):
             v = r["verdict"]

@@ -41,6 +41,8 @@ class ImagineArgs:
       device: auto, cpu or cuda.
       seed: random-walk seed.
       optimizer: adam (appendix B) or sgd, for the gradient method.
+      sigmas: a σ ensemble file built for the checkpoint (``toolsynth ensemble``): the gradient
+        method then follows the least convinced of its σ and stops when all reach the threshold.
     """
 
     checkpoint: Path
@@ -57,10 +59,13 @@ class ImagineArgs:
     device: str = "auto"
     seed: int = 0
     optimizer: str = "adam"
+    sigmas: Path | None = None
 
     def __post_init__(self) -> None:
         if (self.data is None) == (self.task is None or self.tool is None):
             raise SpecError("give either --data (with --index) or both --task and --tool")
+        if self.sigmas is not None and self.method != "gradient":
+            raise SpecError(f"--sigmas steers the gradient method only, not --method {self.method}")
         if not 0 <= self.view < N_VIEWS:
             raise SpecError(f"--view must be in [0, {N_VIEWS}), got {self.view}")
 
@@ -100,6 +105,7 @@ def imagine_one(args: ImagineArgs, model=None) -> dict:
     import trimesh
 
     from learning.checkpoint import load_model
+    from learning.ensemble import load_sigmas
     from learning.experiments import imagine_in_region, task_bound_logits
     from learning.figures import draw_evolution, draw_trajectories
     from learning.hardening import stored_imagination
@@ -127,7 +133,8 @@ def imagine_one(args: ImagineArgs, model=None) -> dict:
     cfg = ImagineConfig(args.method, lr if args.lr is None else args.lr, args.max_steps, args.threshold,
                         seed=args.seed, optimizer=args.optimizer,
                         snapshots=tuple(s for s in ImagineConfig().snapshots if s <= args.max_steps))
-    res = imagine_in_region(task_bound_logits(model, zg), z0, cfg, region)
+    sigmas = load_sigmas(args.sigmas, model) if args.sigmas is not None else None
+    res = imagine_in_region(task_bound_logits(model, zg, sigmas), z0, cfg, region)
     with torch.no_grad():
         start = model.decode(z0)[0][0].cpu().numpy()
         final = model.decode(res.z.to(device))[0][0].cpu().numpy()
@@ -144,6 +151,7 @@ def imagine_one(args: ImagineArgs, model=None) -> dict:
     summary = {"task": task.to_dict(), "steps": int(res.steps[0]), "sigma": float(res.prob[0]),
                "sigma_reached": bool(res.reached[0]), "warm_start_verdict": before.to_dict(),
                "verdict": after.to_dict(), "method": args.method, "lr": cfg.lr,
-               "space": "z_T" if region is None else "principal coordinates"}
+               "space": "z_T" if region is None else "principal coordinates",
+               "sigmas": 1 if sigmas is None else len(sigmas)}
     (out / "verdict.json").write_text(json.dumps(summary, indent=2))
     return summary
