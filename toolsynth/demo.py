@@ -44,7 +44,7 @@ class DemoConfig:
       max_steps: imagination step budget (paper §4: 10,000).
       sigmas: a σ ensemble file built for the checkpoint (``toolsynth ensemble``; the default
         checkpoint's is assets/checkpoints/task-driven-hardened-sigmas.pt): imagination then
-        stops only when all its σ reach 0.997 (an extension); default: the checkpoint's σ alone.
+        stops only when all its σ reach 0.997 (an extension). Without it, the checkpoint's σ alone.
     """
 
     out: Path = Path("toolsynth-demo")
