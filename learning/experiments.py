@@ -293,7 +293,7 @@ def _run_eval(cfg: EvalConfig, device, out: Path, executor: Executor | None) -> 
     if set(models) != set(VARIANTS):
         raise LearningError(f"--checkpoints must hold one task-driven and one task-unaware model, got {list(models)}")
     sigmas = ensembles_for(models, cfg.sigmas)
-    for variant, path in zip(sigmas, cfg.sigmas):  # in the order of the files
+    for variant, (path, _) in sigmas.items():
         meta[variant]["sigmas"] = str(path)
     results: dict = {"config": json.loads(json.dumps(asdict(cfg), default=str)),  # plain types only
                      "checkpoints": meta, "selection": {}, "imagination": {}}
@@ -328,7 +328,7 @@ def _run_eval(cfg: EvalConfig, device, out: Path, executor: Executor | None) -> 
         z0, zg, region = encoded[variant]
         icfg = ImagineConfig(kind, cfg.lr, cfg.max_steps, cfg.threshold, seed=cfg.seed, optimizer=cfg.optimizer,
                              snapshots=tuple(s for s in ImagineConfig().snapshots if s <= cfg.max_steps))
-        members = sigmas.get(variant) if kind == "gradient" else None
+        members = sigmas[variant][1] if kind == "gradient" and variant in sigmas else None
         res = imagine_in_region(task_bound_logits(model, zg, members), z0, icfg, region)
         timings[f"{method}_imagine_s"] = time.perf_counter() - t1
         t2 = time.perf_counter()
@@ -374,13 +374,13 @@ def _run_eval(cfg: EvalConfig, device, out: Path, executor: Executor | None) -> 
     return results
 
 
-def ensembles_for(models: dict[str, nn.Module], paths: tuple[Path, ...]) -> dict[str, list[nn.Module]]:
-    """{variant: its σ} for σ ensemble files, each given to the model it was built for, in the
-    order of ``paths``; raises for a file that fits neither or a variant given two."""
+def ensembles_for(models: dict[str, nn.Module], paths: tuple[Path, ...]) -> dict[str, tuple[Path, list[nn.Module]]]:
+    """{variant: (file, its σ)} for σ ensemble files, each given to the model it was built for;
+    raises for a file that fits neither or a variant given two."""
     from learning.checkpoint import CheckpointError
     from learning.ensemble import load_sigmas
 
-    out: dict[str, list[nn.Module]] = {}
+    out: dict[str, tuple[Path, list[nn.Module]]] = {}
     for path in paths:
         errors = []
         for variant, model in models.items():
@@ -391,7 +391,7 @@ def ensembles_for(models: dict[str, nn.Module], paths: tuple[Path, ...]) -> dict
                 continue
             if variant in out:
                 raise LearningError(f"--sigmas: two files for the {variant} checkpoint (the second is {path})")
-            out[variant] = found
+            out[variant] = (path, found)
             break
         else:
             raise LearningError(f"--sigmas {path} fits neither checkpoint: {errors[0]}")
