@@ -27,6 +27,7 @@ __all__ = ["Checkpoint", "CheckpointError", "code_version", "load_checkpoint", "
 
 FORMAT = "toolsynth-checkpoint"
 FORMAT_VERSION = 1
+ENSEMBLE_STAGE = "sigma-ensemble"  # a file of extra σ only (``learning.ensemble``), not a whole model
 _REQUIRED = ("format", "format_version", "step", "stage", "config", "model_config", "seed", "data_fingerprint",
              "code_version", "model")
 
@@ -159,6 +160,9 @@ def load_model(path: str | os.PathLike, map_location: str | torch.device = "cpu"
     from learning.networks import ModelConfig, ToolSynthModel
 
     ckpt = load_checkpoint(path, map_location)
+    if ckpt.stage == ENSEMBLE_STAGE:
+        raise CheckpointError(f"{path} is a σ ensemble file, not a model; give it with --sigmas next to "
+                              f"{ckpt.config['ensemble']['checkpoint']}, the checkpoint it was built for")
     try:
         cfg = ModelConfig.from_dict(ckpt.model_config)
     except LearningError as exc:

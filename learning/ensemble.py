@@ -22,10 +22,10 @@ from pathlib import Path
 import torch
 from torch import Tensor, nn
 
-from learning.checkpoint import Checkpoint, CheckpointError, code_version, load_checkpoint, load_model, save_checkpoint
+from learning.checkpoint import (ENSEMBLE_STAGE, Checkpoint, CheckpointError, code_version, load_checkpoint, load_model,
+                                 save_checkpoint)
 from learning.errors import LearningError
 
-STAGE = "sigma-ensemble"
 SIGMA = "classifier."  # state-dict prefix of σ; every other weight is ψ, ψ' or φ
 
 
@@ -74,8 +74,9 @@ def build_ensemble(checkpoint: str | os.PathLike, members: list[str | os.PathLik
         weights |= {f"member{i}.{k[len(SIGMA):]}": v for k, v in model.state_dict().items() if k.startswith(SIGMA)}
     config = {"ensemble": {"checkpoint": str(checkpoint), "members": [str(m) for m in members], "digest": digest,
                            "stage": ck.stage, "step": ck.step, "member_hardening": hardening}}
-    return save_checkpoint(out, Checkpoint(ck.step, STAGE, config, ck.model_config, ck.seed, ck.data_fingerprint,
-                                           code_version(), weights), half=True)
+    ensemble = Checkpoint(ck.step, ENSEMBLE_STAGE, config, ck.model_config, ck.seed, ck.data_fingerprint,
+                          code_version(), weights)
+    return save_checkpoint(out, ensemble, half=True)
 
 
 def load_sigmas(path: str | os.PathLike, model: nn.Module) -> list[nn.Module]:
@@ -85,7 +86,7 @@ def load_sigmas(path: str | os.PathLike, model: nn.Module) -> list[nn.Module]:
       CheckpointError: the file is not an ensemble file, or was built for another checkpoint.
     """
     ck = load_checkpoint(path)
-    if ck.stage != STAGE:
+    if ck.stage != ENSEMBLE_STAGE:
         raise CheckpointError(f"{path}: a {ck.stage!r} checkpoint, not a σ ensemble (toolsynth ensemble writes those)")
     meta = ck.config["ensemble"]
     if meta["digest"] != encoder_digest(model):

@@ -343,7 +343,7 @@ def _run_eval(cfg: EvalConfig, device, out: Path, executor: Executor | None) -> 
         results["imagination"][method]["median_steps"] = float(res.steps.float().median())
         reached = res.reached.tolist()
         results["imagination"][method]["success_given_reached"] = {
-            key: Rate(sum(ok for ok, r in zip(success, reached) if r == want), sum(r == want for r in reached)).to_dict()
+            key: Rate(sum(ok for ok, r in zip(success, reached) if r == want), reached.count(want)).to_dict()
             for key, want in (("reached", True), ("not_reached", False))}
         results["imagination"][method]["reasons"] = _reason_counts(verdicts)
         if region is not None:

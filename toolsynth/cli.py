@@ -165,7 +165,8 @@ def cmd_ensemble(args: argparse.Namespace) -> int:
 
     cfg = dataclass_from_args(EnsembleConfig, args)
     path = build_ensemble(cfg.checkpoint, list(cfg.members), cfg.out)
-    print(f"wrote {path}: the σ of {cfg.checkpoint} and of {len(cfg.members)} more ({path.stat().st_size / 1e6:.1f} MB)")
+    mb = path.stat().st_size / 1e6
+    print(f"wrote {path}: the σ of {cfg.checkpoint} and of {len(cfg.members)} more ({mb:.1f} MB)")
     return 0
 
 

@@ -63,10 +63,13 @@ def test_ensemble_file_round_trip_and_refusals(tiny_run, tmp_path):
     sigmas = load_sigmas(path, model)
     assert len(sigmas) == 3 and sigmas[0] is model.classifier
     for sigma, member in zip(sigmas[1:], members):
-        want = {k[len("classifier."):]: v for k, v in load_checkpoint(member).model.items() if k.startswith("classifier.")}
+        want = {k[len("classifier."):]: v for k, v in load_checkpoint(member).model.items()
+                if k.startswith("classifier.")}
         for k, v in sigma.state_dict().items():
             torch.testing.assert_close(v, want[k].half().float())  # stored in float16
     assert load_checkpoint(path).stage == "sigma-ensemble"
+    with pytest.raises(CheckpointError, match="give it with --sigmas next to .*best.pt"):
+        load_model(path)  # not a model of its own
     other, _ = load_model(tu)
     assert encoder_digest(other) != encoder_digest(model)
     with pytest.raises(CheckpointError, match="was built for .*best.pt"):
