@@ -28,7 +28,7 @@ from learning.judge import judge_mesh
 from learning.oracle import candidates
 from models.tools import footprint, tool_mesh
 from sim.dataset.reader import SplitReader
-from sim.dataset.torch_data import pool
+from sim.dataset.torch_data import task_tensor, tool_tensors
 from sim.feasibility import check
 from sim.render import render_tool_views
 from sim.specs import SCENARIO_TYPES
@@ -39,10 +39,7 @@ GAMMA = 0.997  # paper §4
 @torch.no_grad()
 def encode_tool(model, tool) -> torch.Tensor:
     rgb, sil = render_tool_views(tool_mesh(tool), tool.texture)
-    size = model.cfg.view_size
-    r = torch.from_numpy(pool(rgb[0], size) / 255.0).permute(2, 0, 1)[None].float()
-    s = torch.from_numpy(pool(sil[0].astype(np.float32), size))[None, None]
-    return model.encode_tool(r, s)
+    return model.encode_tool(*tool_tensors(rgb[:1], sil[:1], model.cfg.view_size))
 
 
 def main() -> None:
@@ -74,8 +71,7 @@ def main() -> None:
                     latents[t] = encode_tool(model, t)
             z = torch.cat([latents[t] for t in tools])
             with torch.no_grad():
-                zg = model.encode_task(torch.from_numpy(val.task_image(i).astype(np.float32) / 255.0)
-                                       .permute(2, 0, 1)[None]).expand(len(z), -1)
+                zg = model.encode_task(task_tensor(val.task_image(i)[None])).expand(len(z), -1)
             every = torch.arange(len(z))
             alone = task_bound_logits(model, zg).success_and_grad(z, every)[0]
             ensemble = task_bound_logits(model, zg, sigmas).success_and_grad(z, every)[0]

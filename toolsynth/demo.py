@@ -67,22 +67,16 @@ def imagine_for_tasks(cfg: DemoConfig, tasks: list, images: list, warm: list[Too
     from learning.imagination import ImagineConfig
     from learning.judge import judge_mesh
     from models.tools import tool_mesh
-    from sim.dataset.torch_data import pool
+    from sim.dataset.torch_data import task_tensor, tool_tensors
     from sim.render import render_tool_views
 
     model, ck = load_model(cfg.checkpoint)
     model.requires_grad_(False)
     size = model.cfg.view_size
-    rgb, sil = [], []
-    for tool in warm:
-        r, s = render_tool_views(tool_mesh(tool), tool.texture)
-        rgb.append(pool(r[0], size) / 255.0)
-        sil.append(pool(s[0].astype(np.float32), size))
-    rgb_t = torch.from_numpy(np.stack(rgb)).permute(0, 3, 1, 2).float()
-    sil_t = torch.from_numpy(np.stack(sil))[:, None]
-    task_t = torch.from_numpy(np.stack(images).astype(np.float32) / 255.0).permute(0, 3, 1, 2)
+    views = [render_tool_views(tool_mesh(tool), tool.texture) for tool in warm]
+    rgb_t, sil_t = tool_tensors(np.stack([r[0] for r, _ in views]), np.stack([s[0] for _, s in views]), size)
     with torch.no_grad():
-        z0, zg = model.encode_tool(rgb_t, sil_t), model.encode_task(task_t)
+        z0, zg = model.encode_tool(rgb_t, sil_t), model.encode_task(task_tensor(np.stack(images)))
     region, lr = stored_imagination(ck)
     sigmas = load_sigmas(cfg.sigmas, model) if cfg.sigmas is not None else None
     res = imagine_in_region(task_bound_logits(model, zg, sigmas), z0, ImagineConfig(lr=lr, max_steps=cfg.max_steps),

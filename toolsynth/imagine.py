@@ -112,7 +112,7 @@ def imagine_one(args: ImagineArgs, model=None) -> dict:
     from learning.imagination import ImagineConfig
     from learning.judge import judge_mesh
     from learning.train_config import resolve_device
-    from sim.dataset.torch_data import pool
+    from sim.dataset.torch_data import task_tensor, tool_tensors
 
     device = resolve_device(args.device)
     region, lr = None, ImagineConfig.lr
@@ -122,12 +122,10 @@ def imagine_one(args: ImagineArgs, model=None) -> dict:
     model.requires_grad_(False)
     task, image, rgb, sil = load_inputs(args)
     size = model.cfg.view_size
-    rgb_t = torch.from_numpy(pool(rgb, size) / 255.0).permute(2, 0, 1)[None].float().to(device)
-    sil_t = torch.from_numpy(pool(sil.astype(np.float32), size))[None, None].to(device)
-    task_t = torch.from_numpy(image.astype(np.float32) / 255.0).permute(2, 0, 1)[None].to(device)
+    rgb_t, sil_t = tool_tensors(rgb[None], sil[None], size)
     with torch.no_grad():
-        z0 = model.encode_tool(rgb_t, sil_t)
-        zg = model.encode_task(task_t)
+        z0 = model.encode_tool(rgb_t.to(device), sil_t.to(device))
+        zg = model.encode_task(task_tensor(image[None]).to(device))
     if region is not None:
         region = region.to(device)
     cfg = ImagineConfig(args.method, lr if args.lr is None else args.lr, args.max_steps, args.threshold,

@@ -48,6 +48,19 @@ def pool(img: np.ndarray, size: int) -> np.ndarray:
     return out * (1.0 / (f * f))
 
 
+def tool_tensors(rgb: np.ndarray, sil: np.ndarray, size: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """ψ's inputs from (N, H, W, 3) uint8 tool views and their (N, H, W) silhouettes: (N, 3, size,
+    size) RGB in [0, 1] and (N, 1, size, size) coverage, average-pooled to ``size``."""
+    rgb = pool(rgb, size) / 255.0
+    sil = pool(sil.astype(np.float32), size)
+    return torch.from_numpy(np.ascontiguousarray(rgb.transpose(0, 3, 1, 2))), torch.from_numpy(sil[:, None])
+
+
+def task_tensor(image: np.ndarray) -> torch.Tensor:
+    """φ's input from (..., H, W, 3) uint8 task images: (..., 3, H, W) in [0, 1]."""
+    return torch.from_numpy(np.ascontiguousarray(np.moveaxis(image.astype(np.float32) / 255.0, -1, -3)))
+
+
 class ToolTaskDataset(Dataset):
     """Lazy dataset of (task image, two tool views, label) for one split directory."""
 
@@ -73,24 +86,19 @@ class ToolTaskDataset(Dataset):
 
     def _tool(self, j: int, rng: np.random.Generator) -> dict[str, torch.Tensor]:
         idx = np.asarray(self.views) if self.views is not None else rng.choice(N_VIEWS, size=2, replace=False)
-        rgb, sil = self.reader.tool_views(int(j), idx)
-        rgb = pool(rgb, self.tool_size) / 255.0
-        sil = pool(sil.astype(np.float32), self.tool_size)
-        return {"view_rgb": torch.from_numpy(np.ascontiguousarray(rgb.transpose(0, 3, 1, 2))),
-                "view_sil": torch.from_numpy(sil[:, None]),
-                "view_index": torch.from_numpy(idx.astype(np.int64)),
+        rgb, sil = tool_tensors(*self.reader.tool_views(int(j), idx), self.tool_size)
+        return {"view_rgb": rgb, "view_sil": sil, "view_index": torch.from_numpy(idx.astype(np.int64)),
                 "tool_id": torch.tensor(int(j))}
 
     def __getitem__(self, i: int) -> dict[str, torch.Tensor]:
         if not 0 <= i < len(self):
             raise IndexError(f"index {i} out of range for {len(self)} tasks")
         rng = np.random.default_rng([self.seed, self.epoch, i])
-        img = self.reader.task_image(i).astype(np.float32) / 255.0
         tools = [self._tool(j, rng) for j in self.reader.tool_ids[i]]
         item = {k: (tools[0][k] if len(tools) == 1 else torch.stack([t[k] for t in tools])) for k in tools[0]}
         labels = self.reader.labels[i]
         item.update({
-            "task_image": torch.from_numpy(np.ascontiguousarray(img.transpose(2, 0, 1))),
+            "task_image": task_tensor(self.reader.task_image(i)),
             "label": torch.tensor(float(labels[0]) if len(labels) == 1 else labels.astype(np.float32)),
             "scenario": torch.tensor(int(self.reader.scenario[i])),
             "index": torch.tensor(i),
