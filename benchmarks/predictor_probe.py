@@ -19,7 +19,7 @@ and thickness, hook length and side. The probes:
   plain, with mirrored batches, and after pretraining φ to regress the task's layout.
 
 The MLPs (1,024 and 512 ELU units) take 10,000 Adam steps of batch 128 at lr 1e-3 on a cosine,
-8 times the samples of the predictor stage.
+16 times the samples of the predictor stage.
 """
 
 from __future__ import annotations
