@@ -151,7 +151,7 @@ PHI_VARIANTS = ("plain", "mirror", "layout")
 
 def phi_budget(train: Split, val: Split, images: np.ndarray, val_images: np.ndarray, variant: str = "plain",
                steps: int = 5000, lr: float = 1e-4, batch: int = 16, every: int = 500, pretrain: int = 2500,
-               seed: int = 0) -> dict:
+               seed: int = 0, norm: str = "none") -> dict:
     """A fresh φ and σ on (task image, exact tool numbers) with the predictor stage's budget.
 
     ``variant``: ``plain``; ``mirror``, half of every batch flipped left to right (task image and
@@ -164,7 +164,7 @@ def phi_budget(train: Split, val: Split, images: np.ndarray, val_images: np.ndar
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
     tools, val_tools = standardise(train.tool_num, val.tool_num, odd=(5,))
-    phi, sigma = TaskEncoder(TaskEncoderConfig()), Classifier(256 + tools.shape[1])
+    phi, sigma = TaskEncoder(TaskEncoderConfig(norm=norm)), Classifier(256 + tools.shape[1])
     opt = torch.optim.Adam([*phi.parameters(), *sigma.parameters()], lr)
     labels = torch.from_numpy(train.label)
     out: dict = {"variant": variant}
@@ -220,6 +220,8 @@ def main() -> None:
     p.add_argument("--phi-steps", type=int, default=5000, help="fresh-φ steps (the predictor stage's 5,000)")
     p.add_argument("--phi-lr", type=float, default=1e-4, help="fresh-φ Adam rate (appendix B: 1e-4)")
     p.add_argument("--phi-batch", type=int, default=16, help="fresh-φ batch (appendix B: 16)")
+    p.add_argument("--phi-norm", default="none", choices=TaskEncoderConfig.NORMS,
+                   help="fresh-φ normalisation after every block conv (appendix B: none)")
     p.add_argument("--no-exact", action="store_true", help="skip the probe on exact numbers alone")
     p.add_argument("--threads", type=int, default=os.cpu_count() or 1)
     p.add_argument("--out", type=Path, required=True)
@@ -261,7 +263,8 @@ def main() -> None:
         out["phi_budget"] = []
         for variant in a.phi_variants:
             out["phi_budget"].append(phi_budget(train, val, images, val_images, variant, a.phi_steps, a.phi_lr,
-                                                a.phi_batch) | {"steps": a.phi_steps, "lr": a.phi_lr, "batch": a.phi_batch})
+                                                a.phi_batch, norm=a.phi_norm)
+                                      | {"steps": a.phi_steps, "lr": a.phi_lr, "batch": a.phi_batch, "norm": a.phi_norm})
             print("fresh φ, exact tool, predictor budget", out["phi_budget"][-1], flush=True)
     out["seconds"] = round(time.perf_counter() - t0, 1)
     a.out.parent.mkdir(parents=True, exist_ok=True)

@@ -125,16 +125,26 @@ class TaskEncoderConfig:
 
     Attributes:
       same_convs: per block, how many 5x5 stride-1 convs come before its stride-2 conv.
+      norm: a normalisation layer between every block conv and its ELU: ``none`` (appendix B,
+        the default), ``group`` (GroupNorm, 8 groups) or ``batch`` (BatchNorm, as SoftRas' encoder
+        uses). An extension: with ``group``, the predictor stage's 5,000 steps reach 95.2 / 95.35%
+        val accuracy on A-D instead of 93.45 / 92.65% (``assets/checkpoints/README.md``).
     """
+
+    NORMS = ("none", "group", "batch")
 
     same_convs: tuple[int, ...] = field(default=(0, 0, 0, 1, 1), metadata={
         "help": "phi: stride-1 convs before each of the five stride-2 convs (appendix B: 1 1 1 1 1)"})
+    norm: str = field(default="none", metadata={
+        "help": "phi: normalisation after every block conv: none (appendix B), group (GroupNorm, 8 groups) or batch"})
 
     def __post_init__(self) -> None:
         n = len(TaskEncoder.CHANNELS)
         if len(self.same_convs) != n or not all(isinstance(k, int) and k >= 0 for k in self.same_convs):
             raise LearningError(f"TaskEncoderConfig.same_convs must be {n} ints >= 0 (one per block), "
                                 f"got {self.same_convs!r}")
+        if self.norm not in self.NORMS:
+            raise LearningError(f"TaskEncoderConfig.norm must be one of {list(self.NORMS)}, got {self.norm!r}")
 
     @staticmethod
     def paper() -> TaskEncoderConfig:
@@ -252,8 +262,13 @@ class MeshDecoder(nn.Module):
         return v * self.bound
 
 
-def _conv_elu(c_in: int, c_out: int, k: int, s: int, p: int) -> list[nn.Module]:
-    return [nn.Conv2d(c_in, c_out, k, s, p), nn.ELU(inplace=True)]
+def _conv_elu(c_in: int, c_out: int, k: int, s: int, p: int, norm: str = "none") -> list[nn.Module]:
+    layers: list[nn.Module] = [nn.Conv2d(c_in, c_out, k, s, p)]
+    if norm == "group":
+        layers.append(nn.GroupNorm(8, c_out))
+    elif norm == "batch":
+        layers.append(nn.BatchNorm2d(c_out))
+    return layers + [nn.ELU(inplace=True)]
 
 
 class TaskEncoder(nn.Module):
@@ -270,9 +285,9 @@ class TaskEncoder(nn.Module):
         c_in = 3
         for c, same in zip(self.CHANNELS, cfg.same_convs):
             for _ in range(same):
-                layers += _conv_elu(c_in, c, 5, 1, 2)
+                layers += _conv_elu(c_in, c, 5, 1, 2, cfg.norm)
                 c_in = c
-            layers += _conv_elu(c_in, c, 5, 2, 2)
+            layers += _conv_elu(c_in, c, 5, 2, 2, cfg.norm)
             c_in = c
         layers += _conv_elu(c_in, TASK_LATENT, 4, 1, 0) + [nn.Flatten()]
         self.net = nn.Sequential(*layers)

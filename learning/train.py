@@ -13,8 +13,10 @@ Steps are global: predictor steps run from ``recon_steps`` to ``recon_steps + pr
 A fresh Adam (lr 1e-4, appendix B) starts each stage.
 
 Extensions: ``init`` trains one variant on from a checkpoint of it (no reconstruction stage;
-its steps count on from the checkpoint's), and ``lr_schedule = "cosine"`` takes each stage's
-learning rate to 0 over its steps.
+its steps count on from the checkpoint's); ``recon_from`` takes psi and psi' from a checkpoint
+in place of the reconstruction stage, with phi and sigma fresh (the predictor stages of
+another phi or sigma without re-running the reconstruction); and ``lr_schedule = "cosine"``
+takes each stage's learning rate to 0 over its steps.
 """
 
 from __future__ import annotations
@@ -57,6 +59,7 @@ log = logging.getLogger(__name__)
 __all__ = ["STAGES", "VARIANTS", "TrainConfig", "adam", "decoder_loss", "resolve_device", "stage_lr", "stage_seconds",
            "train", "train_step"]
 
+PSI_PREFIXES = ("tool_encoder.", "decoder.")  # ψ and ψ' in a ToolSynthModel's state dict
 #: Fields that may change when a run is resumed (they do not change what is computed).
 _RESUMABLE_CHANGES = {"device", "num_workers", "resume", "tensorboard", "log_every", "image_every", "out"}
 
@@ -188,6 +191,29 @@ class _Run:
             raise CheckpointError(f"{path} has no optimizer / trainer state to resume from")
         opt.load_state_dict(ck.optimizer)
         return ck.step, ck.trainer
+
+    def recon_from(self, path: Path) -> Path:
+        """``recon/final.pt`` as the reconstruction stage would leave it, with the ψ and ψ' of the
+        checkpoint at ``path``: the stage's fresh weights (seed ``cfg.seed``) elsewhere."""
+        cfg, final = self.cfg, self.out / "recon" / "final.pt"
+        if cfg.resume and final.is_file():
+            return final
+        ck = load_checkpoint(path, self.device)
+        if ck.data_fingerprint != self.fingerprint:
+            raise CheckpointError(f"--recon-from {path} was trained on data {ck.data_fingerprint}, "
+                                  f"now given {self.fingerprint}")
+        mine = to_dict(cfg.model)
+        diff = [k for k in ("tool_encoder", "decoder") if ck.model_config.get(k) != mine[k]]
+        if diff:
+            raise CheckpointError(f"--recon-from {path} has another {' and '.join(diff)} config than this run")
+        torch.manual_seed(cfg.seed)
+        model = ToolSynthModel(cfg.model).to(self.device)
+        state = model.state_dict()
+        state.update({k: v.to(state[k].dtype) for k, v in ck.model.items() if k.startswith(PSI_PREFIXES)})
+        model.load_state_dict(state)
+        save_checkpoint(final, self._checkpoint(model, "recon", cfg.recon_steps, None, None))
+        log.info("recon: ψ and ψ' from %s (%s, step %d)", path, ck.stage, ck.step)
+        return final
 
     def stage(self, stage: str, init: Path | None, begin: int | None = None) -> Path:
         """Runs (or resumes, or skips when done) one stage from the weights of ``init`` (None: fresh
@@ -344,7 +370,8 @@ def train(cfg: TrainConfig, train_set: Dataset, val_set: Dataset,
             init, begin = Path(cfg.init), _check_init(cfg, run.fingerprint)
             results["init"] = {"path": cfg.init, "step": begin}
         else:
-            init, begin = run.stage("recon", None), None
+            init = run.recon_from(Path(cfg.recon_from)) if cfg.recon_from else run.stage("recon", None)
+            begin = None
             results["recon_seconds"] = time.perf_counter() - t0
             rck = load_checkpoint(init)
             model = ToolSynthModel(cfg.model).to(run.device)

@@ -46,6 +46,10 @@ class TrainConfig:
     init: str = field(default="", metadata=_h(
         "a task-driven or task-unaware checkpoint of --variant to train on: its weights start the predictor stage in "
         "place of the reconstruction stage, which is skipped, and the steps count on from its step (an extension)"))
+    recon_from: str = field(default="", metadata=_h(
+        "a checkpoint whose ψ and ψ' start the predictor stage in place of the reconstruction stage, which is skipped; "
+        "φ and σ start fresh, so the stage runs as after its own reconstruction stage, for example with another φ "
+        "(an extension)"))
     lambda_laplacian: float = field(default=LAMBDA_LAPLACIAN, metadata=_h("SoftRas default 5e-3"))
     lambda_flatten: float = field(default=LAMBDA_FLATTEN, metadata=_h("SoftRas default 5e-4"))
     recon_in_predictor: bool = field(default=True, metadata=_h("task-driven predictor loss = L_recon + L_task (eq. 4)"))
@@ -91,6 +95,9 @@ class TrainConfig:
         if self.init and self.variant == "both":
             raise LearningError(f"TrainConfig.init ({self.init}) trains on one variant's checkpoint; set variant to "
                                 f"task-driven or task-unaware, not 'both'")
+        if self.init and self.recon_from:
+            raise LearningError(f"TrainConfig.init ({self.init}) and recon_from ({self.recon_from}) both replace the "
+                                f"reconstruction stage; give one")
         if not self.lr > 0:
             raise LearningError(f"TrainConfig.lr must be positive, got {self.lr!r}")
         if self.lambda_laplacian < 0 or self.lambda_flatten < 0:

@@ -63,6 +63,19 @@ def test_default_task_encoder_drops_the_first_three_stride_1_convs():
         TaskEncoderConfig((1, 1, 1))
 
 
+@pytest.mark.parametrize(("norm", "layer"), [("group", nn.GroupNorm), ("batch", nn.BatchNorm2d)])
+def test_task_encoder_norm_follows_every_block_conv(norm, layer):
+    phi = TaskEncoder(TaskEncoderConfig(norm=norm))
+    modules = list(phi.net)
+    convs = [i for i, m in enumerate(modules) if isinstance(m, nn.Conv2d)]
+    assert all(isinstance(modules[i + 1], layer) and isinstance(modules[i + 2], nn.ELU) for i in convs[:-1])
+    assert isinstance(modules[convs[-1] + 1], nn.ELU)  # the 4x4 conv to z_G keeps its plain ELU
+    assert sum(isinstance(m, layer) for m in modules) == len(convs) - 1
+    assert phi(torch.rand(2, 3, 128, 128)).shape == (2, 256)
+    with pytest.raises(LearningError, match="norm.*'layer'"):
+        TaskEncoderConfig(norm="layer")
+
+
 def test_model_config_without_task_encoder_is_the_papers_phi():
     d = to_dict(ModelConfig())
     del d["task_encoder"]

@@ -7,6 +7,7 @@ tool length, and the label says whether the tool's handle is that long.
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import json
 
@@ -19,7 +20,7 @@ from torch.utils.data import Dataset, default_collate
 from learning.checkpoint import Checkpoint, CheckpointError, load_checkpoint, load_model, load_weights, save_checkpoint
 from learning.config import to_dict
 from learning.errors import LearningError
-from learning.networks import ToolSynthModel
+from learning.networks import TaskEncoderConfig, ToolSynthModel
 from learning.train import TrainConfig, _trainable, stage_lr, stage_seconds, train, train_step
 from sim.specs import ToolSpec
 
@@ -219,6 +220,33 @@ def test_init_trains_a_variant_on_from_its_checkpoint(tmp_path, data):
         train(TrainConfig.tiny(str(tmp_path / "other"), init=str(init), **common), data[1], val_set)
     with pytest.raises(LearningError, match="not 'both'"):
         TrainConfig.tiny(str(tmp_path / "both"), init=str(init), variant="both")
+
+
+def test_recon_from_starts_fresh_predictor_stages_on_another_checkpoints_psi(tmp_path, data):
+    train_set, val_set = data
+    common = {"view_size": VIEW, "recon_steps": 10, "predictor_steps": 6, "tensorboard": False}
+    train(TrainConfig.tiny(str(tmp_path / "base"), variant="task-unaware", **common), train_set, val_set)
+    source = tmp_path / "base" / "task-unaware" / "final.pt"
+    cfg = TrainConfig.tiny(str(tmp_path / "gn"), variant="task-unaware", recon_from=str(source), **common)
+    cfg = dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, task_encoder=TaskEncoderConfig(norm="group")))
+    seen: list[tuple[str, int]] = []
+    train(cfg, train_set, val_set, callback=lambda s, k: seen.append((s, k)))
+    assert seen == [("task-unaware", k) for k in range(11, 17)]  # no reconstruction steps ran
+    src, recon = _weights(source), _weights(tmp_path / "gn" / "recon" / "final.pt")
+    psi = [k for k in src if k.startswith(("tool_encoder", "decoder"))]
+    assert psi and all(torch.equal(src[k], recon[k]) for k in psi)
+    torch.manual_seed(cfg.seed)  # φ and σ as a fresh run of the same config and seed has them
+    fresh = ToolSynthModel(cfg.model).state_dict()
+    assert all(torch.equal(fresh[k], recon[k]) for k in fresh if k.startswith(("task_encoder", "classifier")))
+    unaware = _weights(tmp_path / "gn" / "task-unaware" / "final.pt")
+    assert all(torch.equal(src[k], unaware[k]) for k in psi)  # frozen in the task-unaware stage
+    other = dataclasses.replace(cfg, out=str(tmp_path / "other"), model=dataclasses.replace(
+        cfg.model, tool_encoder=dataclasses.replace(cfg.model.tool_encoder, latent=16),
+        decoder=dataclasses.replace(cfg.model.decoder, latent=16)))
+    with pytest.raises(CheckpointError, match="another tool_encoder and decoder config"):
+        train(other, train_set, val_set)
+    with pytest.raises(LearningError, match="both replace the reconstruction stage"):
+        TrainConfig.tiny("unused", variant="task-unaware", init=str(source), recon_from=str(source))
 
 
 def test_cosine_schedule_runs_from_lr_to_zero():
