@@ -34,7 +34,7 @@ import trimesh
 from shapely import affinity
 from tqdm import tqdm
 
-from learning.checkpoint import load_model
+from learning.checkpoint import load_model, write_json
 from learning.ensemble import load_sigmas
 from learning.judge import topdown_polygon
 from sim.dataset.reader import SplitReader
@@ -122,9 +122,7 @@ def main() -> None:
             print(run, method, json.dumps(out["runs"][f"{run}:{method}"]["types"]), flush=True)
     out["seconds"] = round(time.perf_counter() - t0, 1)
     a.out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = a.out.with_suffix(".tmp")
-    tmp.write_text(json.dumps(out, indent=1))
-    tmp.replace(a.out)
+    write_json(a.out, out)
 
 
 if __name__ == "__main__":

@@ -39,7 +39,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 from tqdm import tqdm
 
-from learning.checkpoint import load_model
+from learning.checkpoint import load_model, write_json
 from learning.networks import Classifier, TaskEncoder, TaskEncoderConfig
 from sim.dataset.reader import SplitReader
 from sim.dataset.torch_data import N_VIEWS, ToolTaskDataset, task_tensor, tool_tensors
@@ -268,9 +268,7 @@ def main() -> None:
             print("fresh φ, exact tool, predictor budget", out["phi_budget"][-1], flush=True)
     out["seconds"] = round(time.perf_counter() - t0, 1)
     a.out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = a.out.with_suffix(".tmp")
-    tmp.write_text(json.dumps(out, indent=1))
-    tmp.replace(a.out)
+    write_json(a.out, out)
 
 
 if __name__ == "__main__":
