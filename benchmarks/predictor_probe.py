@@ -16,7 +16,8 @@ and thickness, hook length and side. The probes:
 - ``phi_budget``: a fresh φ and σ (``learning.networks``) trained on the task image and the exact
   tool numbers, so ψ cannot be what limits it; by default with the predictor stage's budget
   (5,000 Adam steps, lr 1e-4, batch 16), the step with the lowest val A-D loss of every 500;
-  plain, with mirrored batches, and after pretraining φ to regress the task's layout.
+  plain, with mirrored batches, and after pretraining φ to regress the task's layout; with
+  ``--phi-norm``, φ with a normalisation layer after every block conv.
 
 The MLPs (1,024 and 512 ELU units) take 10,000 Adam steps of batch 128 at lr 1e-3 on a cosine,
 16 times the samples of the predictor stage.
