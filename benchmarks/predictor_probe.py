@@ -56,8 +56,8 @@ def task_numbers(task: TaskSpec) -> list[float]:
     boxes = sorted(task.obstacles, key=lambda b: b.cx)
     for k in range(OBSTACLE_SLOTS):
         if k < len(boxes):
-            b = boxes[k]
-            out += [b.cx - b.hx, b.cx + b.hx, b.cy - b.hy, b.cy + b.hy, 1.0]
+            xmin, ymin, xmax, ymax = boxes[k].bounds
+            out += [xmin, xmax, ymin, ymax, 1.0]
         else:
             out += [0.0] * 5
     return out
