@@ -27,13 +27,16 @@ from learning.errors import LearningError
 from learning.imagination import (ImagineConfig, ImagineResult, LatentRegion, PrincipalCoordinates, imagine,
                                   imagine_in_coordinates)
 from learning.judge import judge_meshes, judge_workers, parallel_map
-from learning.stats import Rate, rates_by_type
+from learning.stats import Rate, paired_by_type, rates_by_type
 from sim.specs import SCENARIO_TYPES
 
 log = logging.getLogger(__name__)
 VARIANTS = ("task-driven", "task-unaware")
 IMAGINATION_METHODS = ("task-driven", "task-unaware", "random-walk", "oracle")
 IMAGINATION_SPLITS = ("test-imagination", "val")
+#: Method pairs compared instance by instance (``learning.stats.paired_difference``): the paper's
+#: ordering random walk < task-unaware < task-driven, each pair as (higher, lower).
+PAIRED = (("task-driven", "task-unaware"), ("task-unaware", "random-walk"), ("task-driven", "random-walk"))
 LATENT_SPACES = ("z", "principal")
 REGION_ITEMS = 2_000  # training items whose tool latents define the latent region
 
@@ -314,6 +317,7 @@ def _run_eval(cfg: EvalConfig, device, out: Path, executor: Executor | None) -> 
     types = [SCENARIO_TYPES[int(img.scenario[i])] for i in idx]
     img_ds = Subset(ToolTaskDataset(img, seed=cfg.seed), idx)
     runs: dict[str, tuple[object, ImagineResult]] = {}
+    outcomes: dict[str, list[bool]] = {}
     encoded: dict[str, tuple[Tensor, Tensor, Region]] = {}
     for method, variant, kind in (("task-driven", "task-driven", "gradient"),
                                   ("task-unaware", "task-unaware", "gradient"),
@@ -337,7 +341,7 @@ def _run_eval(cfg: EvalConfig, device, out: Path, executor: Executor | None) -> 
         verts = decode(model, res.z.to(device))
         verdicts = judge_all(img, idx, verts, faces, template, executor)
         timings[f"{method}_judge_s"] = time.perf_counter() - t2
-        success = [v.feasible for v, _ in verdicts]
+        success = outcomes[method] = [v.feasible for v, _ in verdicts]
         results["imagination"][method] = {k: v.to_dict() for k, v in rates_by_type(success, types).items()}
         results["imagination"][method]["sigma_reached"] = float(res.reached.float().mean())
         results["imagination"][method]["median_steps"] = float(res.steps.float().median())
@@ -364,6 +368,11 @@ def _run_eval(cfg: EvalConfig, device, out: Path, executor: Executor | None) -> 
         found = [tool is not None for tool, _, _ in parallel_map(oracle, [(img.task(i),) for i in idx], executor)]
         results["imagination"]["oracle"] = {k: v.to_dict() for k, v in rates_by_type(found, types).items()}
         timings["oracle_s"] = time.perf_counter() - t3
+    results["paired"] = []
+    for a, b in PAIRED:
+        if a in outcomes and b in outcomes:
+            diffs = paired_by_type(outcomes[a], outcomes[b], types)
+            results["paired"].append({"a": a, "b": b, **{k: v.to_dict() for k, v in diffs.items()}})
     timings["total_s"] = time.perf_counter() - t0
     results["timings"] = timings
     results["peak_memory_gb"] = peak_memory_gb()

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from learning.stats import Rate
+from learning.stats import PairedDifference, Rate
 
 #: Table 1 of the paper (percent), for comparison.
 PAPER = {
@@ -42,12 +42,30 @@ def table1_markdown(results: dict) -> str:
     lines += [""] + [f"- {m}: σ reached γ in {100 * d['sigma_reached']:.1f}% of instances, median "
                      f"{d['median_steps']:.0f} steps{_given_reached(d)}" for m, d in results["imagination"].items()
                      if "sigma_reached" in d]
+    lines += _paired_markdown(results.get("paired", []), rows)
     lines += ["", "The paper's Table 1 (percent) for comparison:", "", head.replace("N sel. | N img. | ", ""),
               "|" + "---|" * (len(COLUMNS) + 1)]
     for r in ("A", "B", "C", "D", "E", "total"):
         cells = [f"{PAPER[exp][m][r]:.1f}" if m in PAPER[exp] else "–" for exp, m, _ in COLUMNS]
         lines.append(f"| {r} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
+
+
+def _paired_markdown(paired: list[dict], rows: list[str]) -> list[str]:
+    """Imagination methods compared on the same instances (``learning.stats.paired_difference``)."""
+    if not paired:
+        return []
+    lines = ["", "Imagination, method against method on the same instances: the difference in points with its 95% "
+             "confidence interval (paired normal approximation), and McNemar's exact p on the instances where "
+             "they disagree:", "", "| a − b | " + " | ".join(rows) + " | a only / b only | p |",
+             "|" + "---|" * (len(rows) + 3)]
+    for d in paired:
+        diff = {r: PairedDifference(int(d[r]["a_only"]), int(d[r]["b_only"]), int(d[r]["n"])) for r in rows if r in d}
+        cells = [diff[r].percent() if r in diff else "n/a" for r in rows]
+        total = diff["total"]
+        lines.append(f"| {d['a']} − {d['b']} | " + " | ".join(cells)
+                     + f" | {total.a_only} / {total.b_only} | {total.p_value:.2g} |")
+    return lines
 
 
 def _given_reached(d: dict) -> str:

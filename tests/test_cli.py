@@ -76,6 +76,18 @@ def test_train_eval_imagine_end_to_end(small_dataset, tiny_run, tmp_path):
     assert given["reached"]["successes"] + given["not_reached"]["successes"] == \
         table["imagination"]["task-driven"]["total"]["successes"]
     assert (out / "evolution_task-driven.png").exists() and (out / "sigma_random-walk.png").exists()
+    outcome = {}  # method -> instance -> passed the 2D check
+    for m in ("task-driven", "task-unaware", "random-walk"):
+        sides = [json.loads(f.read_text()) for f in (out / "meshes" / m).glob("*.json")]
+        outcome[m] = {side["index"]: side["verdict"]["feasible"] for side in sides}
+    assert [(d["a"], d["b"]) for d in table["paired"]] == [("task-driven", "task-unaware"),
+                                                            ("task-unaware", "random-walk"),
+                                                            ("task-driven", "random-walk")]
+    for d in table["paired"]:  # the same instances, counted where only one of the two methods succeeded
+        a, b = outcome[d["a"]], outcome[d["b"]]
+        assert d["total"]["a_only"] == sum(a[i] and not b[i] for i in a) and d["total"]["n"] == 5
+        assert d["total"]["b_only"] == sum(b[i] and not a[i] for i in a)
+    assert "task-driven − task-unaware" in (out / "table1.md").read_text()
     im = tmp_path / "imagine"
     assert main(["imagine", "--checkpoint", str(td), "--data", str(root / "test-imagination"), "--index", "1",
                  "--out", str(im), "--max-steps", "10"]) == 0

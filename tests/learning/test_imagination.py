@@ -6,14 +6,13 @@ import os
 import numpy as np
 import pytest
 import torch
-import trimesh
 
 from learning.errors import LearningError
 from learning.imagination import (ImagineConfig, LatentRegion, PrincipalCoordinates, imagine,
                                   imagine_in_coordinates, random_walk_step)
 from learning.judge import judge_mesh, judge_meshes, judge_workers, mesh_defect, parallel_map
 from learning.oracle import oracle
-from learning.stats import Rate, rates_by_type, separated, wald_halfwidth
+from learning.stats import Rate, paired_by_type, paired_difference, rates_by_type, separated, wald_halfwidth
 from models.tools import tool_mesh
 from sim.specs import Box, TaskSpec, ToolSpec
 
@@ -155,8 +154,8 @@ def test_closed_form_sigma_gradient_matches_autograd():
         assert (h > 0).any() and (h < 0).any()  # both branches of the ELU
         torch.testing.assert_close(p, p_ref, rtol=1e-12, atol=1e-12)
         torch.testing.assert_close(g, g_ref, rtol=1e-10, atol=1e-12)
-    coords = PrincipalCoordinates.fit(torch.randn(40, 16, dtype=torch.float64) @ torch.randn(16, 16, dtype=torch.float64),
-                                      0.9)
+    latents = torch.randn(40, 16, dtype=torch.float64) @ torch.randn(16, 16, dtype=torch.float64)
+    coords = PrincipalCoordinates.fit(latents, 0.9)
     cfg = ImagineConfig(lr=0.05, max_steps=30, threshold=1.0)
     fast = imagine_in_coordinates(fn, z, cfg, coords)
     slow = imagine_in_coordinates(sigma_of_h_cat, z, cfg, coords)
@@ -231,6 +230,28 @@ def test_rates_by_type_and_separation():
     assert rates["A"].mean == 0.5 and rates["B"].mean == 1.0 and rates["total"].n == 4
     assert separated(Rate(10, 250), Rate(200, 250))
     assert not separated(Rate(120, 250), Rate(125, 250))
+
+
+def test_paired_difference_matches_mcnemar_and_the_paired_normal_interval():
+    # 100 instances: 15 where only a succeeds, 5 where only b does, 60 both, 20 neither.
+    a = [True] * 15 + [False] * 5 + [True] * 60 + [False] * 20
+    b = [False] * 15 + [True] * 5 + [True] * 60 + [False] * 20
+    d = paired_difference(a, b)
+    assert (d.a_only, d.b_only, d.n, d.mean) == (15, 5, 100, 0.10)
+    diffs = np.array(a, float) - np.array(b, float)  # the interval of the mean per-instance difference
+    assert d.ci95 == pytest.approx(1.959963984540054 * diffs.std() / math.sqrt(100))
+    assert d.ci95 == pytest.approx(1.959963984540054 * math.sqrt(20 - 10 ** 2 / 100) / 100)
+    # McNemar exact: P(X <= 5 or X >= 15), X ~ Binomial(20, 1/2)
+    assert d.p_value == pytest.approx(2 * sum(math.comb(20, k) for k in range(6)) / 2 ** 20)
+    assert d.percent() == "+10.0 ± 8.5"
+    assert paired_difference(b, a).mean == -0.10 and paired_difference(b, a).p_value == pytest.approx(d.p_value)
+    same = paired_difference(a, a)
+    assert (same.mean, same.ci95, same.p_value) == (0.0, 0.0, 1.0)
+    by_type = paired_by_type(a, b, ["A"] * 50 + ["B"] * 50)  # every disagreement is among the first 50
+    assert (by_type["A"].a_only, by_type["A"].b_only, by_type["A"].n) == (15, 5, 50)
+    assert (by_type["B"].a_only, by_type["B"].b_only) == (0, 0) and by_type["total"] == d
+    with pytest.raises(ValueError, match="same instances"):
+        paired_difference(a, b[:-1])
 
 
 def test_degenerate_meshes_are_infeasible_with_a_reason():
