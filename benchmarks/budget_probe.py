@@ -72,14 +72,17 @@ BUDGETS = (
 )
 
 
-def selection_numbers(reader: SplitReader, train: Split) -> tuple[torch.Tensor, np.ndarray]:
-    """(tasks, 3, d) exact inputs of every task with each of its three tools, in train-spread units,
-    and whether each tool was chosen rightly if picked (tasks, 3)."""
+def exact_inputs(train: Split, task: np.ndarray, tool: np.ndarray) -> torch.Tensor:
+    """Exact task and tool numbers side by side, in units of the train split's spread."""
+    return torch.cat([standardise(train.task, task)[1], standardise(train.tool_num, tool, odd=(5,))[1]], -1)
+
+
+def selection_inputs(reader: SplitReader, train: Split) -> tuple[torch.Tensor, np.ndarray]:
+    """(tasks, 3, d) exact inputs of every task with each of its three tools, and whether each
+    tool is the feasible one (tasks, 3)."""
     task = np.array([task_numbers(reader.task(i)) for i in range(len(reader))], np.float32)
     tools = np.array([tool_numbers(reader.tool_spec(j)) for j in range(reader.n_tools)], np.float32)
-    task_s = standardise(train.task, task)[1]
-    tool_s = standardise(train.tool_num, tools[reader.tool_ids], odd=(5,))[1]
-    return torch.cat([task_s[:, None].expand(-1, 3, -1), tool_s], 2), reader.labels == 1
+    return exact_inputs(train, np.repeat(task[:, None], 3, 1), tools[reader.tool_ids]), reader.labels == 1
 
 
 @torch.no_grad()
@@ -130,14 +133,13 @@ def main() -> None:
     a = p.parse_args()
     torch.set_num_threads(a.threads)
     t0 = time.perf_counter()
-    train, val = Split(SplitReader(a.data / "train")), Split(SplitReader(a.data / "val"))
-    task_t, task_v = standardise(train.task, val.task)
-    tool_t, tool_v = standardise(train.tool_num, val.tool_num, odd=(5,))
-    x, xv = torch.cat([task_t, tool_t], 1), torch.cat([task_v, tool_v], 1)
+    train = Split(SplitReader(a.data / "train"))
+    val = Split(SplitReader(a.data / "val"))
+    x, xv = exact_inputs(train, train.task, train.tool_num), exact_inputs(train, val.task, val.tool_num)
     y = torch.from_numpy(train.label)
     if a.selection:
         sel = SplitReader(a.data / "test-selection")
-        xs, right = selection_numbers(sel, train)
+        xs, right = selection_inputs(sel, train)
     rows = []
     for budget in BUDGETS:
         row, sigma = fit(budget, x, y, xv, val, a.every)
