@@ -7,7 +7,7 @@ interval: A, task-driven imagination, 96.4% of N = 250 -> 1.96 * sqrt(0.964 * 0.
 Every imagination method starts from the same infeasible tool on the same instances, so two
 methods are also compared pair by pair (``paired_difference``): the difference of their rates
 with the normal-approximation interval of a paired difference (Agresti, "Categorical Data
-Analysis", 3rd ed., §11.1.1) and McNemar's exact test on the instances where they disagree.
+Analysis", 3rd ed., §11.1) and McNemar's exact test on the instances where they disagree.
 Two overlapping intervals of the rates do not mean the difference is unclear.
 """
 

@@ -1,0 +1,63 @@
+"""Two imagination runs compared instance by instance, as JSON: does a setting beat another?
+
+    python benchmarks/paired_runs.py --pair runs/b:task-driven runs/a:task-driven \
+        --pair runs/c:task-unaware runs/a:task-unaware --out docs/benchmarks/paired_val.json
+
+Each ``RUN:METHOD`` names a ``toolsynth eval`` output folder and one of its imagination methods;
+the verdicts are read from the mesh sidecars (``RUN/meshes/METHOD/*.json``). Each ``--pair A B``
+compares A with B on the instances both ran (they must be the same set): the difference of
+their success rates, A minus B, per type and in all, with its 95% interval and McNemar's exact
+p (``learning.stats.paired_difference``). Two settings whose intervals overlap can still differ
+clearly pair by pair, and a gain inside the intervals can still be chance.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from learning.checkpoint import write_json
+from learning.errors import LearningError
+from learning.stats import paired_by_type
+
+
+def outcomes(spec: str) -> tuple[dict[int, bool], dict[int, str]]:
+    """``RUN:METHOD`` -> (instance index -> passed the 2D check, instance index -> type)."""
+    run, _, method = spec.rpartition(":")
+    folder = Path(run) / "meshes" / method
+    sidecars = [json.loads(f.read_text()) for f in sorted(folder.glob("*.json"))]
+    if not run or not sidecars:
+        raise LearningError(f"{spec}: expected RUN:METHOD with mesh sidecars in {folder}/*.json, found none")
+    return ({s["index"]: bool(s["verdict"]["feasible"]) for s in sidecars},
+            {s["index"]: s["task"]["scenario"] for s in sidecars})
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--pair", nargs=2, action="append", required=True, metavar=("A", "B"),
+                   help="RUN:METHOD RUN:METHOD, A compared with B; repeat for more pairs")
+    p.add_argument("--out", type=Path, required=True)
+    a = p.parse_args()
+    try:
+        rows = [compare(x, y) for x, y in a.pair]
+    except LearningError as e:
+        sys.exit(f"error: {e}")
+    write_json(a.out, {"command": "python " + " ".join(sys.argv), "comparisons": rows})
+
+
+def compare(spec_a: str, spec_b: str) -> dict:
+    """A's outcomes against B's, per type and in all."""
+    (a, types), (b, _) = outcomes(spec_a), outcomes(spec_b)
+    if set(a) != set(b):
+        raise LearningError(f"{spec_a} ran {len(a)} instances and {spec_b} {len(b)}; compare runs of the same "
+                            f"instances (same split, --n and seed)")
+    idx = sorted(a)
+    diffs = paired_by_type([a[i] for i in idx], [b[i] for i in idx], [types[i] for i in idx])
+    print(f"{spec_a} − {spec_b}: {diffs['total'].percent()} points, p = {diffs['total'].p_value:.2g}", flush=True)
+    return {"a": spec_a, "b": spec_b, **{k: v.to_dict() for k, v in diffs.items()}}
+
+
+if __name__ == "__main__":
+    main()
