@@ -1,6 +1,6 @@
 """What the predictor's training budget allows with perfect encoders: σ on exact numbers, as JSON.
 
-    python benchmarks/budget_probe.py --out docs/benchmarks/budget_probe.json
+    python benchmarks/budget_probe.py --selection --out docs/benchmarks/budget_probe.json
 
 Appendix B's σ (``learning.networks.Classifier``) is trained on the train split (A-D) with
 the exact numbers the dataset was made from in place of z_G and z_T (``predictor_probe``'s
@@ -48,6 +48,8 @@ from sim.specs import SCENARIO_TYPES
 
 @dataclass(frozen=True)
 class Budget:
+    """Adam steps of ``batch`` pairs at rate ``lr``, constant or on a cosine to 0."""
+
     steps: int
     batch: int
     lr: float
