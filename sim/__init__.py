@@ -6,7 +6,8 @@ the GL backend)::
     from sim import TaskSpec, ToolSpec, Pose, Verdict, check, CheckConfig
     verdict = check(task, models.tools.footprint(tool))
 
-Rendering lives in ``sim.render``, samplers in ``sim.scenarios``, datasets in ``sim.dataset``.
+Rendering lives in ``sim.render``, samplers in ``sim.scenarios``, datasets in ``sim.dataset``,
+the reading of a task image back into its spec in ``sim.task_image``.
 """
 
 from sim.errors import DatasetError, RenderError, SimError, SpecError

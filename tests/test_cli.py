@@ -2,6 +2,7 @@
 
 import json
 
+import numpy as np
 import pytest
 
 from toolsynth.cli import build_parser, main
@@ -94,6 +95,17 @@ def test_train_eval_imagine_end_to_end(small_dataset, tiny_run, tmp_path):
     verdict = json.loads((im / "verdict.json").read_text())
     assert verdict["steps"] <= 10 and "reason" in verdict["verdict"]
     assert (im / "imagined.obj").stat().st_size > 1000
+    inputs, again = im / "inputs", tmp_path / "imagine-from-images"  # the same instance from its images
+    images = ["--task-image", str(inputs / "task.png"), "--tool-image", str(inputs / "tool_view.png")]
+    assert main(["imagine", "--checkpoint", str(td), *images, "--tool-silhouette", str(inputs / "tool_silhouette.png"),
+                 "--out", str(again), "--max-steps", "10"]) == 0
+    from_images = json.loads((again / "verdict.json").read_text())
+    assert from_images["task_source"] == "image" and from_images["task"]["scenario"] == verdict["task"]["scenario"]
+    assert (from_images["sigma"], from_images["steps"]) == (verdict["sigma"], verdict["steps"])  # the same inputs
+    assert np.allclose(from_images["task"]["target"], verdict["task"]["target"], atol=1 / 128)
+    assert main(["imagine", "--checkpoint", str(td), *images, "--out", str(again)]) == 2  # the mask is missing
+    both = ["--data", str(root / "val"), *images[:2]]  # a dataset task and a task image at once
+    assert main(["imagine", "--checkpoint", str(td), *both, "--out", str(again)]) == 2
 
 
 def test_eval_on_val_with_a_latent_region(small_dataset, tiny_run, tmp_path):

@@ -179,7 +179,7 @@ def cmd_imagine(args: argparse.Namespace) -> int:
     v = summary["verdict"]
     print(json.dumps({k: summary[k] for k in ("steps", "sigma", "sigma_reached")} | {"feasible": v["feasible"],
                      "reason": v["reason"]}, indent=2))
-    print(f"wrote {args.out}/evolution.png, imagined.obj, verdict.json")
+    print(f"wrote {args.out}/evolution.png, imagined.obj, verdict.json, inputs/")
     return 0
 
 

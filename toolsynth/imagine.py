@@ -1,9 +1,12 @@
 """``toolsynth imagine``: imagine a tool for one task from one warm-start tool.
 
 The task and tool come from a dataset (``--data DIR/SPLIT --index I``: the task and its first
-tool), or from specs (``--task`` and ``--tool``: JSON text or files; the tool is rendered
-like the dataset's). Writes the evolution figure, the σ trajectory, the imagined mesh (OBJ)
-and ``verdict.json`` into ``--out``.
+tool), or each from a spec (``--task``, ``--tool``: JSON text or files; rendered like the
+dataset's) or from images (``--task-image``: a top-down task image, whose geometry the 2D check
+reads off it with ``sim.task_image``; ``--tool-image`` with ``--tool-silhouette``: one tool view
+and its mask). Writes the evolution figure, the σ trajectory, the imagined mesh (OBJ),
+``verdict.json`` and the model's input images (``inputs/``, in the form ``--task-image`` and
+``--tool-image`` read) into ``--out``.
 """
 
 from __future__ import annotations
@@ -32,6 +35,11 @@ class ImagineArgs:
       index: task index in ``--data``.
       task: TaskSpec as JSON text or a .json file (instead of --data).
       tool: ToolSpec as JSON text or a .json file (instead of --data).
+      task_image: a top-down task image (PNG, square, a multiple of 128 px, the dataset's camera)
+        instead of --task; the 2D check judges the geometry read off it.
+      tool_image: one tool view (PNG, square RGB, a multiple of 128 px, the dataset's tool camera)
+        instead of --tool; needs --tool-silhouette.
+      tool_silhouette: the tool view's mask (PNG, same size, nonzero = tool).
       view: which of the 12 tool views is the input view.
       max_steps: imagination step budget (paper §4: 10,000).
       lr: step size; default: the paper's 0.01 on z_T, or, for a hardened checkpoint
@@ -51,6 +59,9 @@ class ImagineArgs:
     index: int = 0
     task: str | None = None
     tool: str | None = None
+    task_image: Path | None = None
+    tool_image: Path | None = None
+    tool_silhouette: Path | None = None
     view: int = 0
     max_steps: int = 10_000
     lr: float | None = None
@@ -62,8 +73,19 @@ class ImagineArgs:
     sigmas: Path | None = None
 
     def __post_init__(self) -> None:
-        if (self.data is None) == (self.task is None or self.tool is None):
-            raise SpecError("give either --data (with --index) or both --task and --tool")
+        task_given = self.task is not None or self.task_image is not None
+        tool_given = self.tool is not None or self.tool_image is not None
+        if self.data is not None and (task_given or tool_given):
+            raise SpecError("give either --data (with --index) or the task and the tool, not both")
+        if self.data is None and not (task_given and tool_given):
+            raise SpecError("give --data (with --index), or a task (--task or --task-image) and a tool "
+                            "(--tool or --tool-image with --tool-silhouette)")
+        if self.task is not None and self.task_image is not None:
+            raise SpecError("give --task or --task-image, not both")
+        if self.tool is not None and self.tool_image is not None:
+            raise SpecError("give --tool or --tool-image, not both")
+        if (self.tool_image is None) != (self.tool_silhouette is None):
+            raise SpecError("--tool-image and --tool-silhouette go together: ψ reads a view and its mask")
         if self.sigmas is not None and self.method != "gradient":
             raise SpecError(f"--sigmas steers the gradient method only, not --method {self.method}")
         if not 0 <= self.view < N_VIEWS:
@@ -78,6 +100,35 @@ def _json(text: str, what: str) -> dict:
         raise SpecError(f"{what}: not valid JSON ({exc}); give a JSON object or a .json file") from exc
 
 
+def read_image(path: Path, what: str) -> np.ndarray:
+    """A square 8-bit PNG, a multiple of the dataset's 128 px wide, as (S, S, 3) uint8 RGB."""
+    import imageio.v3 as iio
+
+    from models.cameras import IMAGE_SIZE
+
+    try:
+        img = np.asarray(iio.imread(path))
+    except (OSError, ValueError) as exc:
+        raise SpecError(f"{what} {path}: cannot read it as an image ({exc})") from exc
+    if img.ndim == 2:
+        img = np.repeat(img[..., None], 3, axis=-1)
+    if img.ndim != 3 or img.shape[0] != img.shape[1] or img.shape[0] % IMAGE_SIZE or img.dtype != np.uint8:
+        raise SpecError(f"{what} {path}: expected a square 8-bit image {IMAGE_SIZE} px wide (or a multiple), "
+                        f"got shape {img.shape} {img.dtype}")
+    return img[..., :3]
+
+
+def dataset_size(img: np.ndarray) -> np.ndarray:
+    """An (S, S, 3) uint8 or (S, S) bool image average-pooled to the dataset's 128 px (a mask
+    keeps the pixels at least half covered)."""
+    from models.cameras import IMAGE_SIZE
+    from sim.dataset.torch_data import pool
+
+    if img.dtype == bool:
+        return pool(img, IMAGE_SIZE) >= 0.5
+    return np.round(pool(img, IMAGE_SIZE)).astype(np.uint8)
+
+
 def load_inputs(args: ImagineArgs) -> tuple[TaskSpec, np.ndarray, np.ndarray, np.ndarray]:
     """(task, task image (128,128,3) uint8, tool view RGB (128,128,3) uint8, silhouette (128,128) bool)."""
     if args.data is not None:
@@ -88,16 +139,41 @@ def load_inputs(args: ImagineArgs) -> tuple[TaskSpec, np.ndarray, np.ndarray, np
             raise SpecError(f"--index {args.index} out of range for {args.data} ({len(r)} tasks)")
         rgb, sil = r.tool_views(int(r.tool_ids[args.index][0]), [args.view])
         return r.task(args.index), r.task_image(args.index), rgb[0], sil[0]
-    from models.tools import tool_mesh
-    from sim.render import TaskRenderer, render_tool_views
+    if args.task_image is not None:
+        from sim.task_image import task_from_image
 
-    task = TaskSpec.from_dict(_json(args.task, "--task"))
+        full = read_image(args.task_image, "--task-image")
+        task, image = task_from_image(full), dataset_size(full)  # the geometry at full resolution
+    else:
+        from sim.render import TaskRenderer
+
+        task = TaskSpec.from_dict(_json(args.task, "--task"))
+        renderer = TaskRenderer()
+        image = renderer.render(task)
+        renderer.close()
+    if args.tool_image is not None:
+        rgb = dataset_size(read_image(args.tool_image, "--tool-image"))
+        sil = dataset_size(read_image(args.tool_silhouette, "--tool-silhouette").max(axis=-1) > 0)
+        if not sil.any():
+            raise SpecError(f"--tool-silhouette {args.tool_silhouette}: the mask is empty")
+        return task, image, rgb, sil
+    from models.tools import tool_mesh
+    from sim.render import render_tool_views
+
     tool = ToolSpec.from_dict(_json(args.tool, "--tool"))
-    renderer = TaskRenderer()
-    image = renderer.render(task)
-    renderer.close()
     rgb, sil = render_tool_views(tool_mesh(tool), tool.texture)
     return task, image, rgb[args.view], sil[args.view]
+
+
+def write_inputs(out: Path, image: np.ndarray, rgb: np.ndarray, sil: np.ndarray) -> None:
+    """The model's inputs as PNG files that ``--task-image``, ``--tool-image`` and
+    ``--tool-silhouette`` read back unchanged."""
+    import imageio.v3 as iio
+
+    (out / "inputs").mkdir(parents=True, exist_ok=True)
+    iio.imwrite(out / "inputs" / "task.png", image)
+    iio.imwrite(out / "inputs" / "tool_view.png", rgb)
+    iio.imwrite(out / "inputs" / "tool_silhouette.png", sil.astype(np.uint8) * 255)
 
 
 def imagine_one(args: ImagineArgs, model=None) -> dict:
@@ -142,11 +218,13 @@ def imagine_one(args: ImagineArgs, model=None) -> dict:
     after, _ = judge_mesh(task, final, faces, template)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    write_inputs(out, image, rgb, sil)
     trimesh.Trimesh(final, faces, process=False).export(out / "imagined.obj")
     trimesh.Trimesh(start, faces, process=False).export(out / "warm_start.obj")
     draw_evolution(model, [task], [image], res, out / "evolution.png", n=1, title=f"{task.scenario} ({args.method})")
     draw_trajectories(res, [task.scenario], out / "sigma.png", title="σ during imagination")
-    summary = {"task": task.to_dict(), "steps": int(res.steps[0]), "sigma": float(res.prob[0]),
+    source = "data" if args.data is not None else "image" if args.task_image is not None else "spec"
+    summary = {"task": task.to_dict(), "task_source": source, "steps": int(res.steps[0]), "sigma": float(res.prob[0]),
                "sigma_reached": bool(res.reached[0]), "warm_start_verdict": before.to_dict(),
                "verdict": after.to_dict(), "method": args.method, "lr": cfg.lr,
                "space": "z_T" if region is None else "principal coordinates",
