@@ -95,6 +95,8 @@ def test_train_eval_imagine_end_to_end(small_dataset, tiny_run, tmp_path):
     verdict = json.loads((im / "verdict.json").read_text())
     assert verdict["steps"] <= 10 and "reason" in verdict["verdict"]
     assert (im / "imagined.obj").stat().st_size > 1000
+    assert json.loads((im / "task.json").read_text()) == verdict["task"]  # for toolsynth validate --task
+    assert (im / "pose.json").exists() == verdict["verdict"]["feasible"]
     inputs, again = im / "inputs", tmp_path / "imagine-from-images"  # the same instance from its images
     images = ["--task-image", str(inputs / "task.png"), "--tool-image", str(inputs / "tool_view.png")]
     assert main(["imagine", "--checkpoint", str(td), *images, "--tool-silhouette", str(inputs / "tool_silhouette.png"),

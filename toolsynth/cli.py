@@ -179,7 +179,10 @@ def cmd_imagine(args: argparse.Namespace) -> int:
     v = summary["verdict"]
     print(json.dumps({k: summary[k] for k in ("steps", "sigma", "sigma_reached")} | {"feasible": v["feasible"],
                      "reason": v["reason"]}, indent=2))
-    print(f"wrote {args.out}/evolution.png, imagined.obj, verdict.json, inputs/")
+    print(f"wrote {args.out}/evolution.png, imagined.obj, verdict.json, task.json, inputs/")
+    if v["feasible"]:
+        print(f"robot check: toolsynth validate --mesh {args.out}/imagined.obj --task {args.out}/task.json "
+              f"--pose {args.out}/pose.json")
     return 0
 
 

@@ -4,9 +4,10 @@ The task and tool come from a dataset (``--data DIR/SPLIT --index I``: the task 
 tool), or each from a spec (``--task``, ``--tool``: JSON text or files; rendered like the
 dataset's) or from images (``--task-image``: a top-down task image, whose geometry the 2D check
 reads off it with ``sim.task_image``; ``--tool-image`` with ``--tool-silhouette``: one tool view
-and its mask). Writes the evolution figure, the σ trajectory, the imagined mesh (OBJ),
-``verdict.json`` and the model's input images (``inputs/``, in the form ``--task-image`` and
-``--tool-image`` read) into ``--out``.
+and its mask). Writes into ``--out`` the evolution figure, the σ trajectory, the imagined mesh
+(OBJ), ``verdict.json``, the task (``task.json``) and, when the 2D check accepts the tool, its
+proving pose (``pose.json``) for ``toolsynth validate``, and the model's input images
+(``inputs/``, in the form ``--task-image`` and ``--tool-image`` read).
 """
 
 from __future__ import annotations
@@ -180,7 +181,7 @@ def imagine_one(args: ImagineArgs, model=None) -> dict:
     """Runs imagination for one instance; returns the verdict summary (also written to verdict.json)."""
     import trimesh
 
-    from learning.checkpoint import load_model
+    from learning.checkpoint import load_model, write_json
     from learning.ensemble import load_sigmas
     from learning.experiments import imagine_in_region, task_bound_logits
     from learning.figures import draw_evolution, draw_trajectories
@@ -229,5 +230,10 @@ def imagine_one(args: ImagineArgs, model=None) -> dict:
                "verdict": after.to_dict(), "method": args.method, "lr": cfg.lr,
                "space": "z_T" if region is None else "principal coordinates",
                "sigmas": 1 if sigmas is None else len(sigmas)}
-    (out / "verdict.json").write_text(json.dumps(summary, indent=2))
+    write_json(out / "verdict.json", summary)
+    write_json(out / "task.json", task.to_dict())  # for ``toolsynth validate --task``
+    if after.pose is not None:
+        write_json(out / "pose.json", after.pose.to_dict())  # the proving pose, in the mesh's frame
+    else:
+        (out / "pose.json").unlink(missing_ok=True)  # not an earlier run's
     return summary
