@@ -4,12 +4,12 @@ The model reads only the image; the 2D check needs the geometry. A task image in
 convention (``models.cameras.task_camera``: orthographic, square, any multiple of 128 pixels)
 shows the three colours of ``models.world``: blue obstacle boxes, the green button and the red
 boundary lines on a light table. Each colour is told by how far its channel stands above the
-others (``colour_masks``), so a pixel counts once it is at least about half covered. Every connected blue region
-becomes the axis-aligned box of its pixels (the samplers' obstacles are such boxes and never
-touch); the button is the centroid of the green pixels, with the radius of a disc of their
-area; the front boundary is the median height of the red pixels between the side lines. Each
-recovered edge lies within three quarters of a pixel of the true one (5.9 mm at 128 px,
-``tests/sim/test_task_image.py``).
+others (``colour_masks``), so a pixel counts once it is at least about half covered. Every
+connected blue region becomes the axis-aligned box of its pixels (the samplers' obstacles are
+such boxes and never touch); the button is the centroid of the green pixels, with the radius of
+a disc of their area; the front boundary is the median height of the red pixels between the
+side lines. Each recovered edge lies within three quarters of a pixel of the true one (5.9 mm
+at 128 px, ``tests/sim/test_task_image.py``).
 
 The scenario type is read off the layout by the samplers' rules (``sim.scenarios``); it names
 the figures and the verdict and plays no part in the check.
