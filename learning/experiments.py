@@ -22,6 +22,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 from torch.utils.data import DataLoader, Subset
 
+from learning.checkpoint import write_json
 from learning.data import evenly_spaced, item_labels
 from learning.errors import LearningError
 from learning.imagination import (ImagineConfig, ImagineResult, LatentRegion, PrincipalCoordinates, imagine,
@@ -241,6 +242,62 @@ def decode(model, z: Tensor, batch_size: int = 256) -> np.ndarray:
     return np.concatenate(out)
 
 
+@dataclass(frozen=True)
+class ImaginedFromImages:
+    """``imagine_from_images``'s outcome for B instances.
+
+    Attributes:
+      result: the imagination run (σ, steps, snapshots).
+      config: the settings it ran with.
+      start, final: (B, V, 3) vertices [m] of the decoded warm starts and imagined tools.
+      faces, template: the decoder's faces and template vertices (for ``judge_mesh``).
+      space: ``z_T`` or ``principal coordinates`` (a hardened checkpoint's stored region).
+      sigmas: how many σ imagination had to convince.
+    """
+
+    result: ImagineResult
+    config: ImagineConfig
+    start: np.ndarray
+    final: np.ndarray
+    faces: np.ndarray
+    template: np.ndarray
+    space: str
+    sigmas: int
+
+
+def imagine_from_images(model, ck, rgb: np.ndarray, sil: np.ndarray, task_images: np.ndarray,
+                        sigmas: Path | None = None, **settings) -> ImaginedFromImages:
+    """Imagines a tool for each (tool view, task image) pair, as ``toolsynth imagine`` and the demo do.
+
+    ``rgb`` (B, H, W, 3) uint8 views, ``sil`` (B, H, W) their silhouettes, ``task_images`` (B, 128,
+    128, 3) uint8. A hardened checkpoint (``ck``) steps the principal coordinates and the step size
+    it was hardened with (``learning.hardening.stored_imagination``); ``sigmas`` names a σ ensemble
+    file (``toolsynth ensemble``); ``settings`` override ``ImagineConfig`` fields (snapshots past
+    ``max_steps`` are dropped).
+    """
+    from learning.ensemble import load_sigmas
+    from learning.hardening import stored_imagination
+    from sim.dataset.torch_data import task_tensor, tool_tensors
+
+    device = model.faces.device
+    region, lr = stored_imagination(ck)
+    if region is not None:
+        region = region.to(device)
+    rgb_t, sil_t = tool_tensors(rgb, sil, model.cfg.view_size)
+    with torch.no_grad():
+        z0 = model.encode_tool(rgb_t.to(device), sil_t.to(device))
+        zg = model.encode_task(task_tensor(task_images).to(device))
+    settings = {"lr": lr} | {k: v for k, v in settings.items() if v is not None}
+    max_steps = settings.get("max_steps", ImagineConfig.max_steps)
+    cfg = ImagineConfig(snapshots=tuple(s for s in ImagineConfig.snapshots if s <= max_steps), **settings)
+    members = load_sigmas(sigmas, model) if sigmas is not None else None
+    res = imagine_in_region(task_bound_logits(model, zg, members), z0, cfg, region)
+    return ImaginedFromImages(res, cfg, decode(model, z0), decode(model, res.z.to(device)), model.faces.cpu().numpy(),
+                              model.decoder.template_vertices.cpu().numpy(),
+                              "z_T" if region is None else "principal coordinates",
+                              1 if members is None else len(members))
+
+
 def judge_all(reader, indices: list[int], vertices: np.ndarray, faces: np.ndarray, template: np.ndarray,
               executor: Executor | None = None) -> list:
     """Verdicts (and silhouette polygons) of every decoded mesh on its task (``judge_meshes``)."""
@@ -354,7 +411,7 @@ def _run_eval(cfg: EvalConfig, device, out: Path, executor: Executor | None) -> 
             results["imagination"][method]["latent_region_dims"] = region.dims
         export_meshes(out / "meshes" / method, img, idx, verts, faces, verdicts, res)
         runs[method] = (model, res)
-        (out / "partial.json").write_text(json.dumps(results, indent=2) + "\n")  # survives a stopped run
+        write_json(out / "partial.json", results)  # survives a stopped run
         draw_trajectories(res, types, out / f"sigma_{method}.png", title=f"σ during imagination: {method}")
         keep = balanced_subset(np.array([img.scenario[i] for i in idx]), cfg.strips) if cfg.strips else []
         picks = [idx[k] for k in keep]
@@ -377,7 +434,7 @@ def _run_eval(cfg: EvalConfig, device, out: Path, executor: Executor | None) -> 
     results["timings"] = timings
     results["peak_memory_gb"] = peak_memory_gb()
     results["n_selection"], results["n_imagination"] = len(sel_idx), len(idx)
-    (out / "table1.json").write_text(json.dumps(results, indent=2) + "\n")
+    write_json(out / "table1.json", results)
     (out / "partial.json").unlink(missing_ok=True)
     write_table1(results, out / "table1.md")
     return results

@@ -24,6 +24,7 @@ from itertools import pairwise
 import numpy as np
 import trimesh
 
+from learning.errors import LearningError
 from sim.errors import RenderError
 from sim.feasibility import CheckConfig, check
 from sim.specs import TaskSpec, Verdict
@@ -113,7 +114,7 @@ def judge_workers(workers: int) -> Iterator[Executor | None]:
     runs (None for 1: judge here). Spawned, so no worker inherits this process's OpenGL context
     or torch threads."""
     if workers < 1:
-        raise ValueError(f"workers must be >= 1, got {workers}")
+        raise LearningError(f"workers must be >= 1, got {workers}")
     if workers == 1:
         yield None
         return
@@ -154,7 +155,7 @@ def judge_meshes(tasks: Sequence[TaskSpec], vertices: np.ndarray, faces: np.ndar
                  template_vertices: np.ndarray | None = None, executor: Executor | None = None) -> list:
     """``judge_mesh`` of every (task, mesh) pair, in order; over ``executor``'s workers if given."""
     if len(tasks) != len(vertices):
-        raise ValueError(f"{len(tasks)} tasks for {len(vertices)} meshes")
+        raise LearningError(f"{len(tasks)} tasks for {len(vertices)} meshes")
     f = np.asarray(faces)
     return parallel_map(judge_mesh, [(t, np.asarray(v), f, template_vertices) for t, v in zip(tasks, vertices)],
                         executor)

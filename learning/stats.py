@@ -19,6 +19,8 @@ from dataclasses import dataclass
 
 from scipy.stats import binomtest
 
+from learning.errors import LearningError
+
 Z_95 = 1.959963984540054  # two-sided 95% normal quantile
 
 
@@ -55,6 +57,8 @@ def wald_halfwidth(successes: int, n: int, z: float = Z_95) -> float:
 
 def rates_by_type(success: Sequence[bool], types: Sequence[str]) -> dict[str, Rate]:
     """Per type and ``"total"``."""
+    if len(success) != len(types):
+        raise LearningError(f"{len(success)} outcomes for {len(types)} types")
     out: dict[str, Rate] = {}
     for t in sorted(set(types)):
         s = [bool(x) for x, tt in zip(success, types) if tt == t]
@@ -107,13 +111,15 @@ class PairedDifference:
 def paired_difference(a: Sequence[bool], b: Sequence[bool]) -> PairedDifference:
     """``a``'s successes against ``b``'s on the same instances, in the same order."""
     if len(a) != len(b):
-        raise ValueError(f"paired outcomes must cover the same instances, got {len(a)} and {len(b)}")
+        raise LearningError(f"paired outcomes must cover the same instances, got {len(a)} and {len(b)}")
     return PairedDifference(sum(bool(x) and not y for x, y in zip(a, b)),
                             sum(bool(y) and not x for x, y in zip(a, b)), len(a))
 
 
 def paired_by_type(a: Sequence[bool], b: Sequence[bool], types: Sequence[str]) -> dict[str, PairedDifference]:
     """``paired_difference`` per type and ``"total"``."""
+    if not len(a) == len(b) == len(types):
+        raise LearningError(f"paired outcomes {len(a)} and {len(b)} for {len(types)} types")
     out = {t: paired_difference([x for x, tt in zip(a, types) if tt == t], [y for y, tt in zip(b, types) if tt == t])
            for t in sorted(set(types))}
     out["total"] = paired_difference(a, b)

@@ -39,6 +39,7 @@ from learning.checkpoint import (
     load_checkpoint,
     load_weights,
     save_checkpoint,
+    write_json,
 )
 from learning.config import from_dict, to_dict
 from learning.data import (
@@ -61,7 +62,7 @@ __all__ = ["STAGES", "VARIANTS", "TrainConfig", "adam", "decoder_loss", "resolve
 
 PSI_PREFIXES = ("tool_encoder.", "decoder.")  # ψ and ψ' in a ToolSynthModel's state dict
 #: Fields that may change when a run is resumed (they do not change what is computed).
-_RESUMABLE_CHANGES = {"device", "num_workers", "resume", "tensorboard", "log_every", "image_every", "out"}
+_RESUMABLE_CHANGES = {"device", "num_workers", "resume", "tensorboard", "log_every", "out"}
 
 
 def train_step(model: ToolSynthModel, batch: dict[str, torch.Tensor], stage: str, cfg: TrainConfig) -> dict[str, torch.Tensor]:
@@ -326,7 +327,7 @@ def _check_run_dir(cfg: TrainConfig, out: Path) -> None:
             raise LearningError(f"{out} holds a run with another config (fields {diff} differ); "
                                 f"use another --out, or --no-resume to start over")
     out.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(to_dict(cfg), indent=2))
+    write_json(path, to_dict(cfg))
 
 
 def _check_init(cfg: TrainConfig, fingerprint: str) -> int:
@@ -385,5 +386,5 @@ def train(cfg: TrainConfig, train_set: Dataset, val_set: Dataset,
     finally:
         if run.writer is not None:
             run.writer.close()
-    (out / "metrics.json").write_text(json.dumps(results, indent=2))
+    write_json(out / "metrics.json", results)
     return results

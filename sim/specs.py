@@ -12,11 +12,10 @@ import dataclasses
 import json
 import math
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Any
 
 from sim.errors import SpecError
 
-ScenarioType = Literal["A", "B", "C", "D", "E"]
 SCENARIO_TYPES: tuple[str, ...] = ("A", "B", "C", "D", "E")
 TOOL_KINDS: tuple[str, ...] = ("stick", "hook")
 HOOK_SIDES: tuple[str, ...] = ("left", "right")

@@ -75,12 +75,14 @@ def cmd_data_info(args: argparse.Namespace) -> int:
 def cmd_data_show(args: argparse.Namespace) -> int:
     from sim.dataset.reader import SplitReader, find_splits
     from sim.dataset.sheet import contact_sheet
+    from sim.errors import DatasetError
 
     dirs = find_splits(args.dir)
     if args.split:
         dirs = [d for d in dirs if d.name == args.split]
         if not dirs:
-            raise SystemExit(f"error: no split {args.split!r} under {args.dir}")
+            raise DatasetError(f"no split {args.split!r} under {args.dir}; it holds "
+                               f"{[d.name for d in find_splits(args.dir)]}")
     out = contact_sheet(SplitReader(dirs[0]), args.out, per_cell=args.per_cell)
     print(f"wrote {out}")
     return 0

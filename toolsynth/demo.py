@@ -6,7 +6,6 @@ Writes ``report.md`` (and ``report.json``) with the figures into ``--out``.
 
 from __future__ import annotations
 
-import json
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -56,35 +55,21 @@ class DemoConfig:
 
 def imagine_for_tasks(cfg: DemoConfig, tasks: list, images: list, warm: list[ToolSpec], out: Path) -> list[dict]:
     """Imagines one tool per task from its warm-start tool with the task-driven checkpoint."""
-    import torch
     import trimesh
 
     from learning.checkpoint import load_model
-    from learning.ensemble import load_sigmas
-    from learning.experiments import imagine_in_region, task_bound_logits
+    from learning.experiments import imagine_from_images
     from learning.figures import draw_evolution, draw_trajectories
-    from learning.hardening import stored_imagination
-    from learning.imagination import ImagineConfig
     from learning.judge import judge_mesh
     from models.tools import tool_mesh
-    from sim.dataset.torch_data import task_tensor, tool_tensors
     from sim.render import render_tool_views
 
     model, ck = load_model(cfg.checkpoint)
     model.requires_grad_(False)
-    size = model.cfg.view_size
     views = [render_tool_views(tool_mesh(tool), tool.texture) for tool in warm]
-    rgb_t, sil_t = tool_tensors(np.stack([r[0] for r, _ in views]), np.stack([s[0] for _, s in views]), size)
-    with torch.no_grad():
-        z0, zg = model.encode_tool(rgb_t, sil_t), model.encode_task(task_tensor(np.stack(images)))
-    region, lr = stored_imagination(ck)
-    sigmas = load_sigmas(cfg.sigmas, model) if cfg.sigmas is not None else None
-    res = imagine_in_region(task_bound_logits(model, zg, sigmas), z0, ImagineConfig(lr=lr, max_steps=cfg.max_steps),
-                            region)
-    with torch.no_grad():
-        verts = model.decode(res.z)[0].numpy()
-    faces = model.faces.numpy()
-    template = model.decoder.template_vertices.numpy()
+    run = imagine_from_images(model, ck, np.stack([r[0] for r, _ in views]), np.stack([s[0] for _, s in views]),
+                              np.stack(images), cfg.sigmas, max_steps=cfg.max_steps)
+    res, verts, faces, template = run.result, run.final, run.faces, run.template
     draw_evolution(model, tasks, images, res, out / "evolution.png", n=len(tasks), title="task-driven")
     draw_trajectories(res, [t.scenario for t in tasks], out / "sigma.png", title="σ during imagination")
     results = []
@@ -93,9 +78,8 @@ def imagine_for_tasks(cfg: DemoConfig, tasks: list, images: list, warm: list[Too
         path = out / f"imagined_{task.scenario}.obj"
         trimesh.Trimesh(verts[k], faces, process=False).export(path)
         results.append({"scenario": task.scenario, "steps": int(res.steps[k]), "sigma": float(res.prob[k]),
-                        "verdict": verdict.to_dict(), "mesh": path.name, "vertices": verts[k], "lr": lr,
-                        "space": "principal coordinates" if region is not None else "z_T",
-                        "sigmas": 1 if sigmas is None else len(sigmas)})
+                        "verdict": verdict.to_dict(), "mesh": path.name, "vertices": verts[k], "lr": run.config.lr,
+                        "space": run.space, "sigmas": run.sigmas})
     return results
 
 
@@ -153,6 +137,7 @@ def run_demo(cfg: DemoConfig) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from learning.checkpoint import write_json
     from models.tools import footprint, tool_mesh
     from sim.dataset.sheet import draw_task
     from sim.feasibility import check
@@ -248,5 +233,5 @@ def run_demo(cfg: DemoConfig) -> Path:
     summary = {"tasks": [t.to_dict() for t in tasks], "tools": {n: t.to_dict() for n, t in DEMO_TOOLS},
                "verdicts": [[v.to_dict() for v in vs] for vs in verdicts], "code_version": code_version(),
                "imagined": [{k: v for k, v in r.items() if k != "vertices"} for r in imagined], "sim": sim_rows}
-    (out / "report.json").write_text(json.dumps(summary, indent=2))
+    write_json(out / "report.json", summary)
     return report

@@ -17,7 +17,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import torch
 
 from sim.errors import SpecError
 from sim.specs import TaskSpec, ToolSpec
@@ -177,44 +176,24 @@ def write_inputs(out: Path, image: np.ndarray, rgb: np.ndarray, sil: np.ndarray)
     iio.imwrite(out / "inputs" / "tool_silhouette.png", sil.astype(np.uint8) * 255)
 
 
-def imagine_one(args: ImagineArgs, model=None) -> dict:
+def imagine_one(args: ImagineArgs) -> dict:
     """Runs imagination for one instance; returns the verdict summary (also written to verdict.json)."""
     import trimesh
 
     from learning.checkpoint import load_model, write_json
-    from learning.ensemble import load_sigmas
-    from learning.experiments import imagine_in_region, task_bound_logits
+    from learning.experiments import imagine_from_images
     from learning.figures import draw_evolution, draw_trajectories
-    from learning.hardening import stored_imagination
-    from learning.imagination import ImagineConfig
     from learning.judge import judge_mesh
     from learning.train_config import resolve_device
-    from sim.dataset.torch_data import task_tensor, tool_tensors
 
-    device = resolve_device(args.device)
-    region, lr = None, ImagineConfig.lr
-    if model is None:
-        model, ck = load_model(args.checkpoint, device)
-        region, lr = stored_imagination(ck)
+    model, ck = load_model(args.checkpoint, resolve_device(args.device))
     model.requires_grad_(False)
     task, image, rgb, sil = load_inputs(args)
-    size = model.cfg.view_size
-    rgb_t, sil_t = tool_tensors(rgb[None], sil[None], size)
-    with torch.no_grad():
-        z0 = model.encode_tool(rgb_t.to(device), sil_t.to(device))
-        zg = model.encode_task(task_tensor(image[None]).to(device))
-    if region is not None:
-        region = region.to(device)
-    cfg = ImagineConfig(args.method, lr if args.lr is None else args.lr, args.max_steps, args.threshold,
-                        seed=args.seed, optimizer=args.optimizer,
-                        snapshots=tuple(s for s in ImagineConfig().snapshots if s <= args.max_steps))
-    sigmas = load_sigmas(args.sigmas, model) if args.sigmas is not None else None
-    res = imagine_in_region(task_bound_logits(model, zg, sigmas), z0, cfg, region)
-    with torch.no_grad():
-        start = model.decode(z0)[0][0].cpu().numpy()
-        final = model.decode(res.z.to(device))[0][0].cpu().numpy()
-    faces = model.faces.cpu().numpy()
-    template = model.decoder.template_vertices.cpu().numpy()
+    run = imagine_from_images(model, ck, rgb[None], sil[None], image[None], args.sigmas, method=args.method,
+                              lr=args.lr, max_steps=args.max_steps, threshold=args.threshold, seed=args.seed,
+                              optimizer=args.optimizer)
+    res, cfg, faces, template = run.result, run.config, run.faces, run.template
+    start, final = run.start[0], run.final[0]
     before, _ = judge_mesh(task, start, faces, template)
     after, _ = judge_mesh(task, final, faces, template)
     out = Path(args.out)
@@ -228,8 +207,7 @@ def imagine_one(args: ImagineArgs, model=None) -> dict:
     summary = {"task": task.to_dict(), "task_source": source, "steps": int(res.steps[0]), "sigma": float(res.prob[0]),
                "sigma_reached": bool(res.reached[0]), "warm_start_verdict": before.to_dict(),
                "verdict": after.to_dict(), "method": args.method, "lr": cfg.lr,
-               "space": "z_T" if region is None else "principal coordinates",
-               "sigmas": 1 if sigmas is None else len(sigmas)}
+               "space": run.space, "sigmas": run.sigmas}
     write_json(out / "verdict.json", summary)
     write_json(out / "task.json", task.to_dict())  # for ``toolsynth validate --task``
     if after.pose is not None:

@@ -167,7 +167,7 @@ def cli_run(ns: argparse.Namespace, argv: list[str] | None = None) -> int:
         if form == "imagined":
             return _run_imagined(args, argv)
         verdict = _run_single(args)
-    except (ValidateError, ValueError, OSError) as exc:  # SpecError and DatasetError are ValueErrors
+    except (ValidateError, ValueError, OSError) as exc:  # SpecError is a ValueError, DatasetError an OSError
         print(f"toolsynth validate: {exc}", file=sys.stderr)
         return 2
     text = json.dumps(verdict.to_dict(), indent=2, sort_keys=True)

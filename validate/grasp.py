@@ -91,13 +91,6 @@ def footprint_of_hulls(parts: tuple[np.ndarray, ...]) -> Polygon:
     return shape
 
 
-def to_world(pose: Pose, xy: np.ndarray) -> np.ndarray:
-    """Maps tool-frame points (N, 2) to the world with R(theta) q + (x, y) (``sim.specs.Pose``)."""
-    c, s = math.cos(pose.theta), math.sin(pose.theta)
-    rot = np.array([[c, -s], [s, c]])
-    return np.asarray(xy, dtype=float) @ rot.T + np.array([pose.x, pose.y])
-
-
 def choose_grasp(footprint: Polygon, pose: Pose, boundary_y: float, z_min: float, base_xy: tuple[float, float],
                  finger_close: float, cfg: GraspConfig = GraspConfig()) -> Grasp:
     """Chooses the grasp point on ``footprint`` (tool frame) at ``pose`` and the tool-in-hand transform.

@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 import mink
 import numpy as np
 
-from models.world import BUTTON_HEIGHT
+from models.world import BUTTON_HEIGHT, BUTTON_TRAVEL
 from sim.specs import Pose, TaskSpec
 from validate.arm import MAX_JOINT_SPEED
 from validate.errors import ConfigError
@@ -55,8 +55,8 @@ class PlanConfig:
     ik: IKConfig = field(default_factory=IKConfig)
 
     def __post_init__(self) -> None:
-        if not 0 < self.press_depth < 0.8 * BUTTON_HEIGHT:
-            raise ConfigError(f"PlanConfig.press_depth must be in (0, {0.8 * BUTTON_HEIGHT:.4f}) m (the cap's "
+        if not 0 < self.press_depth < BUTTON_TRAVEL:
+            raise ConfigError(f"PlanConfig.press_depth must be in (0, {BUTTON_TRAVEL:.4f}) m (the cap's "
                               f"travel), got {self.press_depth}")
         for name in ("carry_clearance", "descent_step", "descent_speed", "press_speed"):
             if not getattr(self, name) > 0:

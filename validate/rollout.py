@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from models.world import BUTTON_TRAVEL
 from validate.errors import ConfigError
 from validate.plan import Plan
 from validate.scene import Scene
@@ -53,9 +54,9 @@ class RolloutConfig:
     def __post_init__(self) -> None:
         if not self.kp > 0:
             raise ConfigError(f"RolloutConfig.kp must be positive [1/s], got {self.kp}")
-        if not 0 < self.press_threshold < 0.0096:
-            raise ConfigError(f"RolloutConfig.press_threshold must be in (0, 0.0096) m (the cap's travel), "
-                              f"got {self.press_threshold}")
+        if not 0 < self.press_threshold < BUTTON_TRAVEL:
+            raise ConfigError(f"RolloutConfig.press_threshold must be in (0, {BUTTON_TRAVEL:.4f}) m (the cap's "
+                              f"travel), got {self.press_threshold}")
         if self.blend < 0:
             raise ConfigError(f"RolloutConfig.blend must be >= 0 s, got {self.blend}")
         if self.hold_time < 0:

@@ -250,7 +250,7 @@ def test_paired_difference_matches_mcnemar_and_the_paired_normal_interval():
     by_type = paired_by_type(a, b, ["A"] * 50 + ["B"] * 50)  # every disagreement is among the first 50
     assert (by_type["A"].a_only, by_type["A"].b_only, by_type["A"].n) == (15, 5, 50)
     assert (by_type["B"].a_only, by_type["B"].b_only) == (0, 0) and by_type["total"] == d
-    with pytest.raises(ValueError, match="same instances"):
+    with pytest.raises(LearningError, match="same instances"):
         paired_difference(a, b[:-1])
 
 
@@ -284,7 +284,7 @@ def test_judging_in_worker_processes_gives_the_same_verdicts_in_order():
     assert [(a.feasible, a.reason) for a, _ in here] == [(b.feasible, b.reason) for b, _ in there]
     assert len({a.feasible for a, _ in here}) == 2  # the batch holds both verdicts
     assert [p is None or p.area for _, p in here] == [p is None or p.area for _, p in there]
-    with pytest.raises(ValueError, match="3 tasks for 10 meshes"):
+    with pytest.raises(LearningError, match="3 tasks for 10 meshes"):
         judge_meshes(tasks[:3], meshes, f)
 
 
