@@ -23,11 +23,12 @@ from torch import Tensor
 from torch.utils.data import DataLoader, Subset
 
 from learning.checkpoint import load_model
-from learning.data import SCENARIO_NAMES, item_groups, stratified
+from learning.data import item_groups, stratified
 from learning.evaluate import EVAL_SIGMA, hard_iou
 from models.cameras import IMAGE_SIZE
 from sim.dataset.reader import SplitReader
 from sim.dataset.torch_data import ToolTaskDataset
+from sim.specs import SCENARIO_TYPES
 
 
 @torch.no_grad()
@@ -54,7 +55,7 @@ def measure(checkpoint: Path, split: Path, n: int, seed: int = 0, batch_size: in
     for px, values in iou.items():
         v = torch.cat(values)
         out[f"iou_heldout_{px}px"] = float(v.mean())
-        out[f"iou_heldout_{px}px_by_type"] = {name: float(v[t == i].mean()) for i, name in enumerate(SCENARIO_NAMES)
+        out[f"iou_heldout_{px}px_by_type"] = {name: float(v[t == i].mean()) for i, name in enumerate(SCENARIO_TYPES)
                                               if (t == i).any()}
     return out
 

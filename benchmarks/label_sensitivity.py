@@ -27,12 +27,12 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from learning.data import SCENARIO_NAMES, item_labels
+from learning.data import item_labels
 from models.cameras import IMAGE_SIZE, TASK_VIEW_EXTENT, TOOL_VIEW_EXTENT
 from models.tools import footprint
 from sim.dataset.reader import SplitReader
 from sim.feasibility import check
-from sim.specs import Box, TaskSpec, ToolSpec
+from sim.specs import SCENARIO_TYPES, Box, TaskSpec, ToolSpec
 
 TASK_HALF_PIXEL = TASK_VIEW_EXTENT / IMAGE_SIZE / 2  # [m] φ's input is the full 128 px task image
 MIN_SIZE = 0.005  # [m] a jittered tool dimension is kept at least this large
@@ -87,7 +87,7 @@ def predictions(checkpoint: Path, split: Path, items: np.ndarray) -> tuple[np.nd
 def sensitivity(scenario: np.ndarray, labels: np.ndarray, n_flips: np.ndarray) -> dict:
     """Per type: items, and the share of them (all, feasible, infeasible) that is resolution-sensitive."""
     out = {}
-    for s, name in enumerate(SCENARIO_NAMES):
+    for s, name in enumerate(SCENARIO_TYPES):
         m = scenario == s
         sens, y = n_flips[m] > 0, labels[m]
         if m.any():
@@ -100,7 +100,7 @@ def sensitivity(scenario: np.ndarray, labels: np.ndarray, n_flips: np.ndarray) -
 def errors(scenario: np.ndarray, labels: np.ndarray, n_flips: np.ndarray, pred: np.ndarray) -> dict:
     """Per type: σ's accuracy on all, the resolution-sensitive and the other items, and its errors."""
     out = {}
-    for s, name in enumerate(SCENARIO_NAMES):
+    for s, name in enumerate(SCENARIO_TYPES):
         m = scenario == s
         sens, wrong = n_flips[m] > 0, pred[m] != labels[m]
         if m.any():
@@ -125,7 +125,7 @@ def main() -> None:
         p.error(f"--draws and --per-type must be >= 1, got {args.draws}, {args.per_type}")
     reader = SplitReader(args.data)
     scenario = np.asarray(reader.scenario)
-    items = np.concatenate([np.nonzero(scenario == s)[0][:args.per_type] for s in range(len(SCENARIO_NAMES))])
+    items = np.concatenate([np.nonzero(scenario == s)[0][:args.per_type] for s in range(len(SCENARIO_TYPES))])
     labels = item_labels(reader)[items].astype(bool)
     preds = [predictions(c, args.data, items) for c in args.checkpoint]
     tool_pixels = {size for _, size in preds} or {args.tool_pixels}

@@ -20,9 +20,9 @@ import torch
 from torch.utils.data import DataLoader
 
 from learning.checkpoint import load_model
-from learning.data import SCENARIO_NAMES
 from learning.evaluate import evaluate
 from sim.dataset.torch_data import ToolTaskDataset
+from sim.specs import SCENARIO_TYPES
 
 
 @torch.no_grad()
@@ -32,7 +32,7 @@ def measure(checkpoint: Path, split: Path, seed: int = 0, batch_size: int = 64) 
     metrics, _ = evaluate(model, DataLoader(data, batch_size=batch_size), torch.device("cpu"), n_images=0)
     return {"checkpoint": str(checkpoint), "stage": ck.stage, "step": ck.step, "split": str(split),
             "items": len(data), "task_loss_A_D": metrics["task_loss"], "acc_A_D": metrics["acc"],
-            "acc_by_type": {t: metrics[f"acc_{t}"] for t in SCENARIO_NAMES if f"acc_{t}" in metrics},
+            "acc_by_type": {t: metrics[f"acc_{t}"] for t in SCENARIO_TYPES if f"acc_{t}" in metrics},
             "iou_heldout": metrics["iou_heldout"]}
 
 

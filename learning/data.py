@@ -19,7 +19,6 @@ from torch.utils.data import Dataset, Sampler
 from learning.errors import LearningError
 
 BATCH_KEYS = ("task_image", "view_rgb", "view_sil", "view_index", "label", "scenario")
-SCENARIO_NAMES = ("A", "B", "C", "D", "E")
 
 
 class StepBatchSampler(Sampler[list[tuple[int, int]]]):

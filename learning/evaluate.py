@@ -8,9 +8,10 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-from learning.data import SCENARIO_NAMES, to_device
+from learning.data import to_device
 from learning.losses import silhouette_iou
 from learning.networks import ToolSynthModel
+from sim.specs import SCENARIO_TYPES
 
 #: Sharpness of the rasterizer for the hard IoU [px^2]: the sigma -> 0 limit (cutoff 0.1 px), i.e.
 #: the mesh's exact coverage of pixel centres, as MuJoCo renders the ground truth. At the
@@ -51,9 +52,9 @@ def evaluate(model: ToolSynthModel, batches: Iterable[Mapping[str, Tensor]], dev
     model.eval()
     sums: dict[str, float] = {}
     n_total = 0
-    per_type_n = torch.zeros(len(SCENARIO_NAMES))
-    per_type_correct = torch.zeros(len(SCENARIO_NAMES))
-    per_type_loss = torch.zeros(len(SCENARIO_NAMES))
+    per_type_n = torch.zeros(len(SCENARIO_TYPES))
+    per_type_correct = torch.zeros(len(SCENARIO_TYPES))
+    per_type_loss = torch.zeros(len(SCENARIO_TYPES))
     images: dict[str, Tensor] = {}
     try:
         for raw in batches:
@@ -79,7 +80,7 @@ def evaluate(model: ToolSynthModel, batches: Iterable[Mapping[str, Tensor]], dev
                 loss = F.cross_entropy(logits, label, reduction="none")
                 correct = (logits.argmax(1) == label).float()
                 s = b["scenario"].long().cpu()
-                per_type_n += torch.bincount(s, minlength=len(SCENARIO_NAMES)).float()
+                per_type_n += torch.bincount(s, minlength=len(SCENARIO_TYPES)).float()
                 per_type_correct.index_add_(0, s, correct.cpu())
                 per_type_loss.index_add_(0, s, loss.cpu())
     finally:
@@ -91,7 +92,7 @@ def evaluate(model: ToolSynthModel, batches: Iterable[Mapping[str, Tensor]], dev
         metrics["task_loss"] = float(per_type_loss[sel].sum()) / n_sel if n_sel else float("nan")
         metrics["acc"] = float(per_type_correct[sel].sum()) / n_sel if n_sel else float("nan")
         metrics["task_loss_all"] = float(per_type_loss.sum() / per_type_n.sum().clamp(min=1))
-        for i, name in enumerate(SCENARIO_NAMES):
+        for i, name in enumerate(SCENARIO_TYPES):
             if per_type_n[i] > 0:
                 metrics[f"acc_{name}"] = float(per_type_correct[i] / per_type_n[i])
                 metrics[f"n_{name}"] = int(per_type_n[i])

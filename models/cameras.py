@@ -24,6 +24,7 @@ from models.errors import ModelError
 #: regular azimuth ring (Kato et al. 2018), which we follow with 12 instead of 24 stops.
 TOOL_VIEW_ELEVATION = math.radians(30.0)
 TOOL_VIEW_AZIMUTHS = tuple(math.radians(30.0 * k) for k in range(12))
+N_TOOL_VIEWS = len(TOOL_VIEW_AZIMUTHS)
 #: Metric field of view of every tool camera [m]: frames the largest tool (0.70 m long) in
 #: any view with a margin, 0.75 m / 128 px = 5.9 mm per pixel.
 TOOL_VIEW_EXTENT = 0.75

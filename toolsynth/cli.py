@@ -49,6 +49,7 @@ def cmd_data_info(args: argparse.Namespace) -> int:
     import hashlib
 
     from sim.dataset.reader import SplitReader, find_splits
+    from sim.specs import SCENARIO_TYPES
 
     fps = []
     for d in find_splits(args.dir):
@@ -63,7 +64,7 @@ def cmd_data_info(args: argparse.Namespace) -> int:
         counts = r.counts()
         for t in sorted(counts):
             c = counts[t]
-            n_tasks = int((r.scenario == "ABCDE".index(t)).sum())
+            n_tasks = int((r.scenario == SCENARIO_TYPES.index(t)).sum())
             print(f"  {t:<5}{c[1]:>10}{c[0]:>12}{n_tasks:>8}")
         print(f"  {m['split']} fingerprint: {fp}")
         r.close()

@@ -18,10 +18,9 @@ from pathlib import Path
 
 import numpy as np
 
+from models.cameras import N_TOOL_VIEWS as N_VIEWS
 from sim.errors import SpecError
 from sim.specs import TaskSpec, ToolSpec
-
-N_VIEWS = 12
 
 
 @dataclass(frozen=True)

@@ -20,11 +20,11 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-from models.cameras import IMAGE_SIZE
+from models.cameras import IMAGE_SIZE, N_TOOL_VIEWS
 from sim.dataset.reader import SplitReader
 from sim.errors import SpecError
 
-N_VIEWS = 12  # appendix A: 12 tool views (index 12 in the store is the top-down view)
+N_VIEWS = N_TOOL_VIEWS  # appendix A: 12 tool views (index 12 in the store is the top-down view)
 
 
 def pool(img: np.ndarray, size: int) -> np.ndarray:
