@@ -32,7 +32,7 @@ from learning.data import EpochIndexed, StepBatchSampler, balanced_items, check_
 from learning.errors import LearningError
 from learning.evaluate import evaluate
 from learning.losses import LAMBDA_FLATTEN, LAMBDA_LAPLACIAN
-from learning.train import adam, decoder_loss
+from learning.train import adam, cosine_lr, decoder_loss
 from learning.train_config import STAGES, resolve_device
 
 log = logging.getLogger(__name__)
@@ -111,11 +111,6 @@ class DecoderRefineConfig:
         return {k: v for k, v in to_dict(self).items()
                 if k not in ("checkpoint", "data", "out", "also", "device", "num_workers", "log_every", "tensorboard",
                              "checkpoint_every", "final_val_items")}
-
-
-def cosine_lr(lr: float, step: int, steps: int) -> float:
-    """The learning rate of step ``step`` (0-based) of ``steps``: ``lr`` decayed to 0 on a half cosine."""
-    return 0.5 * lr * (1.0 + math.cos(math.pi * step / steps))
 
 
 def refine_decoder(cfg: DecoderRefineConfig, train_set: Dataset, val_set: Dataset,

@@ -57,8 +57,8 @@ from learning.networks import ToolSynthModel
 from learning.train_config import STAGES, VARIANTS, TrainConfig, resolve_device
 
 log = logging.getLogger(__name__)
-__all__ = ["STAGES", "VARIANTS", "TrainConfig", "adam", "decoder_loss", "resolve_device", "stage_lr", "stage_seconds",
-           "train", "train_step"]
+__all__ = ["STAGES", "VARIANTS", "TrainConfig", "adam", "cosine_lr", "decoder_loss", "resolve_device", "stage_lr",
+           "stage_seconds", "train", "train_step"]
 
 PSI_PREFIXES = ("tool_encoder.", "decoder.")  # ψ and ψ' in a ToolSynthModel's state dict
 #: Fields that may change when a run is resumed (they do not change what is computed).
@@ -119,12 +119,18 @@ def adam(params: list[torch.nn.Parameter], lr: float) -> torch.optim.Adam:
         return torch.optim.Adam(params, lr=lr)
 
 
+def cosine_lr(lr: float, step: int, steps: int) -> float:
+    """The learning rate of step ``step`` (0-based) of ``steps``: ``lr`` decayed to 0 on a half cosine,
+    lr · (1 + cos(π · step / steps)) / 2."""
+    return 0.5 * lr * (1.0 + math.cos(math.pi * step / steps))
+
+
 def stage_lr(cfg: TrainConfig, done: int, steps: int) -> float:
     """Learning rate of a stage's step after ``done`` of its ``steps``: ``cfg.lr`` throughout, or
-    with ``lr_schedule = "cosine"`` lr · (1 + cos(π · done / steps)) / 2, from lr down towards 0."""
+    with ``lr_schedule = "cosine"`` ``cosine_lr``, from lr down towards 0."""
     if cfg.lr_schedule == "constant":
         return cfg.lr
-    return cfg.lr * 0.5 * (1.0 + math.cos(math.pi * done / steps))
+    return cosine_lr(cfg.lr, done, steps)
 
 
 def _set_mode(model: ToolSynthModel, stage: str) -> None:

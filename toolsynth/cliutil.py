@@ -45,14 +45,13 @@ def _scalar_type(tp: Any) -> Any:
     return tp
 
 
-def add_dataclass_args(parser: argparse.ArgumentParser, cls: type, exclude: tuple[str, ...] = (),
-                       positional: tuple[str, ...] = (), choices: dict[str, list] | None = None) -> None:
-    """Adds one flag per dataclass field of ``cls``."""
+def add_dataclass_args(parser: argparse.ArgumentParser, cls: type, choices: dict[str, list] | None = None) -> None:
+    """Adds one flag per dataclass field of ``cls``, its help from the class docstring's ``Attributes``."""
     docs = _field_docs(cls)
     hints = typing.get_type_hints(cls)
     choices = choices or {}
     for f in dataclasses.fields(cls):
-        if f.name in exclude or not f.init:
+        if not f.init:
             continue
         tp = _scalar_type(hints[f.name])
         required = f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
@@ -63,9 +62,6 @@ def add_dataclass_args(parser: argparse.ArgumentParser, cls: type, exclude: tupl
         kwargs: dict[str, Any] = {"help": help_}
         if f.name in choices:
             kwargs["choices"] = choices[f.name]
-        if f.name in positional:
-            parser.add_argument(f.name, type=tp if tp in (int, float, str, Path) else str, **kwargs)
-            continue
         flag = "--" + f.name.replace("_", "-")
         if tp is bool:
             parser.add_argument(flag, action=argparse.BooleanOptionalAction, default=default, **kwargs)
@@ -76,10 +72,7 @@ def add_dataclass_args(parser: argparse.ArgumentParser, cls: type, exclude: tupl
             parser.add_argument(flag, type=conv, default=default, required=required, dest=f.name, **kwargs)
 
 
-def dataclass_from_args(cls: type, args: argparse.Namespace, **overrides: Any) -> Any:
+def dataclass_from_args(cls: type, args: argparse.Namespace) -> Any:
+    """``cls`` from the flags ``add_dataclass_args`` added (lists become tuples)."""
     values = {f.name: getattr(args, f.name) for f in dataclasses.fields(cls) if f.init and hasattr(args, f.name)}
-    for k, v in values.items():
-        if isinstance(v, list):
-            values[k] = tuple(v)
-    values.update(overrides)
-    return cls(**values)
+    return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in values.items()})

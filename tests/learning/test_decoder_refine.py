@@ -9,8 +9,9 @@ import pytest
 import torch
 
 from learning.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
-from learning.decoder_refine import KEY, DecoderRefineConfig, cosine_lr, refine_decoder
+from learning.decoder_refine import KEY, DecoderRefineConfig, refine_decoder
 from learning.errors import LearningError
+from learning.train import cosine_lr
 from sim.dataset.torch_data import ToolTaskDataset
 
 
