@@ -80,24 +80,32 @@ def from_dict(cls: type[T], d: dict[str, Any], where: str | None = None) -> T:
     return cls(**kwargs)
 
 
-def add_arguments(parser: argparse.ArgumentParser, cls: type, prefix: str = "") -> None:
-    """Adds one ``--flag`` per field of ``cls`` (defaults left as None: ``from_args`` keeps the
-    dataclass defaults for flags that were not given)."""
+def add_arguments(parser: argparse.ArgumentParser, cls: type, prefix: str = "", base: Any = None) -> None:
+    """Adds one ``--flag`` per field of ``cls``, its help from the field's ``help`` metadata, its
+    valid values from ``choices``, the default of ``base`` (default: ``cls()``) shown. Flags not
+    given stay None, so ``from_args`` keeps the dataclass defaults."""
     hints = typing.get_type_hints(cls)
+    base = base if base is not None else cls()
     for f in dataclasses.fields(cls):
         tp, _ = _strip_optional(hints[f.name])
         name = f"{prefix}{f.name}".replace("_", "-")
-        helptext = f.metadata.get("help", "").replace("%", "%%")  # argparse formats help with %
+        default = getattr(base, f.name)
         if dataclasses.is_dataclass(tp):
-            add_arguments(parser, tp, prefix=f"{prefix}{f.name}_")
-        elif tp is bool:
-            parser.add_argument(f"--{name}", action=argparse.BooleanOptionalAction, default=None, help=helptext)
+            add_arguments(parser, tp, prefix=f"{prefix}{f.name}_", base=default)
+            continue
+        shown = " ".join(map(str, default)) if isinstance(default, tuple) else default
+        helptext = f"{f.metadata.get('help', '')} (default: {shown})".strip().replace("%", "%%")  # argparse % format
+        kwargs: dict[str, Any] = {"default": None, "help": helptext}
+        if "choices" in f.metadata:
+            kwargs["choices"] = list(f.metadata["choices"])
+        if tp is bool:
+            parser.add_argument(f"--{name}", action=argparse.BooleanOptionalAction, **kwargs)
         elif typing.get_origin(tp) is tuple:
             args = typing.get_args(tp)
             nargs: int | str = "+" if len(args) == 2 and args[1] is Ellipsis else len(args)
-            parser.add_argument(f"--{name}", type=args[0], nargs=nargs, default=None, help=helptext)
+            parser.add_argument(f"--{name}", type=args[0], nargs=nargs, **kwargs)
         else:
-            parser.add_argument(f"--{name}", type=tp, default=None, help=helptext)
+            parser.add_argument(f"--{name}", type=tp, **kwargs)
 
 
 def from_args(cls: type[T], ns: argparse.Namespace, base: T | None = None, prefix: str = "") -> T:

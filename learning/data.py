@@ -128,7 +128,8 @@ def stratified(groups: np.ndarray, limit: int) -> list[int]:
     quota[: limit % len(members)] += 1
     out: list[int] = []
     for m, q in zip(members, quota):
-        out += [int(m[k]) for k in evenly_spaced(len(m), int(min(q, len(m))))]
+        if q:  # evenly_spaced reads 0 as all
+            out += [int(m[k]) for k in evenly_spaced(len(m), int(min(q, len(m))))]
     return sorted(out)
 
 

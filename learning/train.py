@@ -33,6 +33,7 @@ import torch
 from torch.utils.data import DataLoader, Dataset, Subset
 
 from learning.checkpoint import (
+    ENSEMBLE_STAGE,
     Checkpoint,
     CheckpointError,
     code_version,
@@ -206,6 +207,9 @@ class _Run:
         if cfg.resume and final.is_file():
             return final
         ck = load_checkpoint(path, self.device)
+        if ck.stage == ENSEMBLE_STAGE:
+            raise CheckpointError(f"--recon-from {path} is a σ ensemble file, not a model; give a checkpoint of "
+                                  f"the curriculum, e.g. {ck.config['ensemble']['checkpoint']}")
         if ck.data_fingerprint != self.fingerprint:
             raise CheckpointError(f"--recon-from {path} was trained on data {ck.data_fingerprint}, "
                                   f"now given {self.fingerprint}")
@@ -216,6 +220,9 @@ class _Run:
         torch.manual_seed(cfg.seed)
         model = ToolSynthModel(cfg.model).to(self.device)
         state = model.state_dict()
+        missing = sorted(k for k in state if k.startswith(PSI_PREFIXES) and k not in ck.model)
+        if missing:
+            raise CheckpointError(f"--recon-from {path} ({ck.stage!r}) lacks ψ / ψ' weights: {missing[:3]}")
         state.update({k: v.to(state[k].dtype) for k, v in ck.model.items() if k.startswith(PSI_PREFIXES)})
         model.load_state_dict(state)
         save_checkpoint(final, self._checkpoint(model, "recon", cfg.recon_steps, None, None))
@@ -322,8 +329,12 @@ def _differing(old: dict[str, Any], new: dict[str, Any]) -> list[str]:
 
 
 def _check_run_dir(cfg: TrainConfig, out: Path) -> None:
+    """Writes ``out/config.json``, unless ``out`` holds checkpoints of a run with another config.
+    A run that stopped before its first checkpoint (a refused ``--init``, say) leaves nothing to
+    resume, so its config is replaced."""
     path = out / "config.json"
-    if cfg.resume and path.is_file():
+    started = any(any((out / stage).glob("*.pt")) for stage in STAGES)
+    if cfg.resume and path.is_file() and started:
         try:  # fields added since the run started take their defaults
             old = to_dict(from_dict(TrainConfig, json.loads(path.read_text())))
         except (LearningError, ValueError, TypeError) as exc:

@@ -26,8 +26,8 @@ def resolve_device(device: str) -> torch.device:
     return torch.device(device)
 
 
-def _h(text: str) -> dict[str, str]:
-    return {"help": text}
+def _h(text: str, choices: tuple[str, ...] = ()) -> dict:
+    return {"help": text, "choices": choices} if choices else {"help": text}
 
 
 @dataclass(frozen=True)
@@ -35,14 +35,13 @@ class TrainConfig:
     """The curriculum of ``learning.train``. Defaults follow the paper; ``tiny()`` is for tests."""
 
     out: str = field(default="runs/train", metadata=_h("run directory (checkpoints, TensorBoard, metrics.json)"))
-    variant: str = field(default="both", metadata=_h(f"one of {list(VARIANTS)}"))
+    variant: str = field(default="both", metadata=_h("which variants to train", VARIANTS))
     recon_steps: int = field(default=10_000, metadata=_h("reconstruction pre-training steps (paper §4: 10,000)"))
     predictor_steps: int = field(default=5_000, metadata=_h("predictor steps per variant (paper §4: 5,000)"))
     batch_size: int = field(default=16, metadata=_h("appendix B: 16"))
     lr: float = field(default=1e-4, metadata=_h("Adam learning rate (appendix B: 1e-4)"))
     lr_schedule: str = field(default="constant", metadata=_h(
-        f"one of {list(LR_SCHEDULES)}; the paper keeps the rate constant, cosine takes it to 0 over each stage's steps "
-        "(an extension)"))
+        "the paper keeps the rate constant, cosine takes it to 0 over each stage's steps (an extension)", LR_SCHEDULES))
     init: str = field(default="", metadata=_h(
         "a task-driven or task-unaware checkpoint of --variant to train on: its weights start the predictor stage in "
         "place of the reconstruction stage, which is skipped, and the steps count on from its step (an extension)"))
@@ -53,7 +52,7 @@ class TrainConfig:
     lambda_laplacian: float = field(default=LAMBDA_LAPLACIAN, metadata=_h("SoftRas default 5e-3"))
     lambda_flatten: float = field(default=LAMBDA_FLATTEN, metadata=_h("SoftRas default 5e-4"))
     recon_in_predictor: bool = field(default=True, metadata=_h("task-driven predictor loss = L_recon + L_task (eq. 4)"))
-    seed: int = 0
+    seed: int = field(default=0, metadata=_h("seed of the weights, the batch order and the input views"))
     device: str = field(default="auto", metadata=_h("auto (CUDA when present), cpu, cuda, cuda:N"))
     num_workers: int = field(default=0, metadata=_h("DataLoader worker processes"))
     val_every: int = field(default=500, metadata=_h("predictor steps between validations (checkpoint selection)"))
@@ -65,13 +64,13 @@ class TrainConfig:
     recon_val_items: int = field(default=500, metadata=_h("validation items per reconstruction validation (0 = all)"))
     final_val_items: int = field(default=0, metadata=_h("validation items for the final evaluation of each selected "
                                                         "checkpoint (0 = all)"))
-    val_batch_size: int = 64
+    val_batch_size: int = field(default=64, metadata=_h("batch size of validation passes"))
     select_scenarios: tuple[int, ...] = field(
         default=(0, 1, 2, 3), metadata=_h("scenario types (0..4 = A..E) whose validation task loss selects checkpoints; "
                                           "E is held out from training (DESIGN §4), so not used by default"))
     checkpoint_every: int = field(default=250, metadata=_h("steps between resumable checkpoints (latest.pt)"))
-    log_every: int = 50
-    tensorboard: bool = True
+    log_every: int = field(default=50, metadata=_h("steps between log lines"))
+    tensorboard: bool = field(default=True, metadata=_h("write TensorBoard scalars and image grids to --out"))
     resume: bool = field(default=True, metadata=_h("continue a killed run found in --out"))
     model: ModelConfig = field(default_factory=ModelConfig)
 

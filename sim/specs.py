@@ -149,7 +149,8 @@ class TaskSpec:
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> TaskSpec:
         d = dict(d)
-        d["target"] = tuple(d.get("target", ()))
+        if isinstance(d.get("target"), list):
+            d["target"] = tuple(d["target"])
         d["obstacles"] = tuple(_from_dict(Box, o) for o in d.get("obstacles", ()))
         return _from_dict(cls, d)
 
@@ -202,10 +203,16 @@ class Verdict:
 
 
 def _from_dict(cls: type, d: dict[str, Any]) -> Any:
-    names = {f.name for f in dataclasses.fields(cls)}
+    fields = dataclasses.fields(cls)
+    names = {f.name for f in fields}
     unknown = set(d) - names
     if unknown:
         raise SpecError(f"{cls.__name__}: unknown field(s) {sorted(unknown)}; valid fields are {sorted(names)}")
+    missing = [f.name for f in fields if f.name not in d and f.default is dataclasses.MISSING
+               and f.default_factory is dataclasses.MISSING]
+    if missing:
+        raise SpecError(f"{cls.__name__}: missing field(s) {missing}; required are "
+                        f"{[f.name for f in fields if f.default is dataclasses.MISSING]}")
     try:
         return cls(**d)
     except TypeError as exc:

@@ -106,6 +106,14 @@ def test_train_eval_imagine_end_to_end(small_dataset, tiny_run, tmp_path):
     assert (from_images["sigma"], from_images["steps"]) == (verdict["sigma"], verdict["steps"])  # the same inputs
     assert np.allclose(from_images["task"]["target"], verdict["task"]["target"], atol=1 / 128)
     assert main(["imagine", "--checkpoint", str(td), *images, "--out", str(again)]) == 2  # the mask is missing
+    import imageio.v3 as iio
+
+    big_mask = tmp_path / "mask256.png"  # a mask of another size than the view
+    iio.imwrite(big_mask, np.repeat(np.repeat(iio.imread(inputs / "tool_silhouette.png"), 2, 0), 2, 1))
+    assert main(["imagine", "--checkpoint", str(td), *images, "--tool-silhouette", str(big_mask),
+                 "--out", str(again)]) == 2
+    assert main(["imagine", "--checkpoint", str(td), *images, "--tool-silhouette", str(big_mask),
+                 "--out", str(big_mask)]) == 2  # --out is a file: refused before any work
     both = ["--data", str(root / "val"), *images[:2]]  # a dataset task and a task image at once
     assert main(["imagine", "--checkpoint", str(td), *both, "--out", str(again)]) == 2
 

@@ -28,7 +28,8 @@ from pathlib import Path
 # training steps 5-10x slower. Must be set before torch is imported.
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
-from toolsynth.cliutil import add_dataclass_args, dataclass_from_args
+from toolsynth.cliutil import OutPathError, add_dataclass_args, check_out, dataclass_from_args
+from toolsynth.version import code_version
 
 
 def cmd_data_build(args: argparse.Namespace) -> int:
@@ -78,6 +79,15 @@ def cmd_data_show(args: argparse.Namespace) -> int:
     from sim.dataset.sheet import contact_sheet
     from sim.errors import DatasetError
 
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from matplotlib.figure import Figure
+
+    formats = Figure().canvas.get_supported_filetypes()
+    if args.out.suffix.lstrip(".").lower() not in formats:
+        raise DatasetError(f"--out {args.out}: unsupported image format {args.out.suffix!r}; use one of "
+                           f"{sorted('.' + k for k in formats)}")
     dirs = find_splits(args.dir)
     if args.split:
         dirs = [d for d in dirs if d.name == args.split]
@@ -98,6 +108,7 @@ def cmd_doctor(args: argparse.Namespace) -> int:
 
     import numpy as np
 
+    print(f"toolsynth {code_version()}")
     img = TaskRenderer().render(sample_task("A", np.random.default_rng(0)))
     print(f"MUJOCO_GL={backend}: rendered a {img.shape[0]}x{img.shape[1]} task image")
     for pkg in ("mujoco", "dm-control", "torch", "coacd", "mink", "trimesh", "shapely", "h5py"):
@@ -182,11 +193,24 @@ def cmd_imagine(args: argparse.Namespace) -> int:
     v = summary["verdict"]
     print(json.dumps({k: summary[k] for k in ("steps", "sigma", "sigma_reached")} | {"feasible": v["feasible"],
                      "reason": v["reason"]}, indent=2))
-    print(f"wrote {args.out}/evolution.png, imagined.obj, verdict.json, task.json, inputs/")
+    pose = ", pose.json" if v["feasible"] else ""
+    print(f"wrote {args.out}/: evolution.png, sigma.png, imagined.obj, warm_start.obj, verdict.json, task.json{pose}, "
+          f"inputs/")
     if v["feasible"]:
         print(f"robot check: toolsynth validate --mesh {args.out}/imagined.obj --task {args.out}/task.json "
               f"--pose {args.out}/pose.json")
     return 0
+
+
+class _Version(argparse.Action):
+    """``--version``: the code version recorded with datasets and checkpoints (read only when asked)."""
+
+    def __init__(self, option_strings, dest, **kwargs) -> None:
+        super().__init__(option_strings, dest, nargs=0, default=argparse.SUPPRESS, **kwargs)
+
+    def __call__(self, parser, namespace, values, option_string=None) -> None:
+        print(f"toolsynth {code_version()}")
+        parser.exit()
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -204,6 +228,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="toolsynth", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+    p.add_argument("--version", action=_Version, help="print the code version (package version + git commit)")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     demo = sub.add_parser("demo", help="tasks of every type, tools judged by the 2D check, a report with figures")
@@ -226,7 +251,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", type=Path, required=True, help="PNG file to write")
     s.add_argument("--split", default=None, help="which split under a root (default: the first found)")
     s.add_argument("--per-cell", type=int, default=2, help="examples per type and label (default: 2)")
-    s.set_defaults(func=cmd_data_show)
+    s.set_defaults(func=cmd_data_show, out_kind="file")
 
     tr = sub.add_parser("train", help="train psi, psi', phi and sigma with the paper's curriculum")
     add_train_arguments(tr)
@@ -246,7 +271,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     en = sub.add_parser("ensemble", help="extension: one file of several σ that imagination must all convince")
     add_dataclass_args(en, EnsembleConfig)
-    en.set_defaults(func=cmd_ensemble)
+    en.set_defaults(func=cmd_ensemble, out_kind="file")
 
     im = sub.add_parser("imagine", help="imagine a tool for one task from one warm-start tool")
     add_dataclass_args(im, ImagineArgs, choices={"method": ["gradient", "random-walk"]})
@@ -267,7 +292,7 @@ def _errors() -> tuple[type[BaseException], ...]:
     from sim.errors import SimError
     from validate.errors import ValidateError
 
-    return (SimError, ModelError, LearningError, ValidateError)
+    return (SimError, ModelError, LearningError, ValidateError, OutPathError)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -284,6 +309,8 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO, format="%(asctime)s %(levelname)s "
                         "%(message)s", force=True)
     try:
+        if getattr(args, "out", None) is not None:
+            check_out(args.out, getattr(args, "out_kind", "dir"))
         return int(args.func(args) or 0)
     except _errors() as exc:
         print(f"error: {exc}", file=sys.stderr)

@@ -76,3 +76,22 @@ def dataclass_from_args(cls: type, args: argparse.Namespace) -> Any:
     """``cls`` from the flags ``add_dataclass_args`` added (lists become tuples)."""
     values = {f.name: getattr(args, f.name) for f in dataclasses.fields(cls) if f.init and hasattr(args, f.name)}
     return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in values.items()})
+
+
+class OutPathError(ValueError):
+    """An ``--out`` path that cannot take the command's output."""
+
+
+def check_out(path: Path, kind: str) -> None:
+    """Raises ``OutPathError`` before any work when ``--out`` cannot be written: ``kind`` ``dir`` (a
+    folder the command creates or fills) or ``file`` (one file, its folder created if missing)."""
+    path = Path(path)
+    if kind == "dir" and path.exists() and not path.is_dir():
+        raise OutPathError(f"--out {path}: exists and is not a directory; give a new or existing folder")
+    if kind == "file" and path.is_dir():
+        raise OutPathError(f"--out {path}: is a directory; give the path of the file to write")
+    for parent in (path if kind == "dir" else path.parent, *path.parents):
+        if parent.exists():
+            if not parent.is_dir():
+                raise OutPathError(f"--out {path}: {parent} is a file, not a directory")
+            break

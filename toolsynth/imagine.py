@@ -151,8 +151,11 @@ def load_inputs(args: ImagineArgs) -> tuple[TaskSpec, np.ndarray, np.ndarray, np
         image = renderer.render(task)
         renderer.close()
     if args.tool_image is not None:
-        rgb = dataset_size(read_image(args.tool_image, "--tool-image"))
-        sil = dataset_size(read_image(args.tool_silhouette, "--tool-silhouette").max(axis=-1) > 0)
+        view, mask = read_image(args.tool_image, "--tool-image"), read_image(args.tool_silhouette, "--tool-silhouette")
+        if view.shape != mask.shape:
+            raise SpecError(f"--tool-silhouette {args.tool_silhouette}: {mask.shape[0]} px wide, --tool-image "
+                            f"{args.tool_image} {view.shape[0]} px; the mask must be the view's size")
+        rgb, sil = dataset_size(view), dataset_size(mask.max(axis=-1) > 0)
         if not sil.any():
             raise SpecError(f"--tool-silhouette {args.tool_silhouette}: the mask is empty")
         return task, image, rgb, sil

@@ -1,4 +1,4 @@
-"""Command-line entry: ``toolsynth validate`` for one tool, a batch over a dataset split, or imagined tools.
+"""toolsynth validate: one tool, a batch over a dataset split, or imagined tools, tried with the JACO arm.
 
     toolsynth validate --mesh FILE --task SPEC [--pose POSE] [--video V.mp4] [--out V.json]
     toolsynth validate --task SPLIT_DIR:INDEX [--mesh FILE] ...       a dataset task (and its tool)
@@ -22,6 +22,7 @@ import os
 import sys
 import typing
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 from sim.specs import Pose, TaskSpec
@@ -162,6 +163,8 @@ def cli_run(ns: argparse.Namespace, argv: list[str] | None = None) -> int:
     args = ValidateArgs(**{k: v for k, v in vars(ns).items() if k in names})
     try:
         form = args.form
+        if args.out:
+            _check_out(Path(args.out), form)
         if form == "batch":
             return _run_batch(args, argv)
         if form == "imagined":
@@ -234,8 +237,24 @@ def _command(argv: list[str] | None) -> str:
     return "toolsynth validate " + " ".join(words)
 
 
+def _check_out(out: Path, form: str) -> None:
+    """Refuses an ``--out`` the form cannot write to, before any rollout: a file for the single-tool
+    form, a folder for the others."""
+    if form == "single" and out.is_dir():
+        raise ConfigError(f"--out {out}: is a directory; the single-tool form writes one JSON file")
+    if form != "single" and out.exists() and not out.is_dir():
+        raise ConfigError(f"--out {out}: exists and is not a directory; the {form} form writes a folder")
+    for parent in out.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise ConfigError(f"--out {out}: {parent} is a file, not a directory")
+            break
+
+
 def _json_arg(value: str, flag: str) -> dict[str, Any]:
     """A JSON object from a file path or an inline string."""
+    if value.endswith(".json") and not os.path.isfile(value):
+        raise ConfigError(f"{flag} {value}: no such file")
     try:
         if os.path.isfile(value):
             with open(value) as fh:

@@ -42,13 +42,15 @@ class BuildConfig:
     """``toolsynth data build`` options.
 
     Attributes:
-      split: one of ``sim.dataset.splits.SPLITS``.
+      split: which split to build (sizes and types: the README's dataset table).
       out: dataset root; the split is written to ``out/<split>/``.
-      n: number of tasks (default: the paper's size for the split).
+      n: number of tasks, a multiple of the split's types (x 2 labels for train and val, which are
+        exactly balanced) (default: the paper's size for the split).
       seed: base seed of every draw.
       workers: worker processes (1 runs in this process).
-      library: unique tools rendered for the split (default: the split's, at most 4 per task).
-      shard_size: tasks per task shard; tool_shard_size: tools per tool shard.
+      library: unique tools rendered for the split (default: the split's, at most max(120, 4 per task)).
+      shard_size: tasks per task shard.
+      tool_shard_size: tools per tool shard.
       sampler_version: which version of the task samplers draws the tasks
         (``sim.scenarios.SAMPLER_VERSIONS``; tools are the same in every version).
     """

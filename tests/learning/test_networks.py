@@ -176,6 +176,11 @@ def test_configs_round_trip_through_dicts_and_flags():
     got = from_args(TrainConfig, ns)
     assert got.variant == "task-driven" and got.batch_size == 8 and got.tensorboard is False
     assert got.model.tool_encoder.channels == (16, 32, 64, 64) and got.lr == 1e-4
+    helps = {a.dest: a.help for a in parser._actions}
+    assert "(default: 5000)" in helps["predictor_steps"] and "(default: 0.0001)" in helps["lr"]
+    assert f"(default: {TrainConfig().model.sigma_ndc})" in helps["model_sigma_ndc"]  # nested configs' defaults
+    with pytest.raises(SystemExit):  # choices are checked by the parser, which names them
+        parser.parse_args(["--variant", "all"])
     with pytest.raises(LearningError, match="valid fields"):
         from_dict(TrainConfig, {"varaint": "both"})
     with pytest.raises(LearningError, match="variant must be one of"):

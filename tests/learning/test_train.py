@@ -296,6 +296,8 @@ def test_validation_subsets_are_stratified_over_type_and_label():
     assert np.bincount(groups[picks]).tolist() == [100] * 10
     odd = stratified(groups, 13)  # remainders go to the first groups
     assert np.bincount(groups[odd], minlength=10).tolist() == [2, 2, 2] + [1] * 7
+    few = stratified(groups, 4)  # fewer items than groups: the last groups get none, not all
+    assert np.bincount(groups[few], minlength=10).tolist() == [1] * 4 + [0] * 6
     assert stratified(groups, 0) == list(range(2500))
     small = np.array([0, 0, 0, 1])  # a group smaller than its quota gives what it has
     assert sorted(stratified(small, 3)) == [0, 2, 3]

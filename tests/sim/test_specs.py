@@ -48,6 +48,10 @@ def test_unknown_field_in_json():
     with pytest.raises(SpecError, match="unknown field"):
         ToolSpec.from_dict({"kind": "stick", "handle_length": 0.3, "handle_width": 0.02, "thickness": 0.02,
                             "colour": "red"})
+    with pytest.raises(SpecError, match=r"missing field\(s\) \['target'\]"):
+        TaskSpec.from_dict({"scenario": "A"})
+    with pytest.raises(SpecError, match=r"missing field\(s\) \['scenario'\]"):
+        TaskSpec.from_dict({"target": [0.0, 0.3]})
 
 
 def test_round_trip():
