@@ -22,7 +22,7 @@ from torch.utils.data import Subset
 
 from learning.checkpoint import load_model
 from learning.data import item_groups, stratified
-from learning.experiments import decode, encode_instances
+from learning.latent import decode, encode_instances
 from learning.judge import topdown_polygon
 from models.tools import footprint
 from sim.dataset.torch_data import ToolTaskDataset

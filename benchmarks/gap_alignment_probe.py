@@ -28,7 +28,7 @@ import torch
 from torch.utils.data import Subset
 
 from learning.checkpoint import load_model
-from learning.experiments import encode_instances
+from learning.latent import encode_instances
 from models.tools import footprint
 from sim.dataset.reader import SplitReader
 from sim.dataset.torch_data import ToolTaskDataset

@@ -75,7 +75,7 @@ def predictions(checkpoint: Path, split: Path, items: np.ndarray) -> tuple[np.nd
     from torch.utils.data import Subset
 
     from learning.checkpoint import load_model
-    from learning.experiments import encode_instances
+    from learning.latent import encode_instances
     from sim.dataset.torch_data import ToolTaskDataset
 
     model, _ = load_model(checkpoint)

@@ -102,7 +102,7 @@ def load_sigmas(path: str | os.PathLike, model: nn.Module) -> list[nn.Module]:
 
 
 class SigmaEnsemble:
-    """Task-bound σ (``learning.experiments.TaskBoundSigma``) combined: each instance follows the
+    """Task-bound σ (``learning.latent.TaskBoundSigma``) combined: each instance follows the
     σ least convinced of it, so p ≥ γ means every σ is at γ."""
 
     def __init__(self, members: list) -> None:

@@ -17,17 +17,16 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
-import torch
-import torch.nn.functional as F
 from torch import Tensor, nn
-from torch.utils.data import DataLoader, Subset
+from torch.utils.data import Subset
 
 from learning.checkpoint import write_json
-from learning.data import evenly_spaced, item_labels
+from learning.data import item_labels
 from learning.errors import LearningError
-from learning.imagination import (ImagineConfig, ImagineResult, LatentRegion, PrincipalCoordinates, imagine,
-                                  imagine_in_coordinates)
+from learning.imagination import ImagineConfig, ImagineResult
 from learning.judge import judge_meshes, judge_workers, parallel_map
+from learning.latent import (Region, check_region, decode, encode_instances, fit_region, imagine_in_region,
+                             task_bound_logits)
 from learning.stats import Rate, paired_by_type, rates_by_type
 from sim.specs import SCENARIO_TYPES
 
@@ -38,8 +37,6 @@ IMAGINATION_SPLITS = ("test-imagination", "val")
 #: Method pairs compared instance by instance (``learning.stats.paired_difference``): the paper's
 #: ordering random walk < task-unaware < task-driven, each pair as (higher, lower).
 PAIRED = (("task-driven", "task-unaware"), ("task-unaware", "random-walk"), ("task-driven", "random-walk"))
-LATENT_SPACES = ("z", "principal")
-REGION_ITEMS = 2_000  # training items whose tool latents define the latent region
 
 
 @dataclass(frozen=True)
@@ -112,17 +109,6 @@ class EvalConfig:
         object.__setattr__(self, "methods", tuple(self.methods))
 
 
-def check_region(latent_region: float, latent_space: str) -> None:
-    """Raises unless (``--latent-region``, ``--latent-space``) name a region (see ``EvalConfig``)."""
-    if not 0 <= latent_region <= 1:
-        raise LearningError(f"--latent-region must be 0 (off) or in (0, 1], got {latent_region}")
-    if latent_space not in LATENT_SPACES:
-        raise LearningError(f"--latent-space must be one of {list(LATENT_SPACES)}, got {latent_space!r}")
-    if latent_space == "principal" and not latent_region:
-        raise LearningError("--latent-space principal needs --latent-region in (0, 1]: the share of the "
-                            "training latents' variance whose axes are stepped (1 = all)")
-
-
 def balanced_subset(scenarios: np.ndarray, n: int) -> list[int]:
     """The first n / types indices of every type (all when n = 0)."""
     if n <= 0:
@@ -142,160 +128,6 @@ def imagination_instances(reader, n: int) -> list[int]:
     if len(infeasible) == 0:
         raise LearningError(f"{reader.split}: no infeasible (task, tool) items to imagine from")
     return [int(infeasible[k]) for k in balanced_subset(np.asarray(reader.scenario)[infeasible], n)]
-
-
-class TaskBoundSigma:
-    """σ's logits as a function of z_T alone, the task's share of the first layer computed once.
-
-    h_cat = [z_G, z_T] enters a Linear layer, so W h_cat + b = W_G z_G + b + W_T z_T. Called as
-    ``fn(z, idx)`` it gives differentiable logits. ``success_and_grad`` gives σ's success
-    probability p and ∂L/∂z_T of L = -log p in closed form for appendix B's MLP (Linear, ELU,
-    Linear, ELU, Linear), which ``imagine`` uses in place of autograd: the same four matrix
-    products, with the elementwise work done in place (on the 2 CPU cores, 77 against 81 ms
-    per random-walk step of 1,250 instances, of which the products take 62).
-    """
-
-    def __init__(self, sigma: nn.Module, z_task: Tensor) -> None:
-        net = sigma.net
-        first, d_task = net[0], z_task.shape[1]
-        self.const = (z_task @ first.weight[:, :d_task].T + first.bias).detach()  # (N, H1)
-        self.w_tool = first.weight[:, d_task:].detach()  # (H1, D)
-        self._every = torch.arange(len(z_task), device=z_task.device)
-        self.rest = net[1:]
-        kinds = [type(m) for m in net]
-        if kinds != [nn.Linear, nn.ELU, nn.Linear, nn.ELU, nn.Linear] or any(m.alpha != 1 for m in net[1::2]):
-            raise LearningError(f"σ must be appendix B's Linear-ELU-Linear-ELU-Linear MLP, got {kinds}")
-        self.w2, self.b2 = net[2].weight.detach(), net[2].bias.detach()
-        w3, b3 = net[4].weight.detach(), net[4].bias.detach()
-        self.w3 = w3[1] - w3[0]  # success minus failure logit, (H2,)
-        self.b3 = b3[1] - b3[0]
-
-    def _const(self, idx: Tensor) -> Tensor:
-        every = len(idx) == len(self.const) and torch.equal(idx, self._every)
-        return self.const if every else self.const[idx]  # no copy while every instance is active
-
-    def __call__(self, z: Tensor, idx: Tensor) -> Tensor:
-        return self.rest(z @ self.w_tool.T + self._const(idx))
-
-    @torch.no_grad()
-    def success_and_grad(self, z: Tensor, idx: Tensor) -> tuple[Tensor, Tensor]:
-        """(p (B,), ∂L/∂z (B, D)) for L = -log p, summed over rows (each row's gradient is its own).
-
-        With d = logit_success - logit_failure, p = sigmoid(d) and ∂L/∂d = p - 1; an ELU's
-        derivative is min(h + 1, 1) of its output h (exp(a) below 0, 1 above).
-        """
-        h1 = F.elu_(torch.addmm(self._const(idx), z, self.w_tool.T))
-        h2 = F.elu_(torch.addmm(self.b2, h1, self.w2.T))
-        p = torch.sigmoid(h2 @ self.w3 + self.b3)
-        g = h2.add_(1).clamp_(max=1).mul_(self.w3).mul_((p - 1)[:, None])  # ∂L/∂a2
-        g = torch.mm(g, self.w2).mul_(h1.add_(1).clamp_(max=1))  # ∂L/∂a1
-        return p, g @ self.w_tool
-
-
-def task_bound_logits(model, z_task: Tensor, sigmas: list[nn.Module] | None = None):
-    """σ of ``model`` bound to the task latents ``z_task`` (N, 256), see ``TaskBoundSigma``; with
-    ``sigmas`` (``learning.ensemble.load_sigmas``), their ``SigmaEnsemble`` instead."""
-    from learning.ensemble import SigmaEnsemble
-
-    if sigmas is None:
-        return TaskBoundSigma(model.classifier, z_task)
-    return SigmaEnsemble([TaskBoundSigma(s, z_task) for s in sigmas])
-
-
-Region = LatentRegion | PrincipalCoordinates | None
-
-
-def fit_region(model, data: Path, variance: float, space: str, device, seed: int = 0) -> Region:
-    """The latent region of ``EvalConfig.latent_region`` / ``latent_space`` for a model, fitted to the
-    latents of ``REGION_ITEMS`` evenly spaced training tools (None when ``variance`` is 0)."""
-    from sim.dataset.torch_data import ToolTaskDataset
-
-    if not variance:
-        return None
-    train = ToolTaskDataset(Path(data) / "train", seed=seed)
-    z_train, _ = encode_instances(model, Subset(train, evenly_spaced(len(train), REGION_ITEMS)), device, tasks=False)
-    return (PrincipalCoordinates.fit if space == "principal" else LatentRegion.fit)(z_train, variance)
-
-
-def imagine_in_region(logits_fn, z0: Tensor, cfg: ImagineConfig, region: Region) -> ImagineResult:
-    """Imagination on z_T (clipped to a ``LatentRegion``, if any) or on ``PrincipalCoordinates``."""
-    if isinstance(region, PrincipalCoordinates):
-        return imagine_in_coordinates(logits_fn, z0, cfg, region)
-    return imagine(logits_fn, z0, cfg, region)
-
-
-@torch.no_grad()
-def encode_instances(model, dataset, device, batch_size: int = 64, tasks: bool = True) -> tuple[Tensor, Tensor | None]:
-    """(z_T of each instance's input view, z_G of its task, or None without ``tasks``)."""
-    zt, zg = [], []
-    for b in DataLoader(dataset, batch_size=batch_size):
-        zt.append(model.encode_tool(b["view_rgb"][:, 0].to(device), b["view_sil"][:, 0].to(device)))
-        if tasks:
-            zg.append(model.encode_task(b["task_image"].to(device)))
-    return torch.cat(zt), torch.cat(zg) if tasks else None
-
-
-@torch.no_grad()
-def decode(model, z: Tensor, batch_size: int = 256) -> np.ndarray:
-    """(B, V, 3) vertices [m] of decoded latents."""
-    out = [model.decode(z[i:i + batch_size])[0].cpu().numpy() for i in range(0, len(z), batch_size)]
-    return np.concatenate(out)
-
-
-@dataclass(frozen=True)
-class ImaginedFromImages:
-    """``imagine_from_images``'s outcome for B instances.
-
-    Attributes:
-      result: the imagination run (σ, steps, snapshots).
-      config: the settings it ran with.
-      start, final: (B, V, 3) vertices [m] of the decoded warm starts and imagined tools.
-      faces, template: the decoder's faces and template vertices (for ``judge_mesh``).
-      space: ``z_T`` or ``principal coordinates`` (a hardened checkpoint's stored region).
-      sigmas: how many σ imagination had to convince.
-    """
-
-    result: ImagineResult
-    config: ImagineConfig
-    start: np.ndarray
-    final: np.ndarray
-    faces: np.ndarray
-    template: np.ndarray
-    space: str
-    sigmas: int
-
-
-def imagine_from_images(model, ck, rgb: np.ndarray, sil: np.ndarray, task_images: np.ndarray,
-                        sigmas: Path | None = None, **settings) -> ImaginedFromImages:
-    """Imagines a tool for each (tool view, task image) pair, as ``toolsynth imagine`` and the demo do.
-
-    ``rgb`` (B, H, W, 3) uint8 views, ``sil`` (B, H, W) their silhouettes, ``task_images`` (B, 128,
-    128, 3) uint8. A hardened checkpoint (``ck``) steps the principal coordinates and the step size
-    it was hardened with (``learning.hardening.stored_imagination``); ``sigmas`` names a σ ensemble
-    file (``toolsynth ensemble``); ``settings`` override ``ImagineConfig`` fields (snapshots past
-    ``max_steps`` are dropped).
-    """
-    from learning.ensemble import load_sigmas
-    from learning.hardening import stored_imagination
-    from sim.dataset.torch_data import task_tensor, tool_tensors
-
-    device = model.faces.device
-    region, lr = stored_imagination(ck)
-    if region is not None:
-        region = region.to(device)
-    rgb_t, sil_t = tool_tensors(rgb, sil, model.cfg.view_size)
-    with torch.no_grad():
-        z0 = model.encode_tool(rgb_t.to(device), sil_t.to(device))
-        zg = model.encode_task(task_tensor(task_images).to(device))
-    settings = {"lr": lr} | {k: v for k, v in settings.items() if v is not None}
-    max_steps = settings.get("max_steps", ImagineConfig.max_steps)
-    cfg = ImagineConfig(snapshots=tuple(s for s in ImagineConfig.snapshots if s <= max_steps), **settings)
-    members = load_sigmas(sigmas, model) if sigmas is not None else None
-    res = imagine_in_region(task_bound_logits(model, zg, members), z0, cfg, region)
-    return ImaginedFromImages(res, cfg, decode(model, z0), decode(model, res.z.to(device)), model.faces.cpu().numpy(),
-                              model.decoder.template_vertices.cpu().numpy(),
-                              "z_T" if region is None else "principal coordinates",
-                              1 if members is None else len(members))
 
 
 def judge_all(reader, indices: list[int], vertices: np.ndarray, faces: np.ndarray, template: np.ndarray,

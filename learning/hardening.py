@@ -30,9 +30,9 @@ from learning.checkpoint import Checkpoint, code_version, load_checkpoint, load_
 from learning.config import to_dict
 from learning.data import item_groups, item_labels, stratified
 from learning.errors import LearningError
-from learning.experiments import (VARIANTS, check_region, decode, encode_instances, fit_region, imagine_in_region,
-                                  judge_all, task_bound_logits)
+from learning.experiments import VARIANTS, judge_all
 from learning.imagination import ImagineConfig, PrincipalCoordinates
+from learning.latent import check_region, decode, encode_instances, fit_region, imagine_in_region, task_bound_logits
 from learning.judge import judge_workers
 from learning.networks import TASK_LATENT
 
@@ -105,15 +105,6 @@ class HardenConfig:
             raise LearningError(f"--lr and --imagine-lr must be positive, got {self.lr}, {self.imagine_lr}")
         check_region(self.latent_region, self.latent_space)
         object.__setattr__(self, "snapshots", tuple(sorted(set(int(s) for s in self.snapshots))))
-
-
-def stored_imagination(ckpt: Checkpoint) -> tuple[PrincipalCoordinates | None, float]:
-    """(principal coordinates, step size) that a hardened checkpoint's σ was hardened for, so it
-    imagines without the dataset; (None, the paper's 0.01) for any other checkpoint."""
-    coords = PrincipalCoordinates.from_state(ckpt.extras)
-    if coords is None:
-        return None, ImagineConfig.lr
-    return coords, float(ckpt.config["hardening"]["imagine_lr"])
 
 
 def imagined_latents(res, max_steps: int) -> tuple[np.ndarray, Tensor]:

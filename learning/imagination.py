@@ -16,7 +16,7 @@ steps as large as the gradient method's, in random directions. It stops by the s
 Everything is batched over instances; ``logits_fn(z, idx)`` gets the still-active rows and
 their instance indices (sorted), so the caller can pair them with each instance's task
 embedding. A ``logits_fn`` that also has ``success_and_grad(z, idx)`` -> (σ_success, ∂L/∂z)
-is stepped with that instead of autograd (``learning.experiments.TaskBoundSigma``).
+is stepped with that instead of autograd (``learning.latent.TaskBoundSigma``).
 
 Two extensions keep z_T where training tools lie: ``LatentRegion`` clips it after every step;
 ``PrincipalCoordinates`` with ``imagine_in_coordinates`` steps the whitened principal

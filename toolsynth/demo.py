@@ -58,7 +58,7 @@ def imagine_for_tasks(cfg: DemoConfig, tasks: list, images: list, warm: list[Too
     import trimesh
 
     from learning.checkpoint import load_model
-    from learning.experiments import imagine_from_images
+    from learning.latent import imagine_from_images
     from learning.figures import draw_evolution, draw_trajectories
     from learning.judge import judge_mesh
     from models.tools import tool_mesh
@@ -132,16 +132,11 @@ def validate_in_sim(tasks: list, verdicts: list, imagined: list[dict], out: Path
 
 
 def run_demo(cfg: DemoConfig) -> Path:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    """Writes the demo's figures, meshes, ``report.md`` and ``report.json`` into ``cfg.out``."""
     from learning.checkpoint import write_json
-    from models.tools import footprint, tool_mesh
-    from sim.dataset.sheet import draw_task
+    from models.tools import footprint
     from sim.feasibility import check
-    from sim.render import TaskRenderer, render_tool_views
+    from sim.render import TaskRenderer
     from toolsynth.version import code_version
 
     t0 = time.perf_counter()
@@ -155,6 +150,38 @@ def run_demo(cfg: DemoConfig) -> Path:
     images = [renderer.render(t) for t in tasks]
     renderer.close()
     verdicts = [[check(t, footprint(tool)) for _, tool in DEMO_TOOLS] for t in tasks]
+    draw_figures(tasks, images, verdicts, out)
+
+    imagined: list[dict] = []
+    warm_names: list[str] = []
+    if Path(cfg.checkpoint).exists():
+        warm_idx = [next(c for c, v in enumerate(vs) if not v.feasible) for vs in verdicts]
+        warm_names = [DEMO_TOOLS[c][0] for c in warm_idx]
+        imagined = imagine_for_tasks(cfg, tasks, images, [DEMO_TOOLS[c][1] for c in warm_idx], out)
+
+    sim_rows = validate_in_sim(tasks, verdicts, imagined, out)
+    lines = report_lines(cfg, tasks, verdicts, warm_names, imagined, sim_rows, out)
+    lines += [f"Code {code_version()}, {time.perf_counter() - t0:.1f} s.", ""]
+    report = out / "report.md"
+    report.write_text("\n".join(lines))
+    summary = {"tasks": [t.to_dict() for t in tasks], "tools": {n: t.to_dict() for n, t in DEMO_TOOLS},
+               "verdicts": [[v.to_dict() for v in vs] for vs in verdicts], "code_version": code_version(),
+               "imagined": [{k: v for k, v in r.items() if k != "vertices"} for r in imagined], "sim": sim_rows}
+    write_json(out / "report.json", summary)
+    return report
+
+
+def draw_figures(tasks: list, images: list, verdicts: list, out: Path) -> None:
+    """``verdicts.png`` (every toolkit tool on every task, at its proving pose when feasible) and
+    ``tool_views.png`` (the left hook in the 12 tool views and from the top)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from models.tools import tool_mesh
+    from sim.dataset.sheet import draw_task
+    from sim.render import render_tool_views
 
     fig, axes = plt.subplots(len(tasks), len(DEMO_TOOLS), figsize=(2.0 * len(DEMO_TOOLS), 2.0 * len(tasks)))
     for r, (task, img) in enumerate(zip(tasks, images)):
@@ -178,15 +205,10 @@ def run_demo(cfg: DemoConfig) -> Path:
     fig.savefig(out / "tool_views.png", dpi=100)
     plt.close(fig)
 
-    imagined: list[dict] = []
-    warm_names: list[str] = []
-    if Path(cfg.checkpoint).exists():
-        warm_idx = [next(c for c, v in enumerate(vs) if not v.feasible) for vs in verdicts]
-        warm_names = [DEMO_TOOLS[c][0] for c in warm_idx]
-        imagined = imagine_for_tasks(cfg, tasks, images, [DEMO_TOOLS[c][1] for c in warm_idx], out)
 
-    sim_rows = validate_in_sim(tasks, verdicts, imagined, out)
-
+def report_lines(cfg: DemoConfig, tasks: list, verdicts: list, warm_names: list[str], imagined: list[dict],
+                 sim_rows: list[dict], out: Path) -> list[str]:
+    """``report.md``'s Markdown: the toolkit's 2D verdicts, the imagined tools, the robot check."""
     rows = []
     for task, vs in zip(tasks, verdicts):
         cells = " | ".join("yes" if v.feasible else "no" for v in vs)
@@ -227,11 +249,4 @@ def run_demo(cfg: DemoConfig) -> Path:
         lines.append(f"| {r['scenario']} | {r['tool']} | {r['reason']} | {r['detail'][:80]} |")
     if (out / "validate" / "rollout.mp4").exists():
         lines += ["", "Rollout video of the first row: [validate/rollout.mp4](validate/rollout.mp4).", ""]
-    lines += [f"Code {code_version()}, {time.perf_counter() - t0:.1f} s.", ""]
-    report = out / "report.md"
-    report.write_text("\n".join(lines))
-    summary = {"tasks": [t.to_dict() for t in tasks], "tools": {n: t.to_dict() for n, t in DEMO_TOOLS},
-               "verdicts": [[v.to_dict() for v in vs] for vs in verdicts], "code_version": code_version(),
-               "imagined": [{k: v for k, v in r.items() if k != "vertices"} for r in imagined], "sim": sim_rows}
-    write_json(out / "report.json", summary)
-    return report
+    return lines

@@ -183,7 +183,7 @@ def imagine_one(args: ImagineArgs) -> dict:
     import trimesh
 
     from learning.checkpoint import load_model, write_json
-    from learning.experiments import imagine_from_images
+    from learning.latent import imagine_from_images
     from learning.figures import draw_evolution, draw_trajectories
     from learning.judge import judge_mesh
     from learning.train_config import resolve_device

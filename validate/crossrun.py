@@ -10,6 +10,7 @@ a recorder attached, so the batch itself renders nothing.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import sys
@@ -23,6 +24,7 @@ from validate.crosscheck import CrossRow, category, write_report
 from validate.dataset import Pair, open_split, select_pairs, split_dir
 from validate.errors import ConfigError
 from validate.verdict import ERROR, SimVerdict
+from validate.video import first_last_png
 
 
 @dataclass(frozen=True)
@@ -166,17 +168,8 @@ def _render(p: Pair, cfg: ValidateConfig, path: str, frames: bool = False) -> st
         print(f"toolsynth validate: no video for {p.key}: {exc}", file=sys.stderr)
         return None
     if frames and v.video:
-        _first_last_png(v.video)
+        first_last_png(v.video)
     return v.video
-
-
-def _first_last_png(video: str) -> None:
-    import imageio.v2 as imageio
-
-    frames = imageio.mimread(video, memtest=False)
-    stem = os.path.splitext(video)[0]
-    imageio.imwrite(stem + "_first.png", frames[0])
-    imageio.imwrite(stem + "_last.png", frames[-1])
 
 
 def _write_case(folder: str, p: Pair, sim: SimVerdict) -> None:
@@ -193,7 +186,4 @@ def _write_case(folder: str, p: Pair, sim: SimVerdict) -> None:
 def _with_video(r: CrossRow, video: str | None, out: str) -> CrossRow:
     if video is None:
         return r
-    rel = os.path.relpath(video, out)
-    return CrossRow(r.key, r.scenario, r.feasible_2d, SimVerdict(r.sim.success, r.sim.reason, r.sim.detail,
-                                                                  r.sim.pose, r.sim.stats, rel),
-                    r.kind, r.reason_2d, r.extra)
+    return dataclasses.replace(r, sim=dataclasses.replace(r.sim, video=os.path.relpath(video, out)))

@@ -18,6 +18,7 @@ gets an ``error`` verdict with its reason and counts as not pressed; the batch g
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -359,15 +360,14 @@ def _videos(rows: list[ImaginedRow], cfg: ValidateConfig, run: ImaginedRun) -> l
             print(f"toolsynth validate: no video for {e.key}: {exc}", file=sys.stderr)
             continue
         if v.video:
-            from validate.crossrun import _first_last_png
+            from validate.video import first_last_png
 
-            _first_last_png(v.video)
+            first_last_png(v.video)
             videos[e.key] = os.path.relpath(v.video, run.out)
     out = []
     for r in rows:
         if r.entry.key in videos:
-            s = r.sim
-            r = ImaginedRow(r.entry, SimVerdict(s.success, s.reason, s.detail, s.pose, s.stats, videos[r.entry.key]))
+            r = ImaginedRow(r.entry, dataclasses.replace(r.sim, video=videos[r.entry.key]))
         out.append(r)
     return out
 

@@ -104,3 +104,13 @@ def overlay(frame: np.ndarray, text: str, colour: tuple[int, int, int], max_line
     for i, line in enumerate(lines):
         draw.text((6, 3 + i * (size + 3)), line, fill=(255, 255, 255), font_size=size)
     return np.asarray(img)
+
+
+def first_last_png(video: str) -> None:
+    """Writes a video's first and last frames next to it as ``<stem>_first.png`` and ``<stem>_last.png``."""
+    import imageio.v2 as imageio
+
+    frames = imageio.mimread(video, memtest=False)
+    stem = os.path.splitext(video)[0]
+    imageio.imwrite(stem + "_first.png", frames[0])
+    imageio.imwrite(stem + "_last.png", frames[-1])

@@ -135,7 +135,7 @@ def _sigma_model(seed: int = 0):
 
 
 def test_closed_form_sigma_gradient_matches_autograd():
-    from learning.experiments import task_bound_logits
+    from learning.latent import task_bound_logits
     from learning.imagination import _loss_and_grad
 
     model = _sigma_model()
@@ -164,7 +164,7 @@ def test_closed_form_sigma_gradient_matches_autograd():
 
 
 def test_closed_form_needs_appendix_b_sigma():
-    from learning.experiments import task_bound_logits
+    from learning.latent import task_bound_logits
 
     model = _sigma_model()
     model.classifier.net[1] = torch.nn.ReLU()
