@@ -144,6 +144,8 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     for f in dataclasses.fields(ValidateArgs):
         flag = "--" + f.name.replace("_", "-")
         help_text = f.metadata.get("help", "")
+        if f.default not in (None, False, dataclasses.MISSING):
+            help_text += f" (default: {f.default})"
         if hints[f.name] is bool:
             parser.add_argument(flag, dest=f.name, action="store_true", help=help_text)
             continue
