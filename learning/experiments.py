@@ -59,6 +59,9 @@ class EvalConfig:
         ``test-imagination`` for Table 1, ``val`` to study settings without touching the test set.
       methods: imagination methods to run: task-driven, task-unaware, random-walk, oracle.
       selection: run the tool-selection experiment (on test-selection).
+      selection_mirror: an extension: score every tool on the pair as given and on its mirror image
+        (``learning.selection.select_tools``).
+      imagination: run the tool-imagination experiment (``methods``).
       latent_region: an extension, 0 = off (the paper). v in (0, 1]: after every step, project
         z_T onto the principal axes holding a share v of the variance of 2,000 training tools'
         latents and clip it to their range there (1 = the plain per-dimension box;
@@ -87,6 +90,8 @@ class EvalConfig:
     imagination_split: str = "test-imagination"
     methods: tuple[str, ...] = IMAGINATION_METHODS
     selection: bool = True
+    selection_mirror: bool = False
+    imagination: bool = True
     latent_region: float = 0.0
     latent_space: str = "z"
     workers: int = 1
@@ -103,8 +108,10 @@ class EvalConfig:
         if self.imagination_split not in IMAGINATION_SPLITS:
             raise LearningError(f"--imagination-split must be one of {list(IMAGINATION_SPLITS)}, "
                                 f"got {self.imagination_split!r}")
+        if not self.imagination:
+            object.__setattr__(self, "methods", ())
         bad = [m for m in self.methods if m not in IMAGINATION_METHODS]
-        if bad or not self.methods:
+        if bad or (self.imagination and not self.methods):
             raise LearningError(f"--methods must be some of {list(IMAGINATION_METHODS)}, got {list(self.methods)}")
         object.__setattr__(self, "methods", tuple(self.methods))
 
@@ -197,12 +204,12 @@ def _run_eval(cfg: EvalConfig, device, out: Path, executor: Executor | None) -> 
         sel_idx = balanced_subset(sel.scenario, cfg.n)
         sel_ds = Subset(ToolTaskDataset(sel, seed=cfg.seed), sel_idx)
         for variant, model in models.items():
-            r = select_tools(model, sel_ds, device=device)
+            r = select_tools(model, sel_ds, device=device, mirror=cfg.selection_mirror)
             results["selection"][variant] = {k: v.to_dict() for k, v in rates_by_type(r["correct"], r["types"]).items()}
         timings["selection_s"] = time.perf_counter() - t0
 
     img = SplitReader(Path(cfg.data) / cfg.imagination_split)
-    idx = imagination_instances(img, cfg.n)
+    idx = imagination_instances(img, cfg.n) if cfg.imagination else []
     types = [SCENARIO_TYPES[int(img.scenario[i])] for i in idx]
     img_ds = Subset(ToolTaskDataset(img, seed=cfg.seed), idx)
     runs: dict[str, tuple[object, ImagineResult]] = {}

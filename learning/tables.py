@@ -86,12 +86,14 @@ def _region_phrase(cfg: dict) -> str:
 def write_table1(results: dict, path: Path) -> None:
     cfg = results["config"]
     t = results.get("timings", {})
+    imagination = (f"Imagination on {cfg.get('imagination_split', 'test-imagination')}: "
+                   f"{cfg.get('optimizer', 'sgd')}, lr {cfg['lr']}, up to {cfg['max_steps']} steps, stop at σ ≥ "
+                   f"{cfg['threshold']}" + _region_phrase(cfg) + "; imagined meshes judged by the 2D check on their "
+                   "top-down silhouette" if cfg.get("imagination", True) else "Imagination not run")
+    mirror = "; selection scores each tool on the pair and on its mirror image (an extension)"
     text = ["# Table 1: tool selection and tool imagination", "",
-            f"Success in percent, mean ± 95% confidence interval (normal approximation, as the paper). "
-            f"Imagination on {cfg.get('imagination_split', 'test-imagination')}: {cfg.get('optimizer', 'sgd')}, "
-            f"lr {cfg['lr']}, up to {cfg['max_steps']} steps, stop at σ ≥ {cfg['threshold']}"
-            + _region_phrase(cfg) + "; "
-            "imagined meshes judged by the 2D check on their top-down silhouette; n/a = not run.", "",
+            "Success in percent, mean ± 95% confidence interval (normal approximation, as the paper). "
+            + imagination + (mirror if cfg.get("selection_mirror") else "") + "; n/a = not run.", "",
             table1_markdown(results), "",
             "Checkpoints: " + ", ".join(f"{k} step {v['step']} ({v['path']}"
                                         + (f" with the σ ensemble {v['sigmas']}, an extension" if "sigmas" in v else "")

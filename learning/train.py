@@ -287,7 +287,8 @@ class _Run:
                 if stage != "recon" and metrics["task_loss"] < state["best_loss"]:
                     state.update(best_loss=metrics["task_loss"], best_step=step)
                     save_checkpoint(sdir / "best.pt", self._checkpoint(model, stage, step, None, None, metrics))
-            if step % cfg.checkpoint_every == 0 or step == end:
+            if step % cfg.checkpoint_every == 0 or step % val_every == 0 or step == end:
+                # also after every validation, so best.pt is never newer than the state a resume starts from
                 save_checkpoint(latest, self._checkpoint(model, stage, step, opt, state))
             if self.callback is not None:
                 self.callback(stage, step)

@@ -149,6 +149,46 @@ def test_eval_on_val_with_a_latent_region(small_dataset, tiny_run, tmp_path):
     assert "principal coordinates" in (tmp_path / "pc" / "table1.md").read_text()
 
 
+def test_selection_on_mirror_images(small_dataset, tiny_run, tmp_path):
+    """Selection alone (--no-imagination), scored on each pair and its mirror image: the mirrored
+    scores are the same whichever way round the inputs come, so task and tool are flipped together."""
+    import torch
+    from torch.utils.data import Dataset
+
+    from learning.checkpoint import load_model
+    from learning.selection import select_tools
+    from sim.dataset.torch_data import ToolTaskDataset
+
+    root = small_dataset[0]
+    td, tu = tiny_run / "task-driven" / "best.pt", tiny_run / "task-unaware" / "best.pt"
+    out = tmp_path / "sel"
+    assert main(["eval", "--checkpoints", str(td), str(tu), "--data", str(root), "--out", str(out),
+                 "--no-imagination", "--selection-mirror"]) == 0
+    table = json.loads((out / "table1.json").read_text())
+    assert table["imagination"] == {} and table["selection"]["task-driven"]["total"]["n"] == 15
+    assert "mirror image" in (out / "table1.md").read_text()
+
+    class Flipped(Dataset):
+        def __init__(self, base):
+            self.base = base
+
+        def __len__(self):
+            return len(self.base)
+
+        def __getitem__(self, i):
+            item = dict(self.base[i])
+            for k in ("task_image", "view_rgb", "view_sil"):
+                item[k] = item[k].flip(-1)
+            return item
+
+    model, _ = load_model(td)
+    sel = ToolTaskDataset(root / "test-selection")
+    plain, flipped = select_tools(model, sel, mirror=True), select_tools(model, Flipped(sel), mirror=True)
+    assert torch.allclose(torch.tensor(plain["probs"]), torch.tensor(flipped["probs"]), atol=1e-6)
+    once = torch.tensor(select_tools(model, sel)["probs"])
+    assert not torch.allclose(once, torch.tensor(select_tools(model, Flipped(sel))["probs"]), atol=1e-6)
+
+
 def test_eval_rejects_wrong_checkpoints(tiny_run, small_dataset, tmp_path, capsys):
     recon = tiny_run / "recon" / "final.pt"
     assert main(["eval", "--checkpoints", str(recon), str(recon), "--data", str(small_dataset[0]),

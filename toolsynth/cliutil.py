@@ -90,7 +90,7 @@ def check_out(path: Path, kind: str) -> None:
         raise OutPathError(f"--out {path}: exists and is not a directory; give a new or existing folder")
     if kind == "file" and path.is_dir():
         raise OutPathError(f"--out {path}: is a directory; give the path of the file to write")
-    for parent in (path if kind == "dir" else path.parent, *path.parents):
+    for parent in [path, *path.parents] if kind == "dir" else path.parents:
         if parent.exists():
             if not parent.is_dir():
                 raise OutPathError(f"--out {path}: {parent} is a file, not a directory")

@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from validate.report import meta_header, sim_dict, write_rows_json
 from validate.verdict import ERROR, SimVerdict
 
 #: Confusion-matrix cells: (2D feasible, sim success) -> name.
@@ -171,23 +172,17 @@ def write_report(rows: list[CrossRow], out_dir: str, meta: dict | None = None, n
     summary = summarize(rows)
     os.makedirs(out_dir, exist_ok=True)
     meta = meta or {}
-    with open(os.path.join(out_dir, "crosscheck.json"), "w") as fh:
-        head = json.dumps({"meta": meta, **summary}, indent=1)
-        fh.write(head[:-2] + ',\n "rows": [\n')  # one compact line per row keeps the file small
-        fh.write(",\n".join(json.dumps(_row_dict(r), separators=(",", ":")) for r in rows) + "\n ]\n}\n")
-    header = "\n".join(f"- {k}: `{v}`" for k, v in meta.items() if not isinstance(v, dict))
+    write_rows_json(os.path.join(out_dir, "crosscheck.json"), {"meta": meta, **summary}, [_row_dict(r) for r in rows])
     with open(os.path.join(out_dir, "crosscheck.md"), "w") as fh:
-        fh.write(markdown(summary, header=header))
+        fh.write(markdown(summary, header=meta_header(meta)))
         if notes:
             fh.write("\n" + notes.rstrip() + "\n")
     return summary
 
 
 def _row_dict(r: CrossRow) -> dict:
-    sim = r.sim.to_dict()
-    sim["stats"] = {k: float(f"{v:.5g}") for k, v in sim["stats"].items()}
     return {"key": r.key, "type": r.scenario, "kind": r.kind, "feasible_2d": r.feasible_2d, "reason_2d": r.reason_2d,
-            "sim": sim, "extra": r.extra}
+            "sim": sim_dict(r.sim), "extra": r.extra}
 
 
 def load_report(out_dir: str) -> tuple[list[CrossRow], dict]:

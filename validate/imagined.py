@@ -38,6 +38,7 @@ from sim.specs import SCENARIO_TYPES, Pose, TaskSpec
 from validate.api import ValidateConfig, run_tool
 from validate.batch import BatchItem, BatchResult, run_batch
 from validate.errors import ConfigError
+from validate.report import meta_header, sim_dict, write_rows_json
 from validate.verdict import ERROR, SimVerdict
 
 #: A sidecar's file name: ``<index>_<type>.json`` next to ``<index>_<type>.obj``.
@@ -496,13 +497,9 @@ def write_imagined_report(rows: list[ImaginedRow], out_dir: str, meta: dict | No
     meta = meta or {}
     os.makedirs(out_dir, exist_ok=True)
     row_dicts = [_row_dict(r) for r in rows]
-    with open(os.path.join(out_dir, JSON_NAME), "w") as fh:
-        head = json.dumps({"meta": meta, **summary}, indent=1)
-        fh.write(head[:-2] + ',\n "rows": [\n')  # one compact line per row keeps the file small
-        fh.write(",\n".join(json.dumps(d, separators=(",", ":")) for d in row_dicts) + "\n ]\n}\n")
-    header = "\n".join(f"- {k}: `{v}`" for k, v in meta.items() if not isinstance(v, dict))
+    write_rows_json(os.path.join(out_dir, JSON_NAME), {"meta": meta, **summary}, row_dicts)
     with open(os.path.join(out_dir, MD_NAME), "w") as fh:
-        fh.write(markdown_imagined({**summary, "rows": row_dicts}, header=header))
+        fh.write(markdown_imagined({**summary, "rows": row_dicts}, header=meta_header(meta)))
     return summary
 
 
@@ -512,8 +509,6 @@ def _row_dict(r: ImaginedRow) -> dict:
                          "feasible_2d": e.feasible_2d, "reason_2d": e.reason_2d,
                          "pose_2d": None if e.pose is None else e.pose.to_dict()}
     if r.sim is not None:
-        sim = r.sim.to_dict()
-        sim["stats"] = {k: float(f"{v:.5g}") for k, v in sim["stats"].items()}
-        d["sim"] = sim
+        d["sim"] = sim_dict(r.sim)
         d["video"] = r.sim.video
     return d

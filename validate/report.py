@@ -1,0 +1,33 @@
+"""The file format the robot-check reports share: JSON with one compact line per row, and a
+Markdown header of the run's settings (``validate.crosscheck``, ``validate.imagined``)."""
+
+from __future__ import annotations
+
+import json
+import os
+from typing import Any
+
+from validate.verdict import SimVerdict
+
+
+def write_rows_json(path: str, head: dict[str, Any], rows: list[dict[str, Any]]) -> None:
+    """Writes ``head`` and ``"rows"`` as indented JSON, one compact line per row (a file of
+    thousands of rows stays small and diffable); atomic, so a killed run leaves no half a report."""
+    text = json.dumps(head, indent=1)
+    body = ",\n".join(json.dumps(r, separators=(",", ":")) for r in rows)
+    tmp = f"{path}.{os.getpid()}.tmp"
+    with open(tmp, "w") as fh:
+        fh.write(text[:-2] + ',\n "rows": [\n' + body + "\n ]\n}\n")
+    os.replace(tmp, path)
+
+
+def sim_dict(verdict: SimVerdict) -> dict[str, Any]:
+    """A sim verdict as a report row holds it: its stats to 5 significant digits."""
+    d = verdict.to_dict()
+    d["stats"] = {k: float(f"{v:.5g}") for k, v in d["stats"].items()}
+    return d
+
+
+def meta_header(meta: dict[str, Any]) -> str:
+    """The run's settings as Markdown list items (nested ones left to the JSON)."""
+    return "\n".join(f"- {k}: `{v}`" for k, v in meta.items() if not isinstance(v, dict))
