@@ -14,7 +14,7 @@ SIGMAS = "-sigmas.pt"  # σ ensemble files (toolsynth ensemble), each for the ch
 
 def test_every_shipped_checkpoint_fits_the_budget_and_loads():
     assert {p.name for p in SHIPPED} >= {f"{v}{s}.pt" for v in ("task-driven", "task-unaware")
-                                         for s in ("", "-hardened", "-long", "-hardened-sigmas")}
+                                         for s in ("", "-hardened", "-long", "-hardened-sigmas", "-sharp")}
     fingerprints = set()
     for path in SHIPPED:
         assert path.stat().st_size <= 20e6, path  # each shipped file at most 20 MB (half precision)
@@ -36,3 +36,12 @@ def test_long_checkpoints_train_on_from_the_protocol_ones(variant):
     assert long.config["lr_schedule"] == "cosine"
     assert base.step < long.step <= base.step + long.config["predictor_steps"]
     assert long.metrics["acc"] > base.metrics["acc"]  # val A-D accuracy, the card's table
+
+
+@pytest.mark.parametrize("variant", ["task-driven", "task-unaware"])
+def test_sharp_checkpoints_are_the_curriculum_at_the_sharper_sigma(variant):
+    _, sharp = load_model(CHECKPOINTS / f"{variant}-sharp.pt")
+    assert sharp.stage == variant and sharp.model_config["sigma_ndc"] == 5e-5
+    assert sharp.config["lr_schedule"] == "cosine" and Path(sharp.config["recon_from"]).name == "final.pt"
+    assert sharp.step <= sharp.config["recon_steps"] + sharp.config["predictor_steps"]
+    assert sharp.metrics["iou_heldout"] >= 0.85  # the card's claim: held-out IoU on all val, measured at the end
