@@ -25,9 +25,11 @@ def draw_trajectories(res, types: list[str], path: Path, title: str = "") -> Pat
     traj = res.trajectory.numpy()  # (T, B)
     fig, ax = plt.subplots(figsize=(6, 3.5))
     steps = np.arange(traj.shape[0]) + 1
+    few = traj.shape[1] <= 10  # a few instances (toolsynth imagine, the demo) are drawn solid
     for b in range(traj.shape[1]):
         last = int(res.steps[b]) + 1
-        ax.plot(steps[:last], traj[:last, b], color=TYPE_COLOURS.get(types[b], "k"), alpha=0.25, linewidth=0.6)
+        ax.plot(steps[:last], traj[:last, b], color=TYPE_COLOURS.get(types[b], "k"), alpha=0.9 if few else 0.25,
+                linewidth=1.5 if few else 0.6)
     for t, c in TYPE_COLOURS.items():
         if t in types:
             ax.plot([], [], color=c, label=t)
@@ -107,6 +109,9 @@ def draw_evolution(model, tasks: list, images: list, res, path: Path, n: int = 1
                     for p in getattr(hit, "geoms", [hit]):
                         if p.geom_type == "Polygon" and not p.is_empty:
                             ax.fill(*p.exterior.xy, facecolor="red", edgecolor="none")
+            else:  # nothing to draw: say why (a defective mesh, an empty silhouette)
+                ax.text(0.5, 0.5, verdict.reason.split(" (")[0], transform=ax.transAxes, ha="center", va="center",
+                        fontsize=5, wrap=True, bbox={"facecolor": "white", "alpha": 0.8, "linewidth": 0})
             p_s = float(res.trajectory[min(s, res.trajectory.shape[0] - 1), k])
             mark = "✓" if verdict.feasible else "✗"
             label = f"final (step {int(res.steps[k])})" if s == max(steps) else f"step {s}"
