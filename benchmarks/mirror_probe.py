@@ -31,13 +31,14 @@ from learning.imagination import ImagineConfig
 from learning.judge import judge_meshes
 from learning.latent import decode, imagine_in_region, stored_imagination, task_bound_logits
 from sim.dataset.reader import SplitReader
-from sim.dataset.torch_data import N_VIEWS, task_tensor, tool_tensors
+from sim.dataset.torch_data import N_VIEWS, ToolTaskDataset, task_tensor, tool_tensors
 from sim.specs import SCENARIO_TYPES
 
 
-def input_views(n: int, seed: int = 0) -> np.ndarray:
-    """The input view of every item, as ``ToolTaskDataset`` draws it (first of two seeded views)."""
-    return np.array([np.random.default_rng([seed, 0, i]).choice(N_VIEWS, size=2, replace=False)[0] for i in range(n)])
+def input_views(reader) -> np.ndarray:
+    """The input view of every item: the first of the two views ``ToolTaskDataset`` draws for it."""
+    dataset = ToolTaskDataset(reader)
+    return np.array([int(dataset[i]["view_index"][0]) for i in range(len(reader))])
 
 
 @torch.no_grad()
@@ -69,7 +70,7 @@ def prediction(model, reader) -> dict[str, dict[str, float]]:
     labels = np.asarray(reader.labels).reshape(len(reader), -1)[:, 0]
     scenario = np.asarray(reader.scenario)
     p, rows = view_probabilities(model, reader), np.arange(len(reader))
-    v0 = input_views(len(reader))
+    v0 = input_views(reader)
     return {"input view": accuracy(p[rows, v0, 0], labels, scenario),
             "input view, mirrored": accuracy(p[rows, v0, 1], labels, scenario),
             "input view + mirror": accuracy(p[rows, v0].mean(1), labels, scenario),
@@ -80,7 +81,7 @@ def prediction(model, reader) -> dict[str, dict[str, float]]:
 def imagination(model, ck, reader, types: str) -> dict:
     """Imagination from the warm start and from its mirror image, for the infeasible items of ``types``."""
     idx = [i for i in imagination_instances(reader, 250) if SCENARIO_TYPES[int(reader.scenario[i])] in types]
-    v0 = input_views(len(reader))
+    v0 = input_views(reader)
     views = [reader.tool_views(int(reader.tool_ids[i][0]), [int(v0[i])]) for i in idx]
     rgb, sil = tool_tensors(np.concatenate([v[0] for v in views]), np.concatenate([v[1] for v in views]),
                             model.cfg.view_size)

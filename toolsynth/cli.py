@@ -79,15 +79,6 @@ def cmd_data_show(args: argparse.Namespace) -> int:
     from sim.dataset.sheet import contact_sheet
     from sim.errors import DatasetError
 
-    import matplotlib
-
-    matplotlib.use("Agg")
-    from matplotlib.figure import Figure
-
-    formats = Figure().canvas.get_supported_filetypes()
-    if args.out.suffix.lstrip(".").lower() not in formats:
-        raise DatasetError(f"--out {args.out}: unsupported image format {args.out.suffix!r}; use one of "
-                           f"{sorted('.' + k for k in formats)}")
     dirs = find_splits(args.dir)
     if args.split:
         dirs = [d for d in dirs if d.name == args.split]

@@ -26,6 +26,7 @@ from pathlib import Path
 from typing import Any
 
 from sim.specs import Pose, TaskSpec
+from toolsynth.cliutil import check_out
 from validate.api import ValidateConfig, run_tool
 from validate.errors import ConfigError, ValidateError
 from validate.hulls import DEFAULT_CACHE, HullConfig
@@ -165,14 +166,14 @@ def cli_run(ns: argparse.Namespace, argv: list[str] | None = None) -> int:
     args = ValidateArgs(**{k: v for k, v in vars(ns).items() if k in names})
     try:
         form = args.form
-        if args.out:
-            _check_out(Path(args.out), form)
+        if args.out:  # before any rollout: the single-tool form writes one JSON file, the others a folder
+            check_out(Path(args.out), "file" if form == "single" else "dir")
         if form == "batch":
             return _run_batch(args, argv)
         if form == "imagined":
             return _run_imagined(args, argv)
         verdict = _run_single(args)
-    except (ValidateError, ValueError, OSError) as exc:  # SpecError is a ValueError, DatasetError an OSError
+    except (ValidateError, ValueError, OSError) as exc:  # SpecError, OutPathError: ValueErrors; DatasetError: OSError
         print(f"toolsynth validate: {exc}", file=sys.stderr)
         return 2
     text = json.dumps(verdict.to_dict(), indent=2, sort_keys=True)
@@ -237,20 +238,6 @@ def _command(argv: list[str] | None) -> str:
     words = list(sys.argv[1:] if argv is None else argv)
     words = words[1:] if words[:1] == ["validate"] else words  # mounted as ``toolsynth validate``
     return "toolsynth validate " + " ".join(words)
-
-
-def _check_out(out: Path, form: str) -> None:
-    """Refuses an ``--out`` the form cannot write to, before any rollout: a file for the single-tool
-    form, a folder for the others."""
-    if form == "single" and out.is_dir():
-        raise ConfigError(f"--out {out}: is a directory; the single-tool form writes one JSON file")
-    if form != "single" and out.exists() and not out.is_dir():
-        raise ConfigError(f"--out {out}: exists and is not a directory; the {form} form writes a folder")
-    for parent in out.parents:
-        if parent.exists():
-            if not parent.is_dir():
-                raise ConfigError(f"--out {out}: {parent} is a file, not a directory")
-            break
 
 
 def _json_arg(value: str, flag: str) -> dict[str, Any]:

@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from models.cameras import task_camera
+from sim.errors import DatasetError
 from sim.specs import SCENARIO_TYPES, TaskSpec, ToolSpec, Verdict
 
 
@@ -43,6 +44,12 @@ def contact_sheet(reader, out: Path, per_cell: int = 2, dpi: int = 110) -> Path:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.backend_bases import FigureCanvasBase
+
+    formats = FigureCanvasBase.get_supported_filetypes()
+    if Path(out).suffix.lstrip(".").lower() not in formats:
+        raise DatasetError(f"--out {out}: unsupported image format {Path(out).suffix!r}; use one of "
+                           f"{sorted('.' + k for k in formats)}")
 
     types = [t for t in SCENARIO_TYPES if (reader.scenario == SCENARIO_TYPES.index(t)).any()]
     cols = 4 * per_cell
