@@ -55,18 +55,65 @@ def _fallback_pose(task, poly):
     return Pose(task.target[0] - top[0], task.target[1] - top[1], 0.0, (float(top[0]), float(top[1])))
 
 
+def placed_tool(model, task, z, obstacles=None) -> tuple:
+    """Decodes ``z`` (1, D) and judges the mesh on ``task``. Returns (verdict, its top-down
+    silhouette placed at the proving pose when feasible, else upright on the target, the placed
+    silhouette's overlap with ``obstacles`` when infeasible); the shapes are None when the mesh has
+    nothing to draw (a defect, an empty silhouette; the verdict names it)."""
+    import torch
+
+    from learning.judge import judge_mesh
+    from sim.feasibility import place
+
+    with torch.no_grad():
+        v = model.decode(z.to(next(model.parameters()).device))[0][0].cpu().numpy()
+    verdict, poly = judge_mesh(task, v, model.faces.cpu().numpy(), model.decoder.template_vertices.cpu().numpy())
+    if poly is None or poly.is_empty:
+        return verdict, None, None
+    placed = place(poly, verdict.pose if verdict.feasible else _fallback_pose(task, poly))
+    hit = placed.intersection(obstacles) if obstacles is not None and not verdict.feasible else None
+    return verdict, placed, hit
+
+
+def polygons(shape) -> list:
+    """The polygons of a shapely geometry (a polygon, a multi-polygon or a collection), none if empty."""
+    if shape is None or shape.is_empty:
+        return []
+    return [p for p in getattr(shape, "geoms", [shape]) if p.geom_type == "Polygon" and not p.is_empty]
+
+
+TOOL_COLOUR, INFEASIBLE_COLOUR = (1.0, 0.6, 0.0, 0.6), (0.5, 0.5, 0.5, 0.5)  # RGBA: a feasible tool, another
+
+
+def _draw_tool(ax, model, task, z, obstacles) -> object:
+    """``placed_tool`` drawn on ``ax``: a feasible tool orange, another grey with its overlap with
+    the obstacles red, a mesh with nothing to draw named instead. Returns the verdict."""
+    verdict, placed, hit = placed_tool(model, task, z, obstacles)
+    if placed is None:  # nothing to draw: say why (a defective mesh, an empty silhouette)
+        ax.text(0.5, 0.5, verdict.reason.split(" (")[0], transform=ax.transAxes, ha="center", va="center",
+                fontsize=5, wrap=True, bbox={"facecolor": "white", "alpha": 0.8, "linewidth": 0})
+        return verdict
+    for p in polygons(placed):
+        ax.fill(*p.exterior.xy, facecolor=TOOL_COLOUR if verdict.feasible else INFEASIBLE_COLOUR, edgecolor="k",
+                linewidth=0.4)
+    for p in polygons(hit):
+        ax.fill(*p.exterior.xy, facecolor="red", edgecolor="none")
+    return verdict
+
+
+def obstacle_union(task):
+    """The union of the task's obstacles (a shapely shape), None without obstacles."""
+    return shapely.union_all([shapely.box(*b.bounds) for b in task.obstacles]) if task.obstacles else None
+
+
 def draw_evolution(model, tasks: list, images: list, res, path: Path, n: int = 10, title: str = "",
-                   names: list[str] | None = None) -> Path:
+                   names: list[str] | None = None, steps: list[int] | None = None) -> Path:
     """Rows: instances (spread over types); columns: decoded top-down silhouettes at recorded steps,
     over the task image, at the proving pose when feasible; overlap with obstacles in red.
 
     ``tasks``, ``images`` and ``names`` hold the TaskSpec, task image and row label of every
-    instance of ``res``."""
-    import torch
-
-    from learning.judge import judge_mesh
-    from sim.dataset.sheet import task_extent
-    from sim.feasibility import place
+    instance of ``res``; ``steps``: the recorded steps drawn (default all, the final one always)."""
+    from sim.dataset.sheet import show_task_image
 
     plt = _plt()
     by_type: dict[str, list[int]] = {}
@@ -77,44 +124,23 @@ def draw_evolution(model, tasks: list, images: list, res, path: Path, n: int = 1
         for t in sorted(by_type):
             if by_type[t] and len(picks) < n:
                 picks.append(by_type[t].pop(0))
-    steps = sorted(res.snapshots)
+    last = max(res.snapshots)
+    steps = sorted({s for s in (res.snapshots if steps is None else steps) if s in res.snapshots} | {last})
     if not picks:
         return Path(path)
     fig, axes = plt.subplots(len(picks), len(steps), figsize=(1.6 * len(steps), 1.7 * len(picks)), squeeze=False)
-    faces = model.faces.cpu().numpy()
-    template = model.decoder.template_vertices.cpu().numpy()
     for r, k in enumerate(picks):
-        task, image = tasks[k], images[k]
-        obstacles = shapely.union_all([shapely.box(*b.bounds) for b in task.obstacles]) if task.obstacles else None
+        task, image, obstacles = tasks[k], images[k], obstacle_union(tasks[k])
         for c, s in enumerate(steps):
             ax = axes[r, c]
-            ax.imshow(image, extent=task_extent(), interpolation="nearest")
-            ax.set_xticks([])
-            ax.set_yticks([])
-            if s > int(res.steps[k]) and c > 0 and s != max(steps):
+            show_task_image(ax, image)
+            if s > int(res.steps[k]) and c > 0 and s != last:
                 ax.set_title(f"step {s}: stopped", fontsize=6)
                 continue
-            z = res.snapshots[s][k:k + 1].to(next(model.parameters()).device)
-            with torch.no_grad():
-                v = model.decode(z)[0][0].cpu().numpy()
-            verdict, poly = judge_mesh(task, v, faces, template)
-            if poly is not None and not poly.is_empty:
-                pose = verdict.pose if verdict.feasible else _fallback_pose(task, poly)
-                placed = place(poly, pose)
-                colour = (1.0, 0.6, 0.0, 0.6) if verdict.feasible else (0.5, 0.5, 0.5, 0.5)
-                for p in getattr(placed, "geoms", [placed]):
-                    ax.fill(*p.exterior.xy, facecolor=colour, edgecolor="k", linewidth=0.4)
-                if obstacles is not None and not verdict.feasible:
-                    hit = placed.intersection(obstacles)
-                    for p in getattr(hit, "geoms", [hit]):
-                        if p.geom_type == "Polygon" and not p.is_empty:
-                            ax.fill(*p.exterior.xy, facecolor="red", edgecolor="none")
-            else:  # nothing to draw: say why (a defective mesh, an empty silhouette)
-                ax.text(0.5, 0.5, verdict.reason.split(" (")[0], transform=ax.transAxes, ha="center", va="center",
-                        fontsize=5, wrap=True, bbox={"facecolor": "white", "alpha": 0.8, "linewidth": 0})
+            verdict = _draw_tool(ax, model, task, res.snapshots[s][k:k + 1], obstacles)
             p_s = float(res.trajectory[min(s, res.trajectory.shape[0] - 1), k])
             mark = "✓" if verdict.feasible else "✗"
-            label = f"final (step {int(res.steps[k])})" if s == max(steps) else f"step {s}"
+            label = f"final (step {int(res.steps[k])})" if s == last else f"step {s}"
             ax.set_title(f"{label} σ={p_s:.2f} {mark}", fontsize=6)
         axes[r, 0].set_ylabel(names[k] if names else task.scenario, fontsize=7)
     fig.suptitle(f"tool evolution: {title}", fontsize=9)
@@ -122,3 +148,9 @@ def draw_evolution(model, tasks: list, images: list, res, path: Path, n: int = 1
     fig.savefig(path, dpi=100)
     plt.close(fig)
     return Path(path)
+
+
+def video_steps(max_steps: int, n: int = 60) -> tuple[int, ...]:
+    """About ``n`` steps from 0 to ``max_steps``, spaced evenly in log(step + 1): imagination
+    changes the tool most in its first steps."""
+    return tuple(int(s) for s in np.unique(np.round(np.geomspace(1, max_steps + 1, n)) - 1))

@@ -189,7 +189,8 @@ def imagine_from_images(model, ck, rgb: np.ndarray, sil: np.ndarray, task_images
         zg = model.encode_task(task_tensor(task_images).to(device))
     settings = {"lr": lr} | {k: v for k, v in settings.items() if v is not None}
     max_steps = settings.get("max_steps", ImagineConfig.max_steps)
-    cfg = ImagineConfig(snapshots=tuple(s for s in ImagineConfig.snapshots if s <= max_steps), **settings)
+    snapshots = settings.pop("snapshots", ImagineConfig.snapshots)
+    cfg = ImagineConfig(snapshots=tuple(s for s in snapshots if s <= max_steps), **settings)
     members = load_sigmas(sigmas, model) if sigmas is not None else None
     res = imagine_in_region(task_bound_logits(model, zg, members), z0, cfg, region)
     return ImaginedFromImages(res, cfg, decode(model, z0), decode(model, res.z.to(device)), model.faces.cpu().numpy(),

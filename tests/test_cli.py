@@ -214,3 +214,14 @@ def test_imagine_with_the_shipped_hardened_checkpoint_uses_its_coordinates(tmp_p
     summary = json.loads((out / "verdict.json").read_text())
     assert summary["space"] == "principal coordinates" and summary["lr"] == 0.1
     assert not summary["warm_start_verdict"]["feasible"]  # a stick cannot reach round the wall
+    # the video: one frame per recorded step up to the stop (the strip's steps and video_steps), then the last held
+    import imageio.v2 as imageio
+
+    from learning.figures import video_steps
+    from learning.imagination import ImagineConfig
+
+    stop = summary["steps"]
+    recorded = {s for s in (*ImagineConfig.snapshots, *video_steps(30)) if s <= stop} | {stop}
+    frames = imageio.mimread(out / "evolution.mp4", memtest=False)
+    assert len(frames) == len(recorded) + 15 and frames[0].shape == (608, 512, 3)
+    assert np.abs(frames[0].astype(int) - frames[-1]).mean() > 0.5  # the tool changed

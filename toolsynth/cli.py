@@ -185,7 +185,7 @@ def cmd_imagine(args: argparse.Namespace) -> int:
     print(json.dumps({k: summary[k] for k in ("steps", "sigma", "sigma_reached")} | {"feasible": v["feasible"],
                      "reason": v["reason"]}, indent=2))
     pose = ", pose.json" if v["feasible"] else ""
-    print(f"wrote {args.out}/: evolution.png, sigma.png, imagined.obj, warm_start.obj, verdict.json, task.json{pose}, "
+    print(f"wrote {args.out}/: evolution.png, evolution.mp4, sigma.png, imagined.obj, warm_start.obj, verdict.json, task.json{pose}, "
           f"inputs/")
     if v["feasible"]:
         print(f"robot check: toolsynth validate --mesh {args.out}/imagined.obj --task {args.out}/task.json "

@@ -58,28 +58,33 @@ def imagine_for_tasks(cfg: DemoConfig, tasks: list, images: list, warm: list[Too
     import trimesh
 
     from learning.checkpoint import load_model
-    from learning.latent import imagine_from_images
-    from learning.figures import draw_evolution, draw_trajectories
+    from learning.figures import draw_evolution, draw_trajectories, video_steps
+    from learning.imagination import ImagineConfig
     from learning.judge import judge_mesh
+    from learning.latent import imagine_from_images
     from models.tools import tool_mesh
     from sim.render import render_tool_views
+    from toolsynth.evolution import write_evolution_video
 
     model, ck = load_model(cfg.checkpoint)
     model.requires_grad_(False)
     views = [render_tool_views(tool_mesh(tool), tool.texture) for tool in warm]
     run = imagine_from_images(model, ck, np.stack([r[0] for r, _ in views]), np.stack([s[0] for _, s in views]),
-                              np.stack(images), cfg.sigmas, max_steps=cfg.max_steps)
+                              np.stack(images), cfg.sigmas, max_steps=cfg.max_steps,
+                              snapshots=tuple(sorted(set(ImagineConfig.snapshots) | set(video_steps(cfg.max_steps)))))
     res, verts, faces, template = run.result, run.final, run.faces, run.template
-    draw_evolution(model, tasks, images, res, out / "evolution.png", n=len(tasks), title="task-driven")
+    draw_evolution(model, tasks, images, res, out / "evolution.png", n=len(tasks), title="task-driven",
+                   steps=list(ImagineConfig.snapshots))
     draw_trajectories(res, [t.scenario for t in tasks], out / "sigma.png", title="σ during imagination")
     results = []
     for k, task in enumerate(tasks):
         verdict, _ = judge_mesh(task, verts[k], faces, template)
         path = out / f"imagined_{task.scenario}.obj"
         trimesh.Trimesh(verts[k], faces, process=False).export(path)
+        video = write_evolution_video(model, task, images[k], res, out / f"evolution_{task.scenario}.mp4", k=k)
         results.append({"scenario": task.scenario, "steps": int(res.steps[k]), "sigma": float(res.prob[k]),
-                        "verdict": verdict.to_dict(), "mesh": path.name, "vertices": verts[k], "lr": run.config.lr,
-                        "space": run.space, "sigmas": run.sigmas})
+                        "verdict": verdict.to_dict(), "mesh": path.name, "video": video.name, "vertices": verts[k],
+                        "lr": run.config.lr, "space": run.space, "sigmas": run.sigmas})
     return results
 
 
@@ -233,11 +238,12 @@ def report_lines(cfg: DemoConfig, tasks: list, verdicts: list, warm_names: list[
                   f"From each task's first infeasible toolkit tool, the task-driven model ({cfg.checkpoint.name}) "
                   f"imagines a tool by activation maximisation {how}, up to {cfg.max_steps} steps, stop at "
                   f"σ ≥ 0.997{ensemble}); the decoded mesh is judged by the 2D check on its top-down silhouette.", "",
-                  "| type | warm start | steps | σ | 2D verdict | mesh |", "|---|---|---|---|---|---|"]
+                  "| type | warm start | steps | σ | 2D verdict | mesh | evolution |", "|---|---|---|---|---|---|---|"]
         for name, r in zip(warm_names, imagined):
             v = r["verdict"]
             lines.append(f"| {r['scenario']} | {name} | {r['steps']} | {r['sigma']:.3f} | "
-                         f"{'feasible' if v['feasible'] else 'infeasible: ' + v['reason']} | {r['mesh']} |")
+                         f"{'feasible' if v['feasible'] else 'infeasible: ' + v['reason']} | {r['mesh']} | "
+                         f"[{r['video']}]({r['video']}) |")
         lines += ["", "![evolution](evolution.png)", "", "![sigma](sigma.png)", ""]
     else:
         lines += [f"No checkpoint at {cfg.checkpoint}: imagination skipped.", ""]

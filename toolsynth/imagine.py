@@ -4,7 +4,7 @@ The task and tool come from a dataset (``--data DIR/SPLIT --index I``: the task 
 tool), or each from a spec (``--task``, ``--tool``: JSON text or files; rendered like the
 dataset's) or from images (``--task-image``: a top-down task image, whose geometry the 2D check
 reads off it with ``sim.task_image``; ``--tool-image`` with ``--tool-silhouette``: one tool view
-and its mask). Writes into ``--out`` the evolution figure, the σ trajectory, the imagined mesh
+and its mask). Writes into ``--out`` the evolution figure and video, the σ trajectory, the imagined mesh
 (OBJ), ``verdict.json``, the task (``task.json``) and, when the 2D check accepts the tool, its
 proving pose (``pose.json``) for ``toolsynth validate``, and the model's input images
 (``inputs/``, in the form ``--task-image`` and ``--tool-image`` read).
@@ -183,17 +183,20 @@ def imagine_one(args: ImagineArgs) -> dict:
     import trimesh
 
     from learning.checkpoint import load_model, write_json
-    from learning.latent import imagine_from_images
-    from learning.figures import draw_evolution, draw_trajectories
+    from learning.figures import draw_evolution, draw_trajectories, video_steps
+    from learning.imagination import ImagineConfig
     from learning.judge import judge_mesh
+    from learning.latent import imagine_from_images
     from learning.train_config import resolve_device
+    from toolsynth.evolution import write_evolution_video
 
     model, ck = load_model(args.checkpoint, resolve_device(args.device))
     model.requires_grad_(False)
     task, image, rgb, sil = load_inputs(args)
     run = imagine_from_images(model, ck, rgb[None], sil[None], image[None], args.sigmas, method=args.method,
                               lr=args.lr, max_steps=args.max_steps, threshold=args.threshold, seed=args.seed,
-                              optimizer=args.optimizer)
+                              optimizer=args.optimizer,
+                              snapshots=tuple(sorted(set(ImagineConfig.snapshots) | set(video_steps(args.max_steps)))))
     res, cfg, faces, template = run.result, run.config, run.faces, run.template
     start, final = run.start[0], run.final[0]
     before, _ = judge_mesh(task, start, faces, template)
@@ -203,7 +206,9 @@ def imagine_one(args: ImagineArgs) -> dict:
     write_inputs(out, image, rgb, sil)
     trimesh.Trimesh(final, faces, process=False).export(out / "imagined.obj")
     trimesh.Trimesh(start, faces, process=False).export(out / "warm_start.obj")
-    draw_evolution(model, [task], [image], res, out / "evolution.png", n=1, title=f"{task.scenario} ({args.method})")
+    draw_evolution(model, [task], [image], res, out / "evolution.png", n=1, title=f"{task.scenario} ({args.method})",
+                   steps=list(ImagineConfig.snapshots))
+    write_evolution_video(model, task, image, res, out / "evolution.mp4")
     draw_trajectories(res, [task.scenario], out / "sigma.png", title="σ during imagination")
     source = "data" if args.data is not None else "image" if args.task_image is not None else "spec"
     summary = {"task": task.to_dict(), "task_source": source, "steps": int(res.steps[0]), "sigma": float(res.prob[0]),

@@ -19,21 +19,31 @@ def task_extent() -> list[float]:
     return [cx - h, cx + h, cy - h, cy + h]
 
 
+def show_task_image(ax, image: np.ndarray) -> None:
+    """The task image in world coordinates, the axes held to its frame: a tool drawn past the image
+    (its handle far behind the front boundary) is cut at the frame, so panels keep one scale."""
+    extent = task_extent()
+    ax.imshow(image, extent=extent, interpolation="nearest")
+    ax.set_xlim(extent[:2])
+    ax.set_ylim(extent[2:])
+    ax.set_autoscale_on(False)
+    ax.set_xticks([])
+    ax.set_yticks([])
+
+
 def draw_task(ax, image: np.ndarray, task: TaskSpec, tool: ToolSpec | None, verdict: Verdict | None,
               title: str = "", polygon=None) -> None:
     """Draws a task image in world coordinates and, if feasible, the tool at its proving pose."""
     from models.tools import footprint
     from sim.feasibility import place
 
-    ax.imshow(image, extent=task_extent(), interpolation="nearest")
+    show_task_image(ax, image)
     if verdict is not None and verdict.pose is not None and (tool is not None or polygon is not None):
         placed = place(polygon if polygon is not None else footprint(tool), verdict.pose)
         for p in getattr(placed, "geoms", [placed]):
             xs, ys = p.exterior.xy
             ax.fill(xs, ys, facecolor=(1.0, 0.6, 0.0, 0.55), edgecolor=(0.4, 0.2, 0.0), linewidth=0.8)
         ax.plot(*task.target, marker="+", color="k", markersize=6)
-    ax.set_xticks([])
-    ax.set_yticks([])
     if title:
         ax.set_title(title, fontsize=7)
 

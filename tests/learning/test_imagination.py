@@ -307,3 +307,12 @@ def test_oracle_solves_what_the_family_can():
     assert tool.kind == "hook" and verdict.feasible
     unreachable = TaskSpec("A", (0.0, 0.59), (Box.from_bounds(-0.45, 0.3, 0.45, 0.4),))
     assert oracle(unreachable)[0] is None
+
+
+def test_video_steps_span_the_run_densest_at_the_start():
+    from learning.figures import video_steps
+
+    s = np.array(video_steps(10_000, n=80))
+    assert s[0] == 0 and s[-1] == 10_000 and np.all(np.diff(s) > 0) and len(s) <= 80
+    assert np.sum(s <= 100) > np.sum(s > 1000)  # log spacing: the early steps, where the tool changes most
+    assert video_steps(0) == (0,)

@@ -1,5 +1,6 @@
 """Dataset builds: determinism, exact balance, resume after a kill, corrupt files, the torch Dataset."""
 
+import dataclasses
 import os
 import signal
 import subprocess
@@ -15,9 +16,8 @@ from sim.dataset.reader import SplitReader
 from sim.dataset.torch_data import ToolTaskDataset
 from sim.errors import DatasetError, SpecError
 from sim.feasibility import check
-from toolsynth.cli import main
-
 from tests.conftest import SMALL
+from toolsynth.cli import main
 
 
 def small(split, out, n=8, seed=0, workers=1):
@@ -189,3 +189,26 @@ def test_contact_sheet(built, tmp_path):
     out = tmp_path / "sheet.png"
     assert main(["data", "show", str(built[0]), "--split", "val", "--out", str(out)]) == 0
     assert out.stat().st_size > 10_000
+
+
+def test_a_tool_past_the_task_image_keeps_the_panel_frame():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from sim.dataset.sheet import draw_task, task_extent
+    from sim.scenarios import sample_task
+    from sim.specs import ToolSpec
+
+    task = sample_task("A", np.random.default_rng(0))
+    tool = ToolSpec("stick", 0.6, 0.03, 0.02, 0.0, "left", 0)
+    verdict = check(task, footprint(tool))
+    assert verdict.feasible
+    # the same tool moved 0.8 m towards the robot lies far past the image's lower edge
+    far = dataclasses.replace(verdict, pose=dataclasses.replace(verdict.pose, y=verdict.pose.y - 0.8))
+    fig, ax = plt.subplots()
+    draw_task(ax, np.zeros((8, 8, 3)), task, tool, far)
+    xmin, xmax, ymin, ymax = task_extent()
+    assert ax.get_xlim() == pytest.approx((xmin, xmax)) and ax.get_ylim() == pytest.approx((ymin, ymax))
+    plt.close(fig)
