@@ -147,8 +147,8 @@ def imagine(logits_fn: LogitsFn, z0: Tensor, cfg: ImagineConfig = ImagineConfig(
     were trained, as Nguyen et al. (2016, "Synthesizing the preferred inputs for neurons in
     neural networks via deep generator networks") clip the code of their generator.
     """
-    if z0.dim() != 2:
-        raise LearningError(f"z0 must be (B, D), got {tuple(z0.shape)}")
+    if z0.dim() != 2 or not len(z0):
+        raise LearningError(f"z0 must be (B, D) with B >= 1 instances, got {tuple(z0.shape)}")
     B = z0.shape[0]
     z = z0.detach().clone()
     steps = torch.full((B,), cfg.max_steps, dtype=torch.long)

@@ -62,7 +62,9 @@ def write_evolution_video(model, task, image: np.ndarray, res, path: Path, k: in
     from learning.figures import obstacle_union, placed_tool
 
     obstacles = obstacle_union(task)
-    steps = [s for s in sorted(res.snapshots) if s <= int(res.steps[k])]
+    stop, recorded = int(res.steps[k]), sorted(res.snapshots)
+    # a stopped instance keeps its z, so the first record at or after its stop shows its final tool
+    steps = [s for s in recorded if s < stop] + [next(s for s in recorded if s >= stop)]
     writer = imageio.get_writer(path, fps=fps, codec="libx264", quality=7, macro_block_size=16)
     try:
         for i, s in enumerate(steps):
@@ -72,7 +74,7 @@ def write_evolution_video(model, task, image: np.ndarray, res, path: Path, k: in
             said = "feasible" if verdict.feasible else verdict.reason.split(" (")[0]
             colour = _FEASIBLE if verdict.feasible else _FAILED if last else _INFEASIBLE
             frame = evolution_frame(image, placed, hit, verdict.feasible,
-                                    f"{task.scenario}, step {s}: sigma {p:.3f}; 2D check: {said}", colour)
+                                    f"{task.scenario}, step {min(s, stop)}: sigma {p:.3f}; 2D check: {said}", colour)
             for _ in range(1 + (round(hold_seconds * fps) if last else 0)):
                 writer.append_data(frame)
     finally:

@@ -212,6 +212,8 @@ def test_bad_config():
         ImagineConfig(optimizer="rmsprop")
     with pytest.raises(LearningError, match="threshold"):
         ImagineConfig(threshold=1.5)
+    with pytest.raises(LearningError, match="B >= 1"):  # nothing to imagine: said, not an obscure reduction error
+        imagine(linear_predictor(torch.ones(4)), torch.zeros(0, 4))
 
 
 def test_wald_interval_matches_the_paper():
