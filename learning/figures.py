@@ -112,7 +112,9 @@ def draw_evolution(model, tasks: list, images: list, res, path: Path, n: int = 1
     over the task image, at the proving pose when feasible; overlap with obstacles in red.
 
     ``tasks``, ``images`` and ``names`` hold the TaskSpec, task image and row label of every
-    instance of ``res``; ``steps``: the recorded steps drawn (default all, the final one always)."""
+    instance of ``res``; ``steps``: the recorded steps drawn (default ``ImagineConfig.snapshots``),
+    the final one always."""
+    from learning.imagination import ImagineConfig
     from sim.dataset.sheet import show_task_image
 
     plt = _plt()
@@ -125,7 +127,7 @@ def draw_evolution(model, tasks: list, images: list, res, path: Path, n: int = 1
             if by_type[t] and len(picks) < n:
                 picks.append(by_type[t].pop(0))
     last = max(res.snapshots)
-    steps = sorted({s for s in (res.snapshots if steps is None else steps) if s in res.snapshots} | {last})
+    steps = sorted({s for s in (steps or ImagineConfig.snapshots) if s in res.snapshots} | {last})
     if not picks:
         return Path(path)
     fig, axes = plt.subplots(len(picks), len(steps), figsize=(1.6 * len(steps), 1.7 * len(picks)), squeeze=False)
@@ -151,6 +153,10 @@ def draw_evolution(model, tasks: list, images: list, res, path: Path, n: int = 1
 
 
 def video_steps(max_steps: int, n: int = 60) -> tuple[int, ...]:
-    """About ``n`` steps from 0 to ``max_steps``, spaced evenly in log(step + 1): imagination
-    changes the tool most in its first steps."""
-    return tuple(int(s) for s in np.unique(np.round(np.geomspace(1, max_steps + 1, n)) - 1))
+    """The steps ``toolsynth imagine`` and the demo record: about ``n`` from 0 to ``max_steps``
+    spaced evenly in log(step + 1), as imagination changes the tool most in its first steps, and
+    the strip's (``ImagineConfig.snapshots``) up to ``max_steps``."""
+    from learning.imagination import ImagineConfig
+
+    spread = np.round(np.geomspace(1, max_steps + 1, n)) - 1
+    return tuple(sorted({int(s) for s in spread} | {s for s in ImagineConfig.snapshots if s <= max_steps}))

@@ -218,10 +218,9 @@ def test_imagine_with_the_shipped_hardened_checkpoint_uses_its_coordinates(tmp_p
     import imageio.v2 as imageio
 
     from learning.figures import video_steps
-    from learning.imagination import ImagineConfig
 
     stop = summary["steps"]
-    recorded = {s for s in (*ImagineConfig.snapshots, *video_steps(30)) if s <= stop} | {stop}
+    recorded = {s for s in video_steps(30) if s <= stop} | {stop}
     frames = imageio.mimread(out / "evolution.mp4", memtest=False)
     assert len(frames) == len(recorded) + 15 and frames[0].shape == (608, 512, 3)
     assert np.abs(frames[0].astype(int) - frames[-1]).mean() > 0.5  # the tool changed

@@ -59,7 +59,6 @@ def imagine_for_tasks(cfg: DemoConfig, tasks: list, images: list, warm: list[Too
 
     from learning.checkpoint import load_model
     from learning.figures import draw_evolution, draw_trajectories, video_steps
-    from learning.imagination import ImagineConfig
     from learning.judge import judge_mesh
     from learning.latent import imagine_from_images
     from models.tools import tool_mesh
@@ -71,10 +70,9 @@ def imagine_for_tasks(cfg: DemoConfig, tasks: list, images: list, warm: list[Too
     views = [render_tool_views(tool_mesh(tool), tool.texture) for tool in warm]
     run = imagine_from_images(model, ck, np.stack([r[0] for r, _ in views]), np.stack([s[0] for _, s in views]),
                               np.stack(images), cfg.sigmas, max_steps=cfg.max_steps,
-                              snapshots=tuple(sorted(set(ImagineConfig.snapshots) | set(video_steps(cfg.max_steps)))))
+                              snapshots=video_steps(cfg.max_steps))
     res, verts, faces, template = run.result, run.final, run.faces, run.template
-    draw_evolution(model, tasks, images, res, out / "evolution.png", n=len(tasks), title="task-driven",
-                   steps=list(ImagineConfig.snapshots))
+    draw_evolution(model, tasks, images, res, out / "evolution.png", n=len(tasks), title="task-driven")
     draw_trajectories(res, [t.scenario for t in tasks], out / "sigma.png", title="σ during imagination")
     results = []
     for k, task in enumerate(tasks):

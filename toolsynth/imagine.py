@@ -184,7 +184,6 @@ def imagine_one(args: ImagineArgs) -> dict:
 
     from learning.checkpoint import load_model, write_json
     from learning.figures import draw_evolution, draw_trajectories, video_steps
-    from learning.imagination import ImagineConfig
     from learning.judge import judge_mesh
     from learning.latent import imagine_from_images
     from learning.train_config import resolve_device
@@ -196,7 +195,7 @@ def imagine_one(args: ImagineArgs) -> dict:
     run = imagine_from_images(model, ck, rgb[None], sil[None], image[None], args.sigmas, method=args.method,
                               lr=args.lr, max_steps=args.max_steps, threshold=args.threshold, seed=args.seed,
                               optimizer=args.optimizer,
-                              snapshots=tuple(sorted(set(ImagineConfig.snapshots) | set(video_steps(args.max_steps)))))
+                              snapshots=video_steps(args.max_steps))
     res, cfg, faces, template = run.result, run.config, run.faces, run.template
     start, final = run.start[0], run.final[0]
     before, _ = judge_mesh(task, start, faces, template)
@@ -206,8 +205,7 @@ def imagine_one(args: ImagineArgs) -> dict:
     write_inputs(out, image, rgb, sil)
     trimesh.Trimesh(final, faces, process=False).export(out / "imagined.obj")
     trimesh.Trimesh(start, faces, process=False).export(out / "warm_start.obj")
-    draw_evolution(model, [task], [image], res, out / "evolution.png", n=1, title=f"{task.scenario} ({args.method})",
-                   steps=list(ImagineConfig.snapshots))
+    draw_evolution(model, [task], [image], res, out / "evolution.png", n=1, title=f"{task.scenario} ({args.method})")
     write_evolution_video(model, task, image, res, out / "evolution.mp4")
     draw_trajectories(res, [task.scenario], out / "sigma.png", title="σ during imagination")
     source = "data" if args.data is not None else "image" if args.task_image is not None else "spec"

@@ -315,6 +315,7 @@ def test_video_steps_span_the_run_densest_at_the_start():
     from learning.figures import video_steps
 
     s = np.array(video_steps(10_000, n=80))
-    assert s[0] == 0 and s[-1] == 10_000 and np.all(np.diff(s) > 0) and len(s) <= 80
+    assert s[0] == 0 and s[-1] == 10_000 and np.all(np.diff(s) > 0) and len(s) <= 80 + len(ImagineConfig.snapshots)
+    assert set(ImagineConfig.snapshots) <= set(s.tolist())  # the strip's steps are among them
     assert np.sum(s <= 100) > np.sum(s > 1000)  # log spacing: the early steps, where the tool changes most
-    assert video_steps(0) == (0,)
+    assert {0, 10, 30} <= set(video_steps(30)) <= set(range(31)) and video_steps(0) == (0,)
