@@ -41,13 +41,14 @@ def test_help_lists_every_command(capsys):
 
 
 @pytest.mark.parametrize("command", [["demo"], ["data", "build"], ["data", "info"], ["data", "show"], ["train"],
-                                     ["eval"], ["harden"], ["ensemble"], ["imagine"], ["validate"],
-                                     ["doctor"]])
+                                     ["eval"], ["harden"], ["ensemble"], ["refine-decoder"], ["imagine"],
+                                     ["validate"], ["doctor"]])
 def test_every_subcommand_help_renders(command, capsys):
     with pytest.raises(SystemExit) as exc:
         build_parser().parse_args([*command, "--help"])
     assert exc.value.code == 0
-    assert "usage:" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "usage:" in out and "``" not in out  # the docstrings' markup is not shown
 
 
 def test_doctor(capsys):

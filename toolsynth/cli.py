@@ -211,6 +211,7 @@ def build_parser() -> argparse.ArgumentParser:
     from learning.ensemble import EnsembleConfig
     from learning.experiments import EvalConfig
     from learning.hardening import HardenConfig
+    from learning.imagination import METHODS, OPTIMIZERS
     from learning.train_cli import add_train_arguments
     from sim.dataset.splits import SPLITS
     from toolsynth.demo import DemoConfig
@@ -264,8 +265,12 @@ def build_parser() -> argparse.ArgumentParser:
     add_dataclass_args(en, EnsembleConfig)
     en.set_defaults(func=cmd_ensemble, out_kind="file")
 
-    im = sub.add_parser("imagine", help="imagine a tool for one task from one warm-start tool")
-    add_dataclass_args(im, ImagineArgs, choices={"method": ["gradient", "random-walk"]})
+    im = sub.add_parser("imagine", help="imagine a tool for one task from one warm-start tool", description=(
+        "Imagine a tool for one task from one warm-start tool, taken from a dataset, from specs or from images. "
+        "Writes into --out: evolution.png and evolution.mp4 (the tool as imagination changes it), sigma.png, "
+        "imagined.obj, warm_start.obj, verdict.json, task.json, pose.json (when the 2D check accepts the tool) "
+        "and inputs/ (the model's input images)."))
+    add_dataclass_args(im, ImagineArgs, choices={"method": list(METHODS), "optimizer": list(OPTIMIZERS)})
     im.set_defaults(func=cmd_imagine)
 
     va = sub.add_parser("validate", help="try tools with the JACO arm in MuJoCo (coacd hulls, mink IK)")

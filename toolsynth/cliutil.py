@@ -30,9 +30,9 @@ def _field_docs(cls: type) -> dict[str, str]:
                 out[n] += " " + line.strip()
         else:
             current = None
-    # "a: ...; b: ..." on one line
+    # "a: ...; b: ..." on one line; the docstrings' ``code`` marks are plain text in --help
     for k, v in list(out.items()):
-        out[k] = re.split(r";\s*\w+: ", v)[0]
+        out[k] = re.split(r";\s*\w+: ", v)[0].replace("``", "")
     return out
 
 

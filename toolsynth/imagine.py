@@ -29,9 +29,9 @@ class ImagineArgs:
 
     Attributes:
       checkpoint: a trained checkpoint (task-driven for the paper's method).
-      out: directory for the figure, the mesh and the verdict.
+      out: directory for the evolution figure and video, the meshes and the verdict.
       data: a split directory (e.g. data/test-imagination) to take the task and tool from.
-      index: task index in ``--data``.
+      index: task index in --data.
       task: TaskSpec as JSON text or a .json file (instead of --data).
       tool: ToolSpec as JSON text or a .json file (instead of --data).
       task_image: a top-down task image (PNG, square, a multiple of 128 px, the dataset's camera)
