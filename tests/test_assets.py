@@ -14,7 +14,7 @@ SIGMAS = "-sigmas.pt"  # σ ensemble files (toolsynth ensemble), each for the ch
 
 def test_every_shipped_checkpoint_fits_the_budget_and_loads():
     assert {p.name for p in SHIPPED} >= {f"{v}{s}.pt" for v in ("task-driven", "task-unaware")
-                                         for s in ("", "-hardened", "-long", "-hardened-sigmas", "-sharp")}
+                                         for s in ("", "-hardened", "-long", "-hardened-sigmas", "-sharp", "-sharp-long")}
     fingerprints = set()
     for path in SHIPPED:
         assert path.stat().st_size <= 20e6, path  # each shipped file at most 20 MB (half precision)
@@ -45,3 +45,14 @@ def test_sharp_checkpoints_are_the_curriculum_at_the_sharper_sigma(variant):
     assert sharp.config["lr_schedule"] == "cosine" and Path(sharp.config["recon_from"]).name == "final.pt"
     assert sharp.step <= sharp.config["recon_steps"] + sharp.config["predictor_steps"]
     assert sharp.metrics["iou_heldout"] >= 0.85  # the card's claim: held-out IoU on all val, measured at the end
+
+
+@pytest.mark.parametrize("variant", ["task-driven", "task-unaware"])
+def test_sharp_long_checkpoints_meet_both_targets_of_the_model(variant):
+    _, sharp = load_model(CHECKPOINTS / f"{variant}-sharp.pt")
+    _, long = load_model(CHECKPOINTS / f"{variant}-sharp-long.pt")
+    assert long.stage == variant and Path(long.config["init"]).name == f"{variant}-sharp.pt"
+    assert long.config["lr_schedule"] == "cosine" and long.model_config == sharp.model_config
+    assert sharp.step < long.step <= sharp.step + long.config["predictor_steps"]
+    # the card's claims, measured on all val items at the end of the run: A-D accuracy and held-out IoU
+    assert long.metrics["acc"] >= 0.95 and long.metrics["iou_heldout"] >= 0.85
