@@ -93,12 +93,12 @@ def cmd_data_show(args: argparse.Namespace) -> int:
 def cmd_doctor(args: argparse.Namespace) -> int:
     from importlib import metadata
 
-    backend = os.environ.get("MUJOCO_GL", "")
+    import numpy as np
+
     from sim.render import TaskRenderer
     from sim.scenarios import sample_task
 
-    import numpy as np
-
+    backend = os.environ.get("MUJOCO_GL", "")
     print(f"toolsynth {code_version()}")
     img = TaskRenderer().render(sample_task("A", np.random.default_rng(0)))
     print(f"MUJOCO_GL={backend}: rendered a {img.shape[0]}x{img.shape[1]} task image")
@@ -205,7 +205,6 @@ class _Version(argparse.Action):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from sim.dataset.build import BuildConfig
     import validate
     from learning.decoder_refine import DecoderRefineConfig
     from learning.ensemble import EnsembleConfig
@@ -213,6 +212,7 @@ def build_parser() -> argparse.ArgumentParser:
     from learning.hardening import HardenConfig
     from learning.imagination import METHODS, OPTIMIZERS
     from learning.train_cli import add_train_arguments
+    from sim.dataset.build import BuildConfig
     from sim.dataset.splits import SPLITS
     from toolsynth.demo import DemoConfig
     from toolsynth.imagine import ImagineArgs
