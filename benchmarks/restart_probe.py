@@ -25,15 +25,16 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from torch.utils.data import Subset
 
 from learning.checkpoint import load_model, write_json
 from learning.ensemble import load_sigmas
 from learning.experiments import imagination_instances
 from learning.imagination import ImagineConfig
 from learning.judge import judge_meshes
-from learning.latent import decode, imagine_in_region, stored_imagination, task_bound_logits
+from learning.latent import decode, encode_instances, imagine_in_region, stored_imagination, task_bound_logits
 from sim.dataset.reader import SplitReader
-from sim.dataset.torch_data import ToolTaskDataset, task_tensor, tool_tensors
+from sim.dataset.torch_data import ToolTaskDataset
 from sim.specs import SCENARIO_TYPES
 
 
@@ -60,13 +61,8 @@ def main() -> None:
     members = load_sigmas(args.sigmas, model) if args.sigmas else None
     reader = SplitReader(args.data / "val")
     idx = [i for i in imagination_instances(reader, 250) if SCENARIO_TYPES[int(reader.scenario[i])] in args.types]
-    dataset = ToolTaskDataset(reader)  # its first view of an item is the input view, as in toolsynth eval
-    views = [reader.tool_views(int(reader.tool_ids[i][0]), [int(dataset[i]["view_index"][0])]) for i in idx]
-    rgb, sil = tool_tensors(np.concatenate([v[0] for v in views]), np.concatenate([v[1] for v in views]),
-                            model.cfg.view_size)
-    with torch.no_grad():
-        zg = model.encode_task(task_tensor(np.stack([reader.task_image(i) for i in idx])))
-        z0 = model.encode_tool(rgb, sil)
+    with torch.no_grad():  # each item's input view and task, as toolsynth eval encodes them
+        z0, zg = encode_instances(model, Subset(ToolTaskDataset(reader), idx), "cpu")
     tasks = [reader.task(i) for i in idx]
     faces, template = model.faces.numpy(), model.decoder.template_vertices.numpy()
 
