@@ -19,6 +19,8 @@ import sys
 import time
 from pathlib import Path
 
+from toolsynth.cliutil import command_line
+
 SPLITS = ("train", "val", "test-selection", "test-imagination")
 
 
@@ -51,7 +53,7 @@ def main() -> int:
         print(split, results[split], flush=True)
     total = time.perf_counter() - t_all
     report = {
-        "command": " ".join(["python", *sys.argv]),
+        "command": command_line(),
         "machine": {"cpus": os.cpu_count(), "platform": platform.platform(), "python": platform.python_version(),
                     "mujoco_gl": os.environ.get("MUJOCO_GL", "auto")},
         "workers": args.workers, "splits": results, "total_wall_s": round(total, 1),

@@ -44,6 +44,7 @@ from learning.rasterizer import (
     soft_silhouette,
 )
 from models.cameras import tool_cameras, tool_topdown_camera
+from toolsynth.cliutil import command_line
 
 BATCH, VIEWS, SIZE = 16, 2, 64
 
@@ -151,7 +152,7 @@ def main() -> int:
 
     tv, tf = make_template(TemplateConfig())
     result: dict = {
-        "command": " ".join(["python", Path(sys.argv[0]).as_posix(), *sys.argv[1:]]),
+        "command": command_line([Path(sys.argv[0]).as_posix(), *sys.argv[1:]]),
         "device": torch.cuda.get_device_name(device) if device.type == "cuda" else platform.processor() or "cpu",
         "cpu_count": os.cpu_count(),
         "torch": torch.__version__,

@@ -23,7 +23,6 @@ import copy
 import math
 import os
 import platform
-import sys
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -44,6 +43,7 @@ from learning.checkpoint import write_json
 from learning.networks import Classifier
 from sim.dataset.reader import SplitReader
 from sim.specs import SCENARIO_TYPES
+from toolsynth.cliutil import command_line
 
 
 @dataclass(frozen=True)
@@ -149,7 +149,7 @@ def main() -> None:
             row["selection"] = select(sigma, xs, right, sel.scenario)
         rows.append(row)
         print(row, flush=True)
-    write_json(a.out, {"command": "python " + " ".join(sys.argv), "machine": platform.processor() or platform.machine(),
+    write_json(a.out, {"command": command_line(), "machine": platform.processor() or platform.machine(),
                        "threads": a.threads, "torch": torch.__version__, "n_train": len(train), "n_val": len(val),
                        "budgets": rows, "seconds": round(time.perf_counter() - t0, 1)})
 

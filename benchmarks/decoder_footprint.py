@@ -22,8 +22,8 @@ from torch.utils.data import Subset
 
 from learning.checkpoint import load_model
 from learning.data import item_groups, stratified
-from learning.latent import decode, encode_instances
 from learning.judge import topdown_polygon
+from learning.latent import decode, encode_instances
 from models.tools import footprint
 from sim.dataset.torch_data import ToolTaskDataset
 

@@ -23,7 +23,6 @@ from __future__ import annotations
 import argparse
 import json
 import platform
-import sys
 import time
 from collections import Counter, defaultdict
 from pathlib import Path
@@ -42,6 +41,7 @@ from sim.dataset.torch_data import task_tensor, tool_tensors
 from sim.feasibility import REASON_COLLIDES, REASON_NOT_BEHIND, check
 from sim.render import render_tool_views
 from sim.specs import TaskSpec
+from toolsynth.cliutil import command_line
 
 #: name -> (x scale, y scale) of the polygon about the tool frame's origin, tried in this order.
 EDITS = {"mirror": (-1.0, 1.0), "x1.25": (1.25, 1.0), "y1.25": (1.0, 1.25), "x0.75": (0.75, 1.0)}
@@ -105,7 +105,7 @@ def main() -> None:
     a = p.parse_args()
     torch.set_num_threads(a.threads)
     t0 = time.perf_counter()
-    out: dict = {"command": "python " + " ".join(sys.argv), "machine": platform.processor() or platform.machine(),
+    out: dict = {"command": command_line(), "machine": platform.processor() or platform.machine(),
                  "edits": EDITS, "stick_fill": STICK_FILL, "runs": {}}
     for run in a.run:
         table = json.loads((run / "table1.json").read_text())

@@ -18,7 +18,6 @@ tool, and a flipped task image the mirrored task. Two questions, on val only:
 from __future__ import annotations
 
 import argparse
-import sys
 import time
 from pathlib import Path
 
@@ -33,6 +32,7 @@ from learning.latent import decode, imagine_in_region, stored_imagination, task_
 from sim.dataset.reader import SplitReader
 from sim.dataset.torch_data import N_VIEWS, ToolTaskDataset, task_tensor, tool_tensors
 from sim.specs import SCENARIO_TYPES
+from toolsynth.cliutil import command_line
 
 
 def input_views(reader) -> np.ndarray:
@@ -98,7 +98,7 @@ def imagination(model, ck, reader, types: str) -> dict:
         runs[name] = (ok, res.prob.numpy())
     (a, pa), (b, pb) = runs["warm start"], runs["mirrored"]
     chosen = np.where(pb > pa, b, a)
-    pct = lambda x: round(100 * float(np.mean(x)), 1)  # noqa: E731
+    pct = lambda x: round(100 * float(np.mean(x)), 1)
     return {"types": types, "n": len(idx), "success": {"warm start": pct(a), "mirrored": pct(b),
                                                        "either (an oracle's pick)": pct(a | b),
                                                        "the one σ scores higher": pct(chosen)},
@@ -117,7 +117,7 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     reader = SplitReader(args.data / "val")
     t0 = time.perf_counter()
-    result: dict = {"command": "python " + " ".join(sys.argv), "threads": args.threads, "torch": torch.__version__,
+    result: dict = {"command": command_line(), "threads": args.threads, "torch": torch.__version__,
                     "checkpoints": {}}
     for path in args.checkpoint:
         model, ck = load_model(path)

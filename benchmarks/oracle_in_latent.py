@@ -24,8 +24,8 @@ from tqdm import tqdm
 from learning.checkpoint import load_model
 from learning.ensemble import load_sigmas
 from learning.experiments import imagination_instances
-from learning.latent import decode, task_bound_logits
 from learning.judge import judge_mesh
+from learning.latent import decode, task_bound_logits
 from learning.oracle import candidates
 from models.tools import footprint, tool_mesh
 from sim.dataset.reader import SplitReader

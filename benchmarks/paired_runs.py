@@ -21,6 +21,7 @@ from pathlib import Path
 from learning.checkpoint import write_json
 from learning.errors import LearningError
 from learning.stats import paired_by_type
+from toolsynth.cliutil import command_line
 
 
 def outcomes(spec: str) -> tuple[dict[int, bool], dict[int, str]]:
@@ -44,7 +45,7 @@ def main() -> None:
         rows = [compare(x, y) for x, y in a.pair]
     except LearningError as e:
         sys.exit(f"error: {e}")
-    write_json(a.out, {"command": "python " + " ".join(sys.argv), "comparisons": rows})
+    write_json(a.out, {"command": command_line(), "comparisons": rows})
 
 
 def compare(spec_a: str, spec_b: str) -> dict:

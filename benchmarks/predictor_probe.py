@@ -29,7 +29,6 @@ import argparse
 import json
 import os
 import platform
-import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -45,6 +44,7 @@ from learning.networks import Classifier, TaskEncoder, TaskEncoderConfig
 from sim.dataset.reader import SplitReader
 from sim.dataset.torch_data import N_VIEWS, ToolTaskDataset, task_tensor, tool_tensors
 from sim.specs import SCENARIO_TYPES, TaskSpec, ToolSpec
+from toolsynth.cliutil import command_line
 
 OBSTACLE_SLOTS = 3  # E has up to three boxes; A-D at most two
 Source = Callable[[Tensor, Tensor], Tensor]  # (items, views) -> (n, d) inputs
@@ -234,7 +234,7 @@ def main() -> None:
     val_views = torch.tensor([int(ds[i]["view_index"][0]) for i in range(len(val))])
     task_t, task_v = standardise(train.task, val.task)
     tool_t, tool_v = standardise(train.tool_num, val.tool_num, odd=(5,))
-    out: dict = {"command": "python " + " ".join(sys.argv),
+    out: dict = {"command": command_line(),
                  "machine": platform.processor() or platform.machine(), "threads": a.threads,
                  "torch": torch.__version__, "n_train": len(train), "n_val": len(val), "mlp_steps": a.steps}
 

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import argparse
 import platform
-import sys
 import time
 from pathlib import Path
 
@@ -36,6 +35,7 @@ from learning.latent import decode, encode_instances, imagine_in_region, stored_
 from sim.dataset.reader import SplitReader
 from sim.dataset.torch_data import ToolTaskDataset
 from sim.specs import SCENARIO_TYPES
+from toolsynth.cliutil import command_line
 
 
 def main() -> None:
@@ -91,7 +91,7 @@ def main() -> None:
     any_ok[below] = runs_ok.any(1)
     pct = lambda x: round(100 * float(np.mean(x)), 1) if np.size(x) else None
     result = {
-        "command": "python " + " ".join(sys.argv), "machine": platform.machine(), "threads": args.threads,
+        "command": command_line(), "machine": platform.machine(), "threads": args.threads,
         "torch": torch.__version__, "checkpoint": str(args.checkpoint), "sigmas": str(args.sigmas),
         "types": args.types, "n": len(idx), "restarts": K, "noise": args.noise, "restart_steps": args.restart_steps,
         "first_run": {"success": pct(ok), "reached": pct(reached), "success_when_reached": pct(ok[reached])},

@@ -18,6 +18,8 @@ import time
 from collections import defaultdict
 from pathlib import Path
 
+from toolsynth.cliutil import command_line
+
 
 def main() -> int:
     from sim import gl
@@ -62,7 +64,7 @@ def main() -> int:
             disagreements.append({"index": i, "type": t, "exact": exact, "tool": spec.to_dict(),
                                   **{f"silhouette_{s}": v for s, v in verdicts.items()}})
     report = {
-        "command": " ".join(["python", *sys.argv]), "split": r.split, "pairs": n,
+        "command": command_line(), "split": r.split, "pairs": n,
         "fingerprint": r.manifest["fingerprint"],
         "agreement": {str(s): sum(a.values()) / n for s, a in agree.items()},
         "per_type": {str(s): {t: a[t] / total[t] for t in sorted(total)} for s, a in agree.items()},

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from toolsynth.cli import build_parser, main
+from toolsynth.cliutil import command_line
 from toolsynth.demo import CHECKPOINTS
 
 
@@ -225,3 +226,14 @@ def test_imagine_with_the_shipped_hardened_checkpoint_uses_its_coordinates(tmp_p
     frames = imageio.mimread(out / "evolution.mp4", memtest=False)
     assert len(frames) == len(recorded) + 15 and frames[0].shape == (608, 512, 3)
     assert np.abs(frames[0].astype(int) - frames[-1]).mean() > 0.5  # the tool changed
+
+
+def test_command_line_quotes_what_a_shell_would_lose():
+    line = command_line(["benchmarks/mirror_probe.py", "--imagine", "", "--out", "a b.json"])
+    assert line == "python benchmarks/mirror_probe.py --imagine '' --out 'a b.json'"
+
+
+def test_help_keeps_a_default_explained_after_a_semicolon(capsys):
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["imagine", "--help"])
+    assert "its own step size there" in " ".join(capsys.readouterr().out.split())

@@ -2,6 +2,7 @@
 
 Each field becomes ``--field-name``; its help text is the field's line in the class docstring's
 ``Attributes:`` section; types come from the annotations (bool fields become on/off switches).
+Also the command line that results record (``command_line``).
 """
 
 from __future__ import annotations
@@ -9,6 +10,8 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import re
+import shlex
+import sys
 import typing
 from pathlib import Path
 from typing import Any
@@ -30,9 +33,11 @@ def _field_docs(cls: type) -> dict[str, str]:
                 out[n] += " " + line.strip()
         else:
             current = None
-    # "a: ...; b: ..." on one line; the docstrings' ``code`` marks are plain text in --help
+    # "a: ...; b: ..." documents two fields on one line ("; default: ..." is part of a text); the
+    # docstrings' ``code`` marks are plain text in --help
     for k, v in list(out.items()):
-        out[k] = re.split(r";\s*\w+: ", v)[0].replace("``", "")
+        ends = [m.start() for m in re.finditer(r";\s*(\w+): ", v) if m.group(1) in out]
+        out[k] = v[:ends[0] if ends else None].replace("``", "")
     return out
 
 
@@ -95,3 +100,9 @@ def check_out(path: Path, kind: str) -> None:
             if not parent.is_dir():
                 raise OutPathError(f"--out {path}: {parent} is a file, not a directory")
             break
+
+
+def command_line(argv: list[str] | None = None) -> str:
+    """``python`` and ``argv`` (default ``sys.argv``) as one shell-quoted line, the command a
+    result file records: pasted back into a shell it runs the same, empty arguments included."""
+    return shlex.join(["python", *(sys.argv if argv is None else argv)])
