@@ -10,7 +10,6 @@ resuming.
 
 from __future__ import annotations
 
-import json
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -20,6 +19,7 @@ import torch
 from torch import nn
 
 from learning.errors import LearningError
+from sim.dataset.store import write_json  # the one atomic JSON writer, re-exported
 from toolsynth.version import code_version  # one definition of the recorded code version
 
 __all__ = ["Checkpoint", "CheckpointError", "code_version", "load_checkpoint", "load_model", "load_weights",
@@ -90,14 +90,6 @@ def save_checkpoint(path: str | os.PathLike, ckpt: Checkpoint, half: bool = Fals
         if tmp.exists():
             tmp.unlink()
     return path
-
-
-def write_json(path: str | os.PathLike, obj: Any) -> None:
-    """Writes ``obj`` as indented JSON to ``path`` atomically (temporary file, ``os.replace``)."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(obj, indent=2) + "\n")
-    os.replace(tmp, path)
 
 
 def load_checkpoint(path: str | os.PathLike, map_location: str | torch.device = "cpu") -> Checkpoint:

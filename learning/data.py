@@ -72,18 +72,19 @@ class EpochIndexed(Dataset):
         return self.dataset[i]
 
 
-def check_item(item: Mapping[str, Tensor], view_size: int) -> None:
-    """Raises LearningError if a dataset item does not follow the batch contract."""
+def check_item(item: Mapping[str, Tensor], view_size: int, where: str = "dataset") -> None:
+    """Raises LearningError if a dataset item does not follow the batch contract; ``where`` names
+    the dataset in the message (e.g. ``train split``)."""
     missing = [k for k in BATCH_KEYS if k not in item]
     if missing:
-        raise LearningError(f"dataset items must have keys {list(BATCH_KEYS)}; missing {missing}, got {sorted(item)}")
+        raise LearningError(f"{where} items must have keys {list(BATCH_KEYS)}; missing {missing}, got {sorted(item)}")
     s = view_size
     shapes = {"task_image": (3, 128, 128), "view_rgb": (2, 3, s, s), "view_sil": (2, 1, s, s), "view_index": (2,),
               "label": (), "scenario": ()}
     for k, shape in shapes.items():
         got = tuple(torch.as_tensor(item[k]).shape)
         if got != shape:
-            raise LearningError(f"dataset item {k!r} must have shape {shape} (view size {s}), got {got}")
+            raise LearningError(f"{where} item {k!r} must have shape {shape} (the model's view size {s}), got {got}")
 
 
 def to_device(batch: Mapping[str, Tensor], device: torch.device) -> dict[str, Tensor]:

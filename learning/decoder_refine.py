@@ -131,7 +131,7 @@ def refine_decoder(cfg: DecoderRefineConfig, train_set: Dataset, val_set: Datase
     if clobbered:
         raise LearningError(f"--out {out}: the refined checkpoints {clobbered} would overwrite their own inputs; "
                             f"give another --out")
-    check_item(train_set[0], model.cfg.view_size)
+    check_item(train_set[0], model.cfg.view_size, "train split")
     fingerprint = data_fingerprint(train_set)
     if fingerprint != base.data_fingerprint:
         raise LearningError(f"{cfg.checkpoint} was trained on data {base.data_fingerprint}; {cfg.data}/train is "
@@ -225,7 +225,8 @@ def _train(cfg: DecoderRefineConfig, model, base: Checkpoint, opt: torch.optim.O
         if step % cfg.val_every == 0 or step == cfg.steps:
             validate(step)
         if step % cfg.checkpoint_every == 0 or step % cfg.val_every == 0 or step == cfg.steps:
-            # also after every validation, so best.pt is never newer than the state a resume starts from
+            # also after every validation, so a resume starts from the state best.pt was chosen in (a kill
+            # between the two saves replays that step, which rewrites best.pt where steps are deterministic)
             save_checkpoint(out / LATEST, _refined(base, model, settings, step, state, opt))
         if callback is not None:
             callback(step)
@@ -236,9 +237,8 @@ def _same_encoder(base: Checkpoint, path: Path) -> Checkpoint:
     if KEY in other.config:
         raise LearningError(f"--also {path}: its ψ' was refined already; give the checkpoint it came from")
     psi = [k for k in base.model if k.startswith("tool_encoder.")]
-    same = other.model_config == base.model_config and all(k in other.model and torch.equal(_half(other.model[k]),
-                                                                                          _half(base.model[k]))
-                                                           for k in psi)
+    same = other.model_config == base.model_config and all(
+        k in other.model and torch.equal(_half(other.model[k]).cpu(), _half(base.model[k]).cpu()) for k in psi)
     if not same:
         raise LearningError(f"--also {path}: its ψ differs from that of the refined checkpoint, so the refined ψ' "
                             f"would decode other latents; give checkpoints of the same variant")

@@ -22,8 +22,16 @@ from pathlib import Path
 import torch
 from torch import Tensor, nn
 
-from learning.checkpoint import (ENSEMBLE_STAGE, Checkpoint, CheckpointError, code_version, load_checkpoint, load_model,
-                                 save_checkpoint)
+from learning.checkpoint import (
+    ENSEMBLE_STAGE,
+    Checkpoint,
+    CheckpointError,
+    code_version,
+    load_checkpoint,
+    load_model,
+    load_weights,
+    save_checkpoint,
+)
 from learning.errors import LearningError
 
 SIGMA = "classifier."  # state-dict prefix of σ; every other weight is ψ, ψ' or φ
@@ -96,7 +104,8 @@ def load_sigmas(path: str | os.PathLike, model: nn.Module) -> list[nn.Module]:
     for i in range(1, len(meta["members"]) + 1):
         sigma = copy.deepcopy(model.classifier)
         prefix = f"member{i}."
-        sigma.load_state_dict({k[len(prefix):]: v for k, v in ck.model.items() if k.startswith(prefix)})  # fp16 cast up
+        load_weights(sigma, {k[len(prefix):]: v for k, v in ck.model.items() if k.startswith(prefix)},
+                     f"{path} (σ member {i})")
         sigmas.append(sigma.requires_grad_(False).eval())
     return sigmas
 

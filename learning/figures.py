@@ -19,8 +19,9 @@ def _plt():
     return plt
 
 
-def draw_trajectories(res, types: list[str], path: Path, title: str = "") -> Path:
-    """σ's success probability against the step, one line per instance, coloured by type."""
+def draw_trajectories(res, types: list[str], path: Path, threshold: float, title: str = "") -> Path:
+    """σ's success probability against the step, one line per instance, coloured by type, and the
+    threshold the imagination stopped at."""
     plt = _plt()
     traj = res.trajectory.numpy()  # (T, B)
     fig, ax = plt.subplots(figsize=(6, 3.5))
@@ -33,7 +34,7 @@ def draw_trajectories(res, types: list[str], path: Path, title: str = "") -> Pat
     for t, c in TYPE_COLOURS.items():
         if t in types:
             ax.plot([], [], color=c, label=t)
-    ax.axhline(0.997, color="k", linestyle=":", linewidth=0.8, label="γ = 0.997")
+    ax.axhline(threshold, color="k", linestyle=":", linewidth=0.8, label=f"γ = {threshold:g}")
     ax.set_xscale("log")
     ax.set_xlabel("step + 1")
     ax.set_ylabel("σ success probability")

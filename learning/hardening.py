@@ -26,14 +26,22 @@ import torch.nn.functional as F
 from torch import Tensor
 from torch.utils.data import Subset
 
-from learning.checkpoint import Checkpoint, code_version, load_checkpoint, load_model, save_checkpoint, write_json
+from learning.checkpoint import (
+    Checkpoint,
+    code_version,
+    load_checkpoint,
+    load_model,
+    load_weights,
+    save_checkpoint,
+    write_json,
+)
 from learning.config import to_dict
 from learning.data import item_groups, item_labels, stratified
 from learning.errors import LearningError
 from learning.experiments import VARIANTS, judge_all
 from learning.imagination import ImagineConfig, PrincipalCoordinates
-from learning.latent import check_region, decode, encode_instances, fit_region, imagine_in_region, task_bound_logits
 from learning.judge import judge_workers
+from learning.latent import check_region, decode, encode_instances, fit_region, imagine_in_region, task_bound_logits
 from learning.networks import TASK_LATENT
 
 log = logging.getLogger(__name__)
@@ -197,11 +205,14 @@ def _harden(cfg: HardenConfig, executor: Executor | None) -> dict:
         if differ:
             raise LearningError(f"{out / STATE}: this run was started with other settings (there {differ}); resume "
                                 f"with the same flags and checkpoint, or a new --out")
-        sigma.load_state_dict({k[len("classifier."):]: v for k, v in state.model.items()})
+        load_weights(sigma, {k[len("classifier."):]: v for k, v in state.model.items()}, str(out / STATE))
         opt.load_state_dict(state.optimizer)
         t = state.trainer
         pool = _Pairs(t["pool_zg"].to(device), t["pool_zt"].to(device), t["pool_y"].to(device))
         start, history = int(t["round"]), json.loads(t["history"])
+        if cfg.rounds < start:
+            raise LearningError(f"{out / STATE}: this run has finished {start} rounds; --rounds {cfg.rounds} would "
+                                f"ship an older one (its round<k>.pt are in {out}); give --rounds {start} or more")
         log.info("resuming after round %d with %d labelled latents", start, len(pool.y))
     t0 = time.perf_counter()
     real = _encoded_pairs(model, train, stratified(item_groups(train), cfg.real_items), device)

@@ -208,7 +208,7 @@ def principal_axes(z: Tensor, variance: float, who: str = "principal_axes") -> t
     _, sv, vt = torch.linalg.svd(z - mean, full_matrices=False)
     sd = sv / (len(z) - 1) ** 0.5
     share = torch.cumsum(sv ** 2, 0) / (sv ** 2).sum()
-    k = int(torch.searchsorted(share, torch.tensor(variance, dtype=share.dtype) - 1e-6)) + 1
+    k = int((share < variance - 1e-6).sum()) + 1  # the first axis whose cumulative share reaches it
     k = min(k, int((sd > sd[0] * 1e-6).sum()))
     return mean, vt[:k].T, sd[:k]
 

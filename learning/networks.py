@@ -375,7 +375,7 @@ class ToolSynthModel(nn.Module):
             raise LearningError(f"view_index must index the {N_CAMERAS} cameras (0..{N_CAMERAS - 1}), got {view_index.tolist()}")
         idx = view_index.to(self.cam_rotation.device)
         if sigma is None:
-            sigma = self.cfg.sigma_ndc * (size / 2.0) ** 2  # NDC^2 -> px^2 (learning.rasterizer.sigma_from_ndc)
+            sigma = rasterizer.sigma_from_ndc(self.cfg.sigma_ndc, size)
         return rasterizer.soft_silhouette(vertices, self.faces, self.cam_rotation[idx], self.cam_lookat[idx],
                                           self.cam_extent[idx], size, sigma)
 

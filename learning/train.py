@@ -152,8 +152,8 @@ class _Run:
         self.fingerprint = data_fingerprint(train_set)
         self.code = code_version()
         self.writer = None
-        check_item(train_set[0], cfg.model.view_size)
-        check_item(val_set[0], cfg.model.view_size)
+        check_item(train_set[0], cfg.model.view_size, "train split")
+        check_item(val_set[0], cfg.model.view_size, "val split")
 
     def _writer(self):
         if self.cfg.tensorboard and self.writer is None:
@@ -237,16 +237,16 @@ class _Run:
         if cfg.resume and final.is_file():
             log.info("%s: already finished (%s)", stage, final)
             return final
-        if not cfg.resume:  # start over: files of an earlier run must not be mistaken for this one's
-            for name in ("latest.pt", "best.pt", "final.pt", "model.pt"):
-                (sdir / name).unlink(missing_ok=True)
         if begin is None:
             begin = 0 if stage == "recon" else cfg.recon_steps
         end = begin + (cfg.recon_steps if stage == "recon" else cfg.predictor_steps)
         torch.manual_seed(cfg.seed)
         model = ToolSynthModel(cfg.model).to(self.device)
-        if init is not None:
+        if init is not None:  # read before a start over, which may delete the file it came from
             load_weights(model, load_checkpoint(init, self.device).model, str(init))
+        if not cfg.resume:  # start over: files of an earlier run must not be mistaken for this one's
+            for name in ("latest.pt", "best.pt", "final.pt", "model.pt"):
+                (sdir / name).unlink(missing_ok=True)
         opt = adam(_trainable(model, stage), cfg.lr)
         step, state = begin, {"best_loss": math.inf, "best_step": -1, "seconds": 0.0}
         latest = sdir / "latest.pt"
@@ -288,7 +288,8 @@ class _Run:
                     state.update(best_loss=metrics["task_loss"], best_step=step)
                     save_checkpoint(sdir / "best.pt", self._checkpoint(model, stage, step, None, None, metrics))
             if step % cfg.checkpoint_every == 0 or step % val_every == 0 or step == end:
-                # also after every validation, so best.pt is never newer than the state a resume starts from
+                # also after every validation, so a resume starts from the state best.pt was chosen in (a kill
+                # between the two saves replays that step, which rewrites best.pt where steps are deterministic)
                 save_checkpoint(latest, self._checkpoint(model, stage, step, opt, state))
             if self.callback is not None:
                 self.callback(stage, step)
@@ -304,7 +305,7 @@ class _Run:
         sdir = self.out / variant
         ck = load_checkpoint(sdir / "best.pt", self.device)
         model = ToolSynthModel(self.cfg.model).to(self.device)
-        load_weights(model, ck.model)
+        load_weights(model, ck.model, str(sdir / "best.pt"))
         metrics = self.validate(model, variant, ck.step, self.cfg.final_val_items)
         ck.metrics = metrics
         save_checkpoint(sdir / "model.pt", ck, half=True)
@@ -394,7 +395,7 @@ def train(cfg: TrainConfig, train_set: Dataset, val_set: Dataset,
             results["recon_seconds"] = time.perf_counter() - t0
             rck = load_checkpoint(init)
             model = ToolSynthModel(cfg.model).to(run.device)
-            load_weights(model, rck.model)
+            load_weights(model, rck.model, str(init))
             results["recon"] = run.validate(model, "recon", rck.step, cfg.final_val_items)
         for variant in (("task-driven", "task-unaware") if cfg.variant == "both" else (cfg.variant,)):
             t1 = time.perf_counter()

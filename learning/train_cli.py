@@ -2,7 +2,8 @@
 
 The console script owns the parser; it calls ``add_train_arguments(subparser)`` and then
 ``train_from_args(namespace, open_split)`` with the dataset loader of ``sim``
-(``open_split(data_dir, "train" | "val") -> Dataset`` of the batch contract, ``learning.data``).
+(``open_split(data_dir, "train" | "val", tool_size, seed) -> Dataset`` of the batch contract,
+``learning.data``: tool views of the model's size, the input views drawn by the seed).
 """
 
 from __future__ import annotations
@@ -32,8 +33,10 @@ def config_from_args(ns: argparse.Namespace) -> TrainConfig:
     return from_args(TrainConfig, ns, base)
 
 
-def train_from_args(ns: argparse.Namespace, open_split: Callable[[Path, str], Dataset]) -> dict[str, Any]:
-    """Runs ``train`` for parsed flags, logging its progress (INFO) to stderr.
+def train_from_args(ns: argparse.Namespace, open_split: Callable[[Path, str, int, int], Dataset]) -> dict[str, Any]:
+    """Runs ``train`` for parsed flags, logging its progress (INFO) to stderr. The training views are
+    drawn by ``--seed``; the validation views are the same for every seed (seed 0), so that
+    runs of different seeds are scored on the same pairs.
 
     The ``learning`` logger is raised to INFO itself: importing dm_control logs through absl,
     which calls ``logging.basicConfig()`` with the WARNING default, so a later ``basicConfig``
@@ -45,4 +48,5 @@ def train_from_args(ns: argparse.Namespace, open_split: Callable[[Path, str], Da
     if logger.getEffectiveLevel() > logging.INFO:
         logger.setLevel(logging.INFO)
     cfg = config_from_args(ns)
-    return train(cfg, open_split(ns.data, "train"), open_split(ns.data, "val"))
+    size = cfg.model.view_size
+    return train(cfg, open_split(ns.data, "train", size, cfg.seed), open_split(ns.data, "val", size, 0))

@@ -1,5 +1,6 @@
 """Smoke tests of the console script's subcommands."""
 
+import argparse
 import json
 
 import numpy as np
@@ -228,6 +229,12 @@ def test_imagine_with_the_shipped_hardened_checkpoint_uses_its_coordinates(tmp_p
     assert np.abs(frames[0].astype(int) - frames[-1]).mean() > 0.5  # the tool changed
 
 
+def test_imagine_names_a_missing_spec_file(tmp_path, capsys):
+    assert main(["imagine", "--checkpoint", str(CHECKPOINTS / "task-driven-hardened.pt"), "--task",
+                 str(tmp_path / "task.json"), "--tool", "{}", "--out", str(tmp_path / "im")]) == 2
+    assert "task.json: no such file" in capsys.readouterr().err
+
+
 def test_command_line_quotes_what_a_shell_would_lose():
     line = command_line(["benchmarks/mirror_probe.py", "--imagine", "", "--out", "a b.json"])
     assert line == "python benchmarks/mirror_probe.py --imagine '' --out 'a b.json'"
@@ -237,3 +244,24 @@ def test_help_keeps_a_default_explained_after_a_semicolon(capsys):
     with pytest.raises(SystemExit):
         build_parser().parse_args(["imagine", "--help"])
     assert "its own step size there" in " ".join(capsys.readouterr().out.split())
+
+
+def test_train_opens_the_splits_at_the_model_view_size_and_seed(small_dataset, tmp_path):
+    from learning.checkpoint import load_checkpoint
+    from learning.train_cli import add_train_arguments, train_from_args
+    from toolsynth.cli import _open_split
+
+    opened = []
+
+    def open_split(root, split, size, seed):
+        opened.append((split, size, seed))
+        return _open_split(root, split, size, seed)
+
+    parser = argparse.ArgumentParser()
+    add_train_arguments(parser)
+    ns = parser.parse_args(["--data", str(small_dataset[0]), "--tiny", "--out", str(tmp_path / "run"),
+                            "--variant", "task-unaware", "--seed", "3", "--model-tool-encoder-image-size", "32"])
+    train_from_args(ns, open_split)
+    assert opened == [("train", 32, 3), ("val", 32, 0)]
+    ck = load_checkpoint(tmp_path / "run" / "task-unaware" / "best.pt")
+    assert ck.seed == 3 and ck.model_config["tool_encoder"]["image_size"] == 32

@@ -118,10 +118,10 @@ def cmd_demo(args: argparse.Namespace) -> int:
     return 0
 
 
-def _open_split(root: Path, split: str):
+def _open_split(root: Path, split: str, tool_size: int, seed: int = 0):
     from sim.dataset.torch_data import ToolTaskDataset
 
-    return ToolTaskDataset(Path(root) / split)
+    return ToolTaskDataset(Path(root) / split, tool_size=tool_size, seed=seed)
 
 
 def cmd_train(args: argparse.Namespace) -> int:
@@ -135,10 +135,13 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 
 def cmd_refine_decoder(args: argparse.Namespace) -> int:
+    from learning.checkpoint import load_checkpoint
     from learning.decoder_refine import DecoderRefineConfig, refine_decoder
+    from learning.networks import ModelConfig
 
     cfg = dataclass_from_args(DecoderRefineConfig, args)
-    result = refine_decoder(cfg, _open_split(cfg.data, "train"), _open_split(cfg.data, "val"))
+    size = ModelConfig.from_dict(load_checkpoint(cfg.checkpoint).model_config).view_size
+    result = refine_decoder(cfg, _open_split(cfg.data, "train", size), _open_split(cfg.data, "val", size))
     val = result["val"]
     print(f"ψ' of step {result['best_step']} kept: held-out silhouette IoU {val['iou_heldout']:.3f} on "
           f"validation; wrote {', '.join(result['checkpoints'])}")

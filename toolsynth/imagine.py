@@ -93,6 +93,8 @@ class ImagineArgs:
 
 def _json(text: str, what: str) -> dict:
     p = Path(text)
+    if p.suffix == ".json" and not p.exists():
+        raise SpecError(f"{what} {text}: no such file; give a .json file or the JSON object itself")
     try:
         return json.loads(p.read_text() if p.suffix == ".json" and p.exists() else text)
     except json.JSONDecodeError as exc:
@@ -207,7 +209,7 @@ def imagine_one(args: ImagineArgs) -> dict:
     trimesh.Trimesh(start, faces, process=False).export(out / "warm_start.obj")
     draw_evolution(model, [task], [image], res, out / "evolution.png", n=1, title=f"{task.scenario} ({args.method})")
     write_evolution_video(model, task, image, res, out / "evolution.mp4")
-    draw_trajectories(res, [task.scenario], out / "sigma.png", title="σ during imagination")
+    draw_trajectories(res, [task.scenario], out / "sigma.png", cfg.threshold, title="σ during imagination")
     source = "data" if args.data is not None else "image" if args.task_image is not None else "spec"
     summary = {"task": task.to_dict(), "task_source": source, "steps": int(res.steps[0]), "sigma": float(res.prob[0]),
                "sigma_reached": bool(res.reached[0]), "warm_start_verdict": before.to_dict(),

@@ -83,8 +83,9 @@ class BuildConfig:
             raise SpecError(f"--seed must be a non-negative integer, got {self.seed!r}")
         if not isinstance(self.workers, int) or self.workers < 1:
             raise SpecError(f"--workers must be >= 1, got {self.workers!r}")
-        if self.shard_size < 1 or self.tool_shard_size < 1:
-            raise SpecError("shard sizes must be >= 1")
+        for name in ("shard_size", "tool_shard_size"):
+            if getattr(self, name) < 1:
+                raise SpecError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(self, name)!r}")
         if self.sampler_version not in SAMPLER_VERSIONS:
             raise SpecError(f"--sampler-version must be one of {list(SAMPLER_VERSIONS)}, got {self.sampler_version!r}")
 
@@ -261,16 +262,19 @@ def _prepare_dir(cfg: BuildConfig) -> None:
     if ident.exists():
         try:
             old = json.loads(ident.read_text())
-        except json.JSONDecodeError:
-            old = None
-        old, new = old if isinstance(old, dict) else {}, cfg.identity()
+        except json.JSONDecodeError as exc:
+            raise DatasetError(f"{ident}: unreadable ({exc}); delete {d} to build it anew, or use another --out") from exc
+        if not isinstance(old, dict):
+            raise DatasetError(f"{ident}: expected a JSON object of build settings, got {type(old).__name__}; "
+                               f"delete {d} to build it anew, or use another --out")
+        new = cfg.identity()
         old.setdefault("sampler_version", 1)  # builds from before the field were version 1
         if old != new:
             diff = ", ".join(f"{k}: {old.get(k)!r} there, {new.get(k)!r} now"
                              for k in sorted(set(new) | set(old)) if old.get(k) != new.get(k))
             raise DatasetError(f"{d} holds a build with different settings ({diff}); use another --out or delete {d}")
     else:
-        store.write_json(ident, cfg.identity())
+        store.write_json(ident, cfg.identity(), sort_keys=True)
     for tmp in d.glob("*.tmp"):
         tmp.unlink()
 
@@ -338,5 +342,5 @@ def write_manifest(cfg: BuildConfig) -> dict:
         "shards": shards, "fingerprint": store.fingerprint(cfg.split, [s["digest"] for s in shards]),
         "code_version": code_version(), "bytes": size,
     }
-    store.write_json(d / store.MANIFEST, manifest)
+    store.write_json(d / store.MANIFEST, manifest, sort_keys=True)
     return manifest

@@ -123,10 +123,19 @@ def fingerprint(split: str, digests: list[str]) -> str:
     return h.hexdigest()
 
 
-def write_json(path: Path, obj: Any) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(obj, indent=2, sort_keys=True))
-    os.replace(tmp, path)
+def write_json(path: str | os.PathLike, obj: Any, sort_keys: bool = False) -> None:
+    """Writes ``obj`` as indented JSON to ``path`` atomically: a temporary file beside it, flushed
+    to disk, then renamed into place, so a crash leaves the old file or the new one, never a part."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        with open(tmp, "w") as fh:
+            fh.write(json.dumps(obj, indent=2, sort_keys=sort_keys) + "\n")
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
 
 
 def read_manifest(split_dir: Path) -> dict[str, Any]:

@@ -69,6 +69,8 @@ def test_harden_changes_only_sigma_and_resumes(small_dataset, tiny_run, tmp_path
     assert all(torch.equal(new.model[k], v.half() if v.is_floating_point() else v) for k, v in last.items())
     assert main([*args, "--rounds", "99"]) == 2  # more items than the split has infeasible ones
     capsys.readouterr()
+    assert main([*args, "--rounds", "1"]) == 2  # fewer rounds than done would ship an older round
+    assert "has finished 2 rounds" in capsys.readouterr().err
     assert main([*args[:-2], "--imagine-lr", "0.2", "--rounds", "3"]) == 2  # resuming with other settings
     assert "'imagine_lr': 0.1" in capsys.readouterr().err
     moved = tmp_path.parent / f"{tmp_path.name}-moved"

@@ -213,6 +213,9 @@ def test_init_trains_a_variant_on_from_its_checkpoint(tmp_path, data):
           train_set, val_set)
     a, b = _weights(init), _weights(tmp_path / "zero" / "task-driven" / "best.pt")
     assert all(torch.equal(a[k], b[k]) for k in a)
+    # starting over in the run folder the checkpoint lies in reads it before clearing the folder
+    train(TrainConfig.tiny(str(tmp_path / "base"), init=str(init), resume=False, **common), train_set, val_set)
+    assert load_checkpoint(tmp_path / "base" / "task-driven" / "final.pt").step == 22
     with pytest.raises(CheckpointError, match="is a 'task-driven' checkpoint; --variant is 'task-unaware'"):
         train(TrainConfig.tiny(str(tmp_path / "tu"), init=str(init), **{**common, "variant": "task-unaware"}),
               train_set, val_set)

@@ -142,6 +142,9 @@ def test_a_build_made_by_other_task_samplers_is_refused(built, tmp_path):
     ident.write_text(json.dumps(old))
     with pytest.raises(DatasetError, match="sampler_version"):
         build(small("train", tmp_path), progress=False)
+    ident.write_text(json.dumps(old)[:-5])  # cut short: named as unreadable, not as other settings
+    with pytest.raises(DatasetError, match="build.json: unreadable"):
+        build(small("train", tmp_path), progress=False)
 
 
 def test_bad_build_options(tmp_path):
@@ -153,6 +156,8 @@ def test_bad_build_options(tmp_path):
         BuildConfig("training", tmp_path)
     with pytest.raises(SpecError, match="--sampler-version must be one of \\[1, 2\\], got 0"):
         BuildConfig("train", tmp_path, sampler_version=0)
+    with pytest.raises(SpecError, match="--tool-shard-size must be >= 1, got 0"):
+        BuildConfig("train", tmp_path, tool_shard_size=0)
     blocker = tmp_path / "a-file"
     blocker.write_text("x")
     with pytest.raises(DatasetError, match="cannot write"):
