@@ -176,7 +176,10 @@ def main() -> int:
     at_default = result["icosphere_1280"].get(f"threads_{default_threads}", {}).get("forward_backward", {})
     result["best_median_s"] = best
     result["dense_extrapolated_best_s"] = dense
-    result["speedup_vs_dense"] = dense / best
+    result["speedup_vs_dense"] = dense / best  # each at its fastest thread count
+    result["speedup_vs_dense_same_threads"] = {
+        k: result["dense_reference"][k]["extrapolated_target_s"] / r["forward_backward"]["median_s"]
+        for k, r in result["icosphere_1280"].items()}
     result["meets_target_at_default_threads"] = bool(at_default) and at_default["median_s"] <= result["target_s"]
     result["load_average_before"] = list(load_before)
     result["load_average_after"] = list(os.getloadavg())
