@@ -105,9 +105,12 @@ def load_checkpoint(path: str | os.PathLike, map_location: str | torch.device = 
     try:
         payload = torch.load(path, map_location=map_location, weights_only=True)
     except Exception as exc:  # torch raises RuntimeError, UnpicklingError, EOFError, ... for bad files
+        reason = str(exc).splitlines()[0] if str(exc) else ""
+        if "weights_only" in reason:  # torch's advice to load unsafely does not apply to a file that is no checkpoint
+            reason = "not a file that torch.load reads safely (weights_only=True)"
         raise CheckpointError(
             f"{path} is not a readable checkpoint (truncated or corrupt file, {path.stat().st_size} bytes): "
-            f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}"
+            f"{type(exc).__name__}: {reason}"
         ) from exc
     if not isinstance(payload, dict) or payload.get("format") != FORMAT:
         got = sorted(payload)[:8] if isinstance(payload, dict) else type(payload).__name__

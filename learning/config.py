@@ -94,10 +94,12 @@ def add_arguments(parser: argparse.ArgumentParser, cls: type, prefix: str = "", 
             add_arguments(parser, tp, prefix=f"{prefix}{f.name}_", base=default)
             continue
         shown = " ".join(map(str, default)) if isinstance(default, tuple) else default
-        helptext = f"{f.metadata.get('help', '')} (default: {shown})".strip().replace("%", "%%")  # argparse % format
-        kwargs: dict[str, Any] = {"default": None, "help": helptext}
+        helptext = f.metadata.get("help", "") + ("" if shown in (None, "") else f" (default: {shown})")
+        kwargs: dict[str, Any] = {"default": None, "help": helptext.strip().replace("%", "%%")}  # argparse % format
         if "choices" in f.metadata:
             kwargs["choices"] = list(f.metadata["choices"])
+        elif tp is not bool:  # the field's own name, not the prefixed flag's, for each value
+            kwargs["metavar"] = f.name.upper()
         if tp is bool:
             parser.add_argument(f"--{name}", action=argparse.BooleanOptionalAction, **kwargs)
         elif typing.get_origin(tp) is tuple:

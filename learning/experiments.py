@@ -108,6 +108,8 @@ class EvalConfig:
         if self.imagination_split not in IMAGINATION_SPLITS:
             raise LearningError(f"--imagination-split must be one of {list(IMAGINATION_SPLITS)}, "
                                 f"got {self.imagination_split!r}")
+        if not (self.selection or self.imagination):
+            raise LearningError("--no-selection and --no-imagination leave nothing to run; keep at least one")
         if not self.imagination:
             object.__setattr__(self, "methods", ())
         bad = [m for m in self.methods if m not in IMAGINATION_METHODS]

@@ -50,11 +50,12 @@ class ToolEncoderConfig:
       it lives in R^512 (eq. 1) rather than the positive orthant.
     """
 
-    image_size: int = 64
-    channels: tuple[int, ...] = (16, 32, 64, 128)
-    hidden: tuple[int, ...] = (1024,)
-    latent: int = TOOL_LATENT
-    relu_latent: bool = False
+    image_size: int = field(default=64, metadata={"help": "psi: side of the tool views it reads [px]"})
+    channels: tuple[int, ...] = field(default=(16, 32, 64, 128),
+                                      metadata={"help": "psi: output channels of its stride-2 5x5 convs"})
+    hidden: tuple[int, ...] = field(default=(1024,), metadata={"help": "psi: hidden fully connected layer sizes"})
+    latent: int = field(default=TOOL_LATENT, metadata={"help": "size of z_T (paper: 512)"})
+    relu_latent: bool = field(default=False, metadata={"help": "psi: ReLU on z_T, as SoftRas' encoder"})
 
     def __post_init__(self) -> None:
         _ints("ToolEncoderConfig.channels", self.channels, 1)
@@ -87,12 +88,13 @@ class MeshDecoderConfig:
       centroid_scale, bias_scale: SoftRas ``Decoder`` defaults (0.1, 1.0).
     """
 
-    latent: int = TOOL_LATENT
-    hidden: tuple[int, ...] = (1024, 1024)
+    latent: int = field(default=TOOL_LATENT, metadata={"help": "psi': size of the z_T it decodes"})
+    hidden: tuple[int, ...] = field(default=(1024, 1024), metadata={"help": "psi': hidden fully connected layer sizes"})
     template: TemplateConfig = field(default_factory=TemplateConfig)
-    bound: tuple[float, float, float] = (0.375, 0.375, 0.03)
-    centroid_scale: float = 0.1
-    bias_scale: float = 1.0
+    bound: tuple[float, float, float] = field(default=(0.375, 0.375, 0.03), metadata={
+        "help": "psi': half sizes (x y z) of the box every decoded vertex stays in [m]"})
+    centroid_scale: float = field(default=0.1, metadata={"help": "psi': scale of the predicted centroid (SoftRas)"})
+    bias_scale: float = field(default=1.0, metadata={"help": "psi': scale of the per-vertex offsets (SoftRas)"})
 
     def __post_init__(self) -> None:
         _ints("MeshDecoderConfig.hidden", self.hidden, 1)
@@ -136,7 +138,8 @@ class TaskEncoderConfig:
     same_convs: tuple[int, ...] = field(default=(0, 0, 0, 1, 1), metadata={
         "help": "phi: stride-1 convs before each of the five stride-2 convs (appendix B: 1 1 1 1 1)"})
     norm: str = field(default="none", metadata={
-        "help": "phi: normalisation after every block conv: none (appendix B), group (GroupNorm, 8 groups) or batch"})
+        "help": "phi: normalisation after every block conv: none (appendix B), group (GroupNorm, 8 groups) or batch",
+        "choices": NORMS})
 
     def __post_init__(self) -> None:
         n = len(TaskEncoder.CHANNELS)
@@ -159,7 +162,8 @@ class ModelConfig:
 
     tool_encoder: ToolEncoderConfig = field(default_factory=ToolEncoderConfig)
     decoder: MeshDecoderConfig = field(default_factory=MeshDecoderConfig)
-    sigma_ndc: float = 1e-4
+    sigma_ndc: float = field(default=1e-4, metadata={
+        "help": "soft rasterizer sharpness in NDC^2 (SoftRas: 1e-4; smaller is sharper)"})
     task_encoder: TaskEncoderConfig = field(default_factory=TaskEncoderConfig)
 
     def __post_init__(self) -> None:

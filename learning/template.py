@@ -19,7 +19,7 @@ along +y, thickness along z).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -42,10 +42,12 @@ class TemplateConfig:
       half_extents: (3,) half sizes of the template [m].
     """
 
-    kind: str = "box"
-    segments: tuple[int, int, int] = (7, 31, 1)
-    subdivisions: int = 3
-    half_extents: tuple[float, float, float] = DEFAULT_HALF_EXTENTS
+    kind: str = field(default="box", metadata={"help": "psi' template: box or ellipsoid", "choices": TEMPLATE_KINDS})
+    segments: tuple[int, int, int] = field(default=(7, 31, 1), metadata={
+        "help": "box template: grid segments along x y z (odd)"})
+    subdivisions: int = field(default=3, metadata={"help": "ellipsoid template: icosphere subdivisions"})
+    half_extents: tuple[float, float, float] = field(default=DEFAULT_HALF_EXTENTS, metadata={
+        "help": "template half sizes x y z [m]"})
 
     def __post_init__(self) -> None:
         if self.kind not in TEMPLATE_KINDS:

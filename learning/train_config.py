@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import re
 from dataclasses import dataclass, field
 
 import torch
@@ -19,6 +20,8 @@ STAGES = ("recon", "task-driven", "task-unaware")
 
 def resolve_device(device: str) -> torch.device:
     """``auto`` -> CUDA when present, else CPU; otherwise ``cpu``, ``cuda`` or ``cuda:N``."""
+    if not re.fullmatch(r"auto|cpu|cuda(:\d+)?", str(device)):
+        raise LearningError(f"--device must be auto, cpu, cuda or cuda:N, got {device!r}")
     if device == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
     if device.startswith("cuda") and not torch.cuda.is_available():
@@ -103,8 +106,8 @@ class TrainConfig:
             raise LearningError(f"TrainConfig lambdas must be >= 0, got {self.lambda_laplacian!r}, {self.lambda_flatten!r}")
         if not self.select_scenarios or not all(isinstance(s, int) and 0 <= s <= 4 for s in self.select_scenarios):
             raise LearningError(f"TrainConfig.select_scenarios must be ints in 0..4 (A..E), got {self.select_scenarios!r}")
-        if not (self.device in ("auto", "cpu", "cuda") or self.device.startswith("cuda:")):
-            raise LearningError(f"TrainConfig.device must be auto, cpu, cuda or cuda:N, got {self.device!r}")
+        if not re.fullmatch(r"auto|cpu|cuda(:\d+)?", self.device):
+            raise LearningError(f"--device must be auto, cpu, cuda or cuda:N, got {self.device!r}")
         object.__setattr__(self, "select_scenarios", tuple(self.select_scenarios))
 
     @staticmethod

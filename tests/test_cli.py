@@ -138,8 +138,11 @@ def test_eval_on_val_with_a_latent_region(small_dataset, tiny_run, tmp_path):
     for sidecar in (out / "meshes" / "task-driven").glob("*.json"):
         assert val.labels[json.loads(sidecar.read_text())["index"]][0] == 0  # started from infeasible tools
     assert "n/a" in (out / "table1.md").read_text()
+    with pytest.raises(SystemExit) as exc:  # argparse refuses a method it does not know
+        main(["eval", "--checkpoints", str(td), str(tu), "--data", str(root), "--out", str(out), "--methods", "genetic"])
+    assert exc.value.code == 2
     assert main(["eval", "--checkpoints", str(td), str(tu), "--data", str(root), "--out", str(out),
-                 "--methods", "genetic"]) == 2
+                 "--no-selection", "--no-imagination"]) == 2  # nothing to run
     assert main(["eval", "--checkpoints", str(td), str(tu), "--data", str(root), "--out", str(out),
                  "--workers", "0"]) == 2
     principal = ["eval", "--checkpoints", str(td), str(tu), "--data", str(root), "--out", str(tmp_path / "pc"),
@@ -265,3 +268,15 @@ def test_train_opens_the_splits_at_the_model_view_size_and_seed(small_dataset, t
     assert opened == [("train", 32, 3), ("val", 32, 0)]
     ck = load_checkpoint(tmp_path / "run" / "task-unaware" / "best.pt")
     assert ck.seed == 3 and ck.model_config["tool_encoder"]["image_size"] == 32
+
+
+def test_bad_values_are_named_before_any_work(small_dataset, tmp_path, capsys):
+    assert main(["demo", "--checkpoint", str(tmp_path / "typo.pt"), "--out", str(tmp_path / "d")]) == 2
+    assert "typo.pt: no such file" in capsys.readouterr().err and not (tmp_path / "d" / "report.md").exists()
+    assert main(["demo", "--max-steps", "-5", "--out", str(tmp_path / "d")]) == 2
+    assert "--max-steps must be >= 0, got -5" in capsys.readouterr().err
+    assert main(["imagine", "--checkpoint", str(CHECKPOINTS / "task-driven.pt"), "--data",
+                 str(small_dataset[0] / "test-imagination"), "--device", "gpu", "--out", str(tmp_path / "i")]) == 2
+    assert "--device must be auto, cpu, cuda or cuda:N, got 'gpu'" in capsys.readouterr().err
+    assert main(["data", "show", str(small_dataset[0] / "val"), "--out", str(tmp_path / "s.png"), "--per-cell", "0"]) == 2
+    assert "--per-cell must be >= 1" in capsys.readouterr().err

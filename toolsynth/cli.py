@@ -211,9 +211,10 @@ def build_parser() -> argparse.ArgumentParser:
     import validate
     from learning.decoder_refine import DecoderRefineConfig
     from learning.ensemble import EnsembleConfig
-    from learning.experiments import EvalConfig
+    from learning.experiments import IMAGINATION_METHODS, IMAGINATION_SPLITS, EvalConfig
     from learning.hardening import HardenConfig
     from learning.imagination import METHODS, OPTIMIZERS
+    from learning.latent import LATENT_SPACES
     from learning.train_cli import add_train_arguments
     from sim.dataset.build import BuildConfig
     from sim.dataset.splits import SPLITS
@@ -257,11 +258,13 @@ def build_parser() -> argparse.ArgumentParser:
     rd.set_defaults(func=cmd_refine_decoder)
 
     ev = sub.add_parser("eval", help="tool selection and tool imagination: Table 1, figures, meshes")
-    add_dataclass_args(ev, EvalConfig)
+    add_dataclass_args(ev, EvalConfig, choices={"methods": list(IMAGINATION_METHODS), "optimizer": list(OPTIMIZERS),
+                                                "latent_space": list(LATENT_SPACES),
+                                                "imagination_split": list(IMAGINATION_SPLITS)})
     ev.set_defaults(func=cmd_eval)
 
     hd = sub.add_parser("harden", help="extension: fine-tune σ on its own imagined tools, judged by the 2D check")
-    add_dataclass_args(hd, HardenConfig)
+    add_dataclass_args(hd, HardenConfig, choices={"latent_space": list(LATENT_SPACES)})
     hd.set_defaults(func=cmd_harden)
 
     en = sub.add_parser("ensemble", help="extension: one file of several σ that imagination must all convince")

@@ -62,8 +62,9 @@ def add_dataclass_args(parser: argparse.ArgumentParser, cls: type, choices: dict
         required = f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
         default = None if required else (f.default if f.default is not dataclasses.MISSING else f.default_factory())
         help_ = docs.get(f.name, "")
-        if not required and default is not None:
-            help_ += f" (default: {default})"
+        shown = " ".join(map(str, default)) if isinstance(default, tuple) else default
+        if not required and shown not in (None, ""):
+            help_ += f" (default: {shown})"
         kwargs: dict[str, Any] = {"help": help_}
         if f.name in choices:
             kwargs["choices"] = choices[f.name]
@@ -71,6 +72,8 @@ def add_dataclass_args(parser: argparse.ArgumentParser, cls: type, choices: dict
         if tp is bool:
             parser.add_argument(flag, action=argparse.BooleanOptionalAction, default=default, **kwargs)
         elif typing.get_origin(hints[f.name]) is tuple:
+            if f.name in choices:  # not the choices, repeated for every value in the usage line
+                kwargs["metavar"] = f.name.upper().removesuffix("S")
             parser.add_argument(flag, type=tp, nargs="+", default=default, required=required, **kwargs)
         else:
             conv = tp if tp in (int, float, str, Path) else str

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sim.errors import DatasetError
+from sim.errors import DatasetError, SpecError
 from sim.specs import SCENARIO_TYPES, ToolSpec
 
 #: The demo toolkit: one tool per factor of DESIGN §4 (length, width, shape, orientation).
@@ -27,6 +27,7 @@ DEMO_TOOLS: tuple[tuple[str, ToolSpec], ...] = (
 
 #: Shipped checkpoints (``assets/checkpoints/README.md`` is their model card).
 CHECKPOINTS = Path(__file__).resolve().parent.parent / "assets" / "checkpoints"
+DEFAULT_CHECKPOINT = CHECKPOINTS / "task-driven-hardened.pt"
 
 
 @dataclass(frozen=True)
@@ -36,7 +37,8 @@ class DemoConfig:
     Attributes:
       out: directory for the report and its figures.
       seed: seed of the sampled tasks.
-      checkpoint: task-driven checkpoint used to imagine tools (skipped if the file is absent).
+      checkpoint: task-driven checkpoint used to imagine tools (imagination is skipped if the
+        default file is absent; a path given must exist).
         The default is the shipped hardened σ (``toolsynth harden``), which imagines in the
         principal coordinates stored with it; a checkpoint without them (the paper-protocol
         ``task-driven.pt``) imagines on z_T with the paper's lr.
@@ -48,9 +50,16 @@ class DemoConfig:
 
     out: Path = Path("toolsynth-demo")
     seed: int = 0
-    checkpoint: Path = CHECKPOINTS / "task-driven-hardened.pt"
+    checkpoint: Path = DEFAULT_CHECKPOINT
     max_steps: int = 10_000
     sigmas: Path | None = None
+
+    def __post_init__(self) -> None:
+        if self.max_steps < 0:
+            raise SpecError(f"--max-steps must be >= 0, got {self.max_steps}")
+        # only the shipped default may be absent (a checkout without assets): a path given must exist
+        if Path(self.checkpoint) != DEFAULT_CHECKPOINT and not Path(self.checkpoint).is_file():
+            raise SpecError(f"--checkpoint {self.checkpoint}: no such file")
 
 
 def imagine_for_tasks(cfg: DemoConfig, tasks: list, images: list, warm: list[ToolSpec], out: Path) -> list[dict]:

@@ -89,6 +89,8 @@ class ImagineArgs:
             raise SpecError(f"--sigmas steers the gradient method only, not --method {self.method}")
         if not 0 <= self.view < N_VIEWS:
             raise SpecError(f"--view must be in [0, {N_VIEWS}), got {self.view}")
+        if self.max_steps < 0:
+            raise SpecError(f"--max-steps must be >= 0, got {self.max_steps}")
 
 
 def _json(text: str, what: str) -> dict:

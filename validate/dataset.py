@@ -20,7 +20,7 @@ from validate.batch import BatchItem
 from validate.errors import ConfigError
 
 #: ``--task`` naming a dataset task: ``SPLIT_DIR:INDEX`` or ``SPLIT_DIR:INDEX:SLOT``.
-TASK_REF = re.compile(r"^(?P<dir>.+?):(?P<index>\d+)(?::(?P<slot>\d+))?$")
+TASK_REF = re.compile(r"^(?P<dir>[^{}]+?):(?P<index>-?\d+)(?::(?P<slot>-?\d+))?$")
 #: The manifest a finished split directory holds (``sim.dataset.store.MANIFEST``).
 MANIFEST = "manifest.json"
 
@@ -144,8 +144,21 @@ def select_pairs(reader, n: int, types: str = "".join(SCENARIO_TYPES)) -> tuple[
 
 
 def parse_task_ref(value: str) -> tuple[Path, int, int] | None:
-    """``(split dir, index, slot)`` if ``value`` is ``SPLIT_DIR:INDEX[:SLOT]`` naming a finished split, else None."""
+    """``(split dir, index, slot)`` if ``value`` has the form ``SPLIT_DIR:INDEX[:SLOT]``, None if
+    it has not (a JSON file or object).
+
+    Raises:
+      ConfigError: it has that form but names no finished split, or a negative index or slot.
+    """
     m = TASK_REF.match(value)
-    if m is None or not (Path(m["dir"]) / MANIFEST).is_file():
+    if m is None or Path(value).is_file():
         return None
-    return Path(m["dir"]), int(m["index"]), int(m["slot"] or 0)
+    split = Path(m["dir"])
+    if not (split / MANIFEST).is_file():
+        inside = sorted(p.parent.name for p in split.glob(f"*/{MANIFEST}")) if split.is_dir() else []
+        hint = (f"it is a dataset root; give one of its splits, e.g. {split / inside[0]}:{m['index']}"
+                if inside else "no such directory" if not split.exists() else f"it holds no {MANIFEST}")
+        raise ConfigError(f"--task {value}: {split} is not a finished dataset split ({hint})")
+    if int(m["index"]) < 0 or int(m["slot"] or 0) < 0:
+        raise ConfigError(f"--task {value}: the task index and tool slot must be >= 0")
+    return split, int(m["index"]), int(m["slot"] or 0)

@@ -50,6 +50,8 @@ def draw_task(ax, image: np.ndarray, task: TaskSpec, tool: ToolSpec | None, verd
 
 def contact_sheet(reader, out: Path, per_cell: int = 2, dpi: int = 110) -> Path:
     """For each type: ``per_cell`` feasible and infeasible examples (task + pose, and the tool's top view)."""
+    if per_cell < 1:
+        raise DatasetError(f"--per-cell must be >= 1, got {per_cell}")
     import matplotlib
 
     matplotlib.use("Agg")

@@ -139,10 +139,11 @@ def write_json(path: str | os.PathLike, obj: Any, sort_keys: bool = False) -> No
 
 
 def read_manifest(split_dir: Path) -> dict[str, Any]:
-    path = Path(split_dir) / MANIFEST
+    """The manifest of a finished split; the error for a folder that is not one says what it is."""
+    split_dir = Path(split_dir)
+    path = split_dir / MANIFEST
     if not path.exists():
-        raise DatasetError(f"{split_dir}: no {MANIFEST}; this is not a finished dataset split "
-                           "(build it with `toolsynth data build`, which resumes an interrupted build)")
+        raise DatasetError(f"{split_dir}: {_not_a_split(split_dir)}")
     try:
         m = json.loads(path.read_text())
     except json.JSONDecodeError as exc:
@@ -153,3 +154,18 @@ def read_manifest(split_dir: Path) -> dict[str, Any]:
     if m["format_version"] != FORMAT_VERSION:
         raise DatasetError(f"{path}: format_version {m['format_version']}, this code reads {FORMAT_VERSION}")
     return m
+
+
+def _not_a_split(d: Path) -> str:
+    """Why ``d`` is not a finished split: a dataset root (a split's parent) or a split given where
+    a root was expected (``<split>/<split>``), a missing folder, or an unfinished build."""
+    inside = sorted(p.parent.name for p in d.glob(f"*/{MANIFEST}")) if d.is_dir() else []
+    if inside:
+        return f"a dataset root, not a split; give one of its splits ({', '.join(inside)}), e.g. {d / inside[0]}"
+    if (d.parent / MANIFEST).is_file():
+        return (f"no such split: {d.parent} is itself a finished split, and this command takes the dataset root "
+                f"above it ({d.parent.parent})")
+    if not d.exists():
+        return "no such directory"
+    return (f"no {MANIFEST}; this is not a finished dataset split (build it with `toolsynth data build`, which "
+            "resumes an interrupted build)")

@@ -173,6 +173,18 @@ def test_cli_reports_bad_input(tmp_path, capsys):
         main(["data", "build", "--split", "nope", "--out", str(tmp_path)])
 
 
+def test_a_folder_that_is_not_a_split_says_what_it_is(built, tmp_path):
+    root = built[0]
+    with pytest.raises(DatasetError, match="a dataset root, not a split; give one of its splits \\(test-imagination"):
+        SplitReader(root)
+    with pytest.raises(DatasetError, match="is itself a finished split, and this command takes the dataset root"):
+        SplitReader(root / "val" / "train")  # a split given where the root was expected
+    with pytest.raises(DatasetError, match="no such directory"):
+        SplitReader(tmp_path / "nowhere")
+    with pytest.raises(DatasetError, match="not a finished dataset split"):
+        SplitReader(tmp_path)
+
+
 def test_torch_dataset_items(built):
     ds = ToolTaskDataset(built[0] / "train", tool_size=64, seed=0)
     item = ds[0]

@@ -83,7 +83,13 @@ def test_single_form_takes_a_dataset_task_and_forms_exclude_each_other(split, ca
     reader = open_split(split / "val")
     index = next(i for i in range(len(reader)) if bool(reader.labels[i][0]))
     ref = f"{split / 'val'}:{index}"
-    assert parse_task_ref(ref) == (split / "val", index, 0) and parse_task_ref("nowhere:3") is None
+    assert parse_task_ref(ref) == (split / "val", index, 0) and parse_task_ref('{"scenario": "A"}') is None
+    with pytest.raises(ConfigError, match="nowhere is not a finished dataset split \\(no such directory"):
+        parse_task_ref("nowhere:3")
+    with pytest.raises(ConfigError, match=f"it is a dataset root; give one of its splits, e.g. {split}/"):
+        parse_task_ref(f"{split}:{index}")
+    with pytest.raises(ConfigError, match="must be >= 0"):
+        parse_task_ref(f"{split / 'val'}:-1")
     out = tmp_path / "v.json"
     assert cli_main(["--task", ref, "--out", str(out), "--cache-dir", cache]) == 0
     assert json.loads(out.read_text())["reason"] == "success"
