@@ -253,7 +253,8 @@ def _run_eval(cfg: EvalConfig, device, out: Path, executor: Executor | None) -> 
         export_meshes(out / "meshes" / method, img, idx, verts, faces, verdicts, res)
         runs[method] = (model, res)
         write_json(out / "partial.json", results)  # survives a stopped run
-        draw_trajectories(res, types, out / f"sigma_{method}.png", cfg.threshold, title=f"σ during imagination: {method}")
+        draw_trajectories(res, types, out / f"sigma_{method}.png", cfg.threshold,
+                          title=f"σ during imagination: {method}")
         keep = balanced_subset(np.array([img.scenario[i] for i in idx]), cfg.strips) if cfg.strips else []
         picks = [idx[k] for k in keep]
         sub = ImagineResult(res.z[keep], res.prob[keep], res.steps[keep], res.reached[keep], res.trajectory[:, keep],

@@ -114,6 +114,9 @@ def fit_region(model, data: Path, variance: float, space: str, device, seed: int
     if not variance:
         return None
     train = ToolTaskDataset(Path(data) / "train", seed=seed)
+    # evenly spaced, not stratified (learning.data.stratified): over the split's type x label order
+    # some groups get half the items of others. Kept so, as the shipped hardened σ and every
+    # committed evaluation in principal coordinates were made with this region.
     z_train, _ = encode_instances(model, Subset(train, evenly_spaced(len(train), REGION_ITEMS)), device, tasks=False)
     return (PrincipalCoordinates.fit if space == "principal" else LatentRegion.fit)(z_train, variance)
 

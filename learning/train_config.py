@@ -55,7 +55,8 @@ class TrainConfig:
     lambda_laplacian: float = field(default=LAMBDA_LAPLACIAN, metadata=_h("SoftRas default 5e-3"))
     lambda_flatten: float = field(default=LAMBDA_FLATTEN, metadata=_h("SoftRas default 5e-4"))
     recon_in_predictor: bool = field(default=True, metadata=_h("task-driven predictor loss = L_recon + L_task (eq. 4)"))
-    seed: int = field(default=0, metadata=_h("seed of the weights, the batch order and the training pairs' input views (the validation views are the same for every seed)"))
+    seed: int = field(default=0, metadata=_h("seed of the weights, the batch order and the training pairs' input "
+                                             "views (the validation views are the same for every seed)"))
     device: str = field(default="auto", metadata=_h("auto (CUDA when present), cpu, cuda, cuda:N"))
     num_workers: int = field(default=0, metadata=_h("DataLoader worker processes"))
     val_every: int = field(default=500, metadata=_h("predictor steps between validations (checkpoint selection)"))

@@ -139,7 +139,8 @@ def test_eval_on_val_with_a_latent_region(small_dataset, tiny_run, tmp_path):
         assert val.labels[json.loads(sidecar.read_text())["index"]][0] == 0  # started from infeasible tools
     assert "n/a" in (out / "table1.md").read_text()
     with pytest.raises(SystemExit) as exc:  # argparse refuses a method it does not know
-        main(["eval", "--checkpoints", str(td), str(tu), "--data", str(root), "--out", str(out), "--methods", "genetic"])
+        main(["eval", "--checkpoints", str(td), str(tu), "--data", str(root), "--out", str(out),
+              "--methods", "genetic"])
     assert exc.value.code == 2
     assert main(["eval", "--checkpoints", str(td), str(tu), "--data", str(root), "--out", str(out),
                  "--no-selection", "--no-imagination"]) == 2  # nothing to run
@@ -278,5 +279,6 @@ def test_bad_values_are_named_before_any_work(small_dataset, tmp_path, capsys):
     assert main(["imagine", "--checkpoint", str(CHECKPOINTS / "task-driven.pt"), "--data",
                  str(small_dataset[0] / "test-imagination"), "--device", "gpu", "--out", str(tmp_path / "i")]) == 2
     assert "--device must be auto, cpu, cuda or cuda:N, got 'gpu'" in capsys.readouterr().err
-    assert main(["data", "show", str(small_dataset[0] / "val"), "--out", str(tmp_path / "s.png"), "--per-cell", "0"]) == 2
+    assert main(["data", "show", str(small_dataset[0] / "val"), "--out", str(tmp_path / "s.png"),
+                 "--per-cell", "0"]) == 2
     assert "--per-cell must be >= 1" in capsys.readouterr().err

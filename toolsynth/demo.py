@@ -82,7 +82,8 @@ def imagine_for_tasks(cfg: DemoConfig, tasks: list, images: list, warm: list[Too
                               snapshots=video_steps(cfg.max_steps))
     res, verts, faces, template = run.result, run.final, run.faces, run.template
     draw_evolution(model, tasks, images, res, out / "evolution.png", n=len(tasks), title="task-driven")
-    draw_trajectories(res, [t.scenario for t in tasks], out / "sigma.png", run.config.threshold, title="σ during imagination")
+    draw_trajectories(res, [t.scenario for t in tasks], out / "sigma.png", run.config.threshold,
+                      title="σ during imagination")
     results = []
     for k, task in enumerate(tasks):
         verdict, _ = judge_mesh(task, verts[k], faces, template)

@@ -263,7 +263,8 @@ def _prepare_dir(cfg: BuildConfig) -> None:
         try:
             old = json.loads(ident.read_text())
         except json.JSONDecodeError as exc:
-            raise DatasetError(f"{ident}: unreadable ({exc}); delete {d} to build it anew, or use another --out") from exc
+            raise DatasetError(f"{ident}: unreadable ({exc}); delete {d} to build it anew, "
+                               f"or use another --out") from exc
         if not isinstance(old, dict):
             raise DatasetError(f"{ident}: expected a JSON object of build settings, got {type(old).__name__}; "
                                f"delete {d} to build it anew, or use another --out")
