@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import math
 import os
 import sys
 import typing
@@ -25,6 +26,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from sim.dataset.store import write_json
 from sim.specs import Pose, TaskSpec
 from toolsynth.cliutil import check_out
 from validate.api import ValidateConfig, run_tool
@@ -176,12 +178,11 @@ def cli_run(ns: argparse.Namespace, argv: list[str] | None = None) -> int:
     except (ValidateError, ValueError, OSError) as exc:  # SpecError, OutPathError: ValueErrors; DatasetError: OSError
         print(f"toolsynth validate: {exc}", file=sys.stderr)
         return 2
-    text = json.dumps(verdict.to_dict(), indent=2, sort_keys=True)
+    record = _json_safe(verdict.to_dict())
     if args.out:
         os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
-        with open(args.out, "w") as fh:
-            fh.write(text + "\n")
-    print(text)
+        write_json(args.out, record, sort_keys=True)
+    print(json.dumps(record, indent=2, sort_keys=True))
     return 0 if verdict.success else 1
 
 
@@ -256,3 +257,15 @@ def _json_arg(value: str, flag: str) -> dict[str, Any]:
     if not isinstance(data, dict):
         raise ConfigError(f"{flag} must hold a JSON object, got {type(data).__name__}")
     return data
+
+
+def _json_safe(obj: Any) -> Any:
+    """``obj`` with every non-finite float as None (null): strict JSON has no NaN (an IK error
+    that was never measured, say)."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: _json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_json_safe(v) for v in obj]
+    return obj

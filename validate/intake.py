@@ -76,7 +76,8 @@ def load_mesh(source: Any) -> trimesh.Trimesh:
     if isinstance(source, (str, os.PathLike)):
         path = os.fspath(source)
         if not os.path.isfile(path):
-            raise MeshError(f"mesh file {path!r} does not exist")
+            raise MeshError(f"mesh file {path!r} " + ("is a directory; give a mesh file in it" if os.path.isdir(path)
+                                                       else "does not exist"))
         if not path.lower().endswith(MESH_SUFFIXES):
             raise MeshError(f"mesh file {path!r} has an unknown type; expected one of {list(MESH_SUFFIXES)}")
         try:

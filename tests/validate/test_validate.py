@@ -231,3 +231,13 @@ def test_crosscheck_confusion_matrix(tmp_path):
     assert [d["key"] for d in summary["disagreements"]] == ["a2", "b1"]
     assert "| A | 3 |" in (tmp_path / "crosscheck.md").read_text()
     assert json.loads((tmp_path / "crosscheck.json").read_text())["rows"][0]["sim"]["reason"] == "success"
+
+
+def test_single_tool_output_is_strict_json():
+    import json
+
+    from validate.cli import _json_safe
+
+    record = _json_safe({"ik_error": float("nan"), "stats": {"times": [1.5, float("inf")]}, "reason": "no_plan"})
+    assert record == {"ik_error": None, "stats": {"times": [1.5, None]}, "reason": "no_plan"}
+    json.dumps(record, allow_nan=False)  # raises on NaN
