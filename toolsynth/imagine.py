@@ -98,7 +98,7 @@ def _json(text: str, what: str) -> dict:
     if p.suffix == ".json" and not p.exists():
         raise SpecError(f"{what} {text}: no such file; give a .json file or the JSON object itself")
     try:
-        return json.loads(p.read_text() if p.suffix == ".json" and p.exists() else text)
+        return json.loads(p.read_text() if p.suffix == ".json" else text)
     except json.JSONDecodeError as exc:
         raise SpecError(f"{what}: not valid JSON ({exc}); give a JSON object or a .json file") from exc
 
