@@ -47,6 +47,9 @@ from toolsynth.cliutil import command_line
 EDITS = {"mirror": (-1.0, 1.0), "x1.25": (1.25, 1.0), "y1.25": (1.0, 1.25), "x0.75": (0.75, 1.0)}
 CHECK_REASONS = (REASON_COLLIDES, REASON_NOT_BEHIND)  # the 2D check's rejections
 STICK_FILL = 0.8  # an L-hook of the dataset's ranges fills at most about half of its rectangle
+#: E's two layouts by their number of boxes (``sim.scenarios.sample_e``): a wall closed on one side with
+#: a passage on the other (2), or a wall with both ends narrowed to passages (3).
+E_LAYOUTS = {2: "one side closed", 3: "both ends narrowed"}
 
 
 def mirrored(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
@@ -66,13 +69,19 @@ def sigma_of(model, sigmas, z_task: torch.Tensor, mesh: trimesh.Trimesh) -> floa
 def anatomy(run: Path, method: str, reader: SplitReader, model, sigmas) -> dict:
     per_type: dict[str, Counter] = defaultdict(Counter)
     prefer: dict[str, list] = defaultdict(list)
+    layouts: dict[str, Counter] = defaultdict(Counter)
     for side in tqdm(sorted((run / "meshes" / method).glob("*.json")), desc=method, disable=None):
         rec = json.loads(side.read_text())
         t = rec["task"]["scenario"]
         per_type[t]["n"] += 1
+        layout = E_LAYOUTS.get(len(rec["task"]["obstacles"])) if t == "E" else None
+        if layout:
+            layouts[layout]["n"] += 1
         if rec["verdict"]["feasible"]:
             continue
         per_type[t]["failed"] += 1
+        if layout:
+            layouts[layout]["failed"] += 1
         per_type[t]["sigma_reached"] += bool(rec["sigma_reached"])
         if rec["verdict"]["reason"] not in CHECK_REASONS:  # a defective mesh, never given to the 2D check
             per_type[t]["defect"] += 1
@@ -93,6 +102,8 @@ def anatomy(run: Path, method: str, reader: SplitReader, model, sigmas) -> dict:
         pairs = np.array(prefer[t]).reshape(-1, 2)
         row["mirror_sigma_prefers_rejected"] = int((pairs[:, 0] > pairs[:, 1]).sum())
         row["mirror_sigma_pairs"] = np.round(pairs, 3).tolist()
+        if t == "E":
+            row["layouts"] = {k: dict(layouts[k]) for k in E_LAYOUTS.values()}
         out[t] = row
     return out
 
