@@ -1,7 +1,9 @@
 """CLI flags generated from config dataclasses (DESIGN §9: no hand-written parsers).
 
-Each field becomes ``--field-name``; its help text is the field's line in the class docstring's
-``Attributes:`` section; types come from the annotations (bool fields become on/off switches).
+Each field becomes ``--field-name``; its help text is the field's ``help`` metadata or else its
+line in the class docstring's ``Attributes:`` section; types come from the annotations (bool
+fields become on/off switches). Nested configs with an overlay of given flags are
+``learning.config``'s (``toolsynth train``).
 Also the command line that results record (``command_line``).
 """
 
@@ -61,7 +63,7 @@ def add_dataclass_args(parser: argparse.ArgumentParser, cls: type, choices: dict
         tp = _scalar_type(hints[f.name])
         required = f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
         default = None if required else (f.default if f.default is not dataclasses.MISSING else f.default_factory())
-        help_ = docs.get(f.name, "")
+        help_ = f.metadata.get("help") or docs.get(f.name, "")
         shown = " ".join(map(str, default)) if isinstance(default, tuple) else default
         if not required and shown not in (None, ""):
             help_ += f" (default: {shown})"

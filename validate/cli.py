@@ -7,7 +7,7 @@
 
 The three forms are mutually exclusive; the last validates the 2D-feasible imagined tools that
 ``toolsynth eval`` exported (``validate.imagined``). The flags are generated from ``ValidateArgs``'s fields
-(name, type, default, help), so the console script can mount ``build_parser`` on its
+(``toolsynth.cliutil``, as every subcommand's), so the console script can mount ``build_parser`` on its
 ``validate`` subparser and call ``cli_run`` with the parsed namespace (or ``cli_main`` with argv).
 Exit status: single tool: 0 when the button was pressed, 1 for any other verdict; batch and
 imagined: 0 when the report was written; 2 when the input could not be used.
@@ -21,14 +21,13 @@ import json
 import math
 import os
 import sys
-import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from sim.dataset.store import write_json
 from sim.specs import Pose, TaskSpec
-from toolsynth.cliutil import check_out
+from toolsynth.cliutil import add_dataclass_args, check_out
 from validate.api import ValidateConfig, run_tool
 from validate.errors import ConfigError, ValidateError
 from validate.hulls import DEFAULT_CACHE, HullConfig
@@ -82,7 +81,7 @@ class ValidateArgs:
     cache_dir: str = field(default=str(DEFAULT_CACHE), metadata={"help": "CoACD hull cache folder"})
     attempts: int = field(default=3, metadata={"help": "poses tried (the given one first, then the best-ranked)"})
     given_only: bool = field(default=False, metadata={
-        "help": "try only the given pose (default: after it fails, also the best-ranked poses of the 2D set)"})
+        "help": "try only the given pose (without it: after it fails, also the best-ranked poses of the 2D set)"})
     quiet: bool = field(default=False, metadata={"help": "no progress bar"})
 
     @property
@@ -143,17 +142,7 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     if parser.description is None:  # the three forms, as in this module's docstring
         parser.description = "\n".join(__doc__.splitlines()[:7])
         parser.formatter_class = argparse.RawDescriptionHelpFormatter
-    hints = typing.get_type_hints(ValidateArgs)
-    for f in dataclasses.fields(ValidateArgs):
-        flag = "--" + f.name.replace("_", "-")
-        help_text = f.metadata.get("help", "")
-        if f.default not in (None, False, dataclasses.MISSING):
-            help_text += f" (default: {f.default})"
-        if hints[f.name] is bool:
-            parser.add_argument(flag, dest=f.name, action="store_true", help=help_text)
-            continue
-        kind = int if hints[f.name] in (int, int | None) else str
-        parser.add_argument(flag, dest=f.name, type=kind, default=f.default, help=help_text)
+    add_dataclass_args(parser, ValidateArgs)
     return parser
 
 
