@@ -303,13 +303,13 @@ def main(argv: list[str] | None = None) -> int:
     gl.configure(strict=False)  # before anything imports mujoco; renders fail later with the reason
     argv = list(sys.argv[1:] if argv is None else argv)
     args = build_parser().parse_args(argv)
+    # force: dm_control configures the root logger on import, which would silence ours.
+    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO, format="%(asctime)s %(levelname)s "
+                        "%(message)s", force=True)
     if args.command == "validate":
         import validate
 
         return validate.cli_main(argv[argv.index("validate") + 1:])
-    # force: dm_control configures the root logger on import, which would silence ours.
-    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO, format="%(asctime)s %(levelname)s "
-                        "%(message)s", force=True)
     try:
         if getattr(args, "out", None) is not None:
             check_out(args.out, getattr(args, "out_kind", "dir"))

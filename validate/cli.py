@@ -165,7 +165,7 @@ def cli_run(ns: argparse.Namespace, argv: list[str] | None = None) -> int:
             return _run_imagined(args, argv)
         verdict = _run_single(args)
     except (ValidateError, ValueError, OSError) as exc:  # SpecError, OutPathError: ValueErrors; DatasetError: OSError
-        print(f"toolsynth validate: {exc}", file=sys.stderr)
+        print(f"error: {exc}", file=sys.stderr)  # as every other subcommand
         return 2
     record = _json_safe(verdict.to_dict())
     if args.out:
