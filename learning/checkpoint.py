@@ -106,6 +106,8 @@ def load_checkpoint(path: str | os.PathLike, map_location: str | torch.device = 
         payload = torch.load(path, map_location=map_location, weights_only=True)
     except Exception as exc:  # torch raises RuntimeError, UnpicklingError, EOFError, ... for bad files
         reason = str(exc).splitlines()[0] if str(exc) else ""
+        if "CUDA" in reason or "out of memory" in reason:  # the file may be fine; the device is not
+            raise CheckpointError(f"{path} could not be loaded onto {map_location}: {type(exc).__name__}: {reason}") from exc
         if "weights_only" in reason:  # torch's advice to load unsafely does not apply to a file that is no checkpoint
             reason = "not a file that torch.load reads safely (weights_only=True)"
         raise CheckpointError(

@@ -226,7 +226,8 @@ def _train(cfg: DecoderRefineConfig, model, base: Checkpoint, opt: torch.optim.O
             validate(step)
         if step % cfg.checkpoint_every == 0 or step % cfg.val_every == 0 or step == cfg.steps:
             # also after every validation, so a resume starts from the state best.pt was chosen in (a kill
-            # between the two saves replays that step, which rewrites best.pt where steps are deterministic)
+            # between the two saves replays that step, which rewrites best.pt where steps are deterministic:
+            # on the CPU; CUDA's atomic reductions in the rasterizer differ in the last bits)
             save_checkpoint(out / LATEST, _refined(base, model, settings, step, state, opt))
         if callback is not None:
             callback(step)

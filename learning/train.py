@@ -289,7 +289,8 @@ class _Run:
                     save_checkpoint(sdir / "best.pt", self._checkpoint(model, stage, step, None, None, metrics))
             if step % cfg.checkpoint_every == 0 or step % val_every == 0 or step == end:
                 # also after every validation, so a resume starts from the state best.pt was chosen in (a kill
-                # between the two saves replays that step, which rewrites best.pt where steps are deterministic)
+                # between the two saves replays that step, which rewrites best.pt where steps are deterministic:
+                # on the CPU; CUDA's atomic reductions in the rasterizer differ in the last bits)
                 save_checkpoint(latest, self._checkpoint(model, stage, step, opt, state))
             if self.callback is not None:
                 self.callback(stage, step)

@@ -26,7 +26,13 @@ def resolve_device(device: str) -> torch.device:
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
     if device.startswith("cuda") and not torch.cuda.is_available():
         raise LearningError(f"device {device!r} was asked for but CUDA is not available; use --device auto or cpu")
-    return torch.device(device)
+    dev = torch.device(device)
+    if dev.type == "cuda" and dev.index is not None:
+        if dev.index >= torch.cuda.device_count():
+            raise LearningError(f"--device {device}: this machine has {torch.cuda.device_count()} CUDA device(s), "
+                                f"cuda:0 to cuda:{torch.cuda.device_count() - 1}")
+        torch.cuda.set_device(dev)  # the current device too, so pinned memory and new tensors go there
+    return dev
 
 
 def _h(text: str, choices: tuple[str, ...] = ()) -> dict:
