@@ -73,7 +73,7 @@ def add_dataclass_args(parser: argparse.ArgumentParser, cls: type, choices: dict
         flag = "--" + f.name.replace("_", "-")
         if tp is bool:
             parser.add_argument(flag, action=argparse.BooleanOptionalAction, default=default, **kwargs)
-        elif typing.get_origin(hints[f.name]) is tuple:
+        elif tuple in (typing.get_origin(a) for a in (hints[f.name], *typing.get_args(hints[f.name]))):
             if f.name in choices:  # not the choices, repeated for every value in the usage line
                 kwargs["metavar"] = f.name.upper().removesuffix("S")
             parser.add_argument(flag, type=tp, nargs="+", default=default, required=required, **kwargs)

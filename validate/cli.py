@@ -3,7 +3,7 @@
     toolsynth validate --mesh FILE --task SPEC [--pose POSE] [--video V.mp4] [--out V.json]
     toolsynth validate --task SPLIT_DIR:INDEX [--mesh FILE] ...       a dataset task (and its tool)
     toolsynth validate --data DIR --split SPLIT --n N --workers W --out OUT_DIR
-    toolsynth validate --imagined EVAL_DIR [--methods M1,M2] --workers W --out OUT_DIR
+    toolsynth validate --imagined EVAL_DIR [--methods M1 M2] --workers W --out OUT_DIR
 
 The three forms are mutually exclusive; the last validates the 2D-feasible imagined tools that
 ``toolsynth eval`` exported (``validate.imagined``). The flags are generated from ``ValidateArgs``'s fields
@@ -69,9 +69,9 @@ class ValidateArgs:
     imagined: str | None = field(default=None, metadata={
         "help": "[imagined] a toolsynth eval output folder (or its meshes/ folder): validate its 2D-feasible "
                 "imagined tools from their 2D poses; writes imagined_sim.json and imagined_sim.md"})
-    methods: str | None = field(default=None, metadata={
-        "help": "[imagined] comma-separated methods (folders under meshes/, e.g. task-driven,task-unaware); "
-                "default all"})
+    methods: tuple[str, ...] | None = field(default=None, metadata={
+        "help": "[imagined] methods (folders under meshes/), space- or comma-separated, e.g. task-driven "
+                "task-unaware; default all"})
     per_type: int | None = field(default=None, metadata={
         "help": "[imagined] validate at most this many 2D-feasible tools per method x type (first in index "
                 "order); default all"})
@@ -119,12 +119,14 @@ class ValidateArgs:
         return self.form == "batch"
 
     def methods_tuple(self) -> tuple[str, ...] | None:
-        """``--methods`` split at commas (None when not given); raises ``ConfigError`` when it names none."""
+        """``--methods``, its values also split at commas (None when not given); raises ``ConfigError``
+        when it names none."""
         if self.methods is None:
             return None
-        names = tuple(m.strip() for m in self.methods.split(",") if m.strip())
+        methods = (self.methods,) if isinstance(self.methods, str) else self.methods
+        names = tuple(m.strip() for value in methods for m in value.split(",") if m.strip())
         if not names:
-            raise ConfigError(f"--methods must name at least one method (comma-separated), got {self.methods!r}")
+            raise ConfigError(f"--methods must name at least one method, got {self.methods!r}")
         return names
 
     def config(self) -> ValidateConfig:

@@ -108,3 +108,10 @@ def test_footprint_and_interval(tmp_path):
     assert mesh_footprint(str(tmp_path / "none.obj")) is None
     lo, hi = wilson(8, 10)
     assert 0.49 < lo < 0.5 and 0.94 < hi < 0.95 and wilson(0, 0) is None
+
+
+def test_methods_take_spaces_and_commas(eval_dir):
+    from validate.cli import ValidateArgs, build_parser
+
+    ns = build_parser().parse_args(["--imagined", str(eval_dir), "--methods", "task-driven,random-walk", "oracle"])
+    assert ValidateArgs(**vars(ns)).methods_tuple() == ("task-driven", "random-walk", "oracle")
