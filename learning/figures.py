@@ -102,11 +102,6 @@ def _draw_tool(ax, model, task, z, obstacles) -> object:
     return verdict
 
 
-def obstacle_union(task):
-    """The union of the task's obstacles (a shapely shape), None without obstacles."""
-    return shapely.union_all([shapely.box(*b.bounds) for b in task.obstacles]) if task.obstacles else None
-
-
 def draw_evolution(model, tasks: list, images: list, res, path: Path, n: int = 10, title: str = "",
                    names: list[str] | None = None, steps: list[int] | None = None) -> Path:
     """Rows: instances (spread over types); columns: decoded top-down silhouettes at recorded steps,
@@ -117,6 +112,7 @@ def draw_evolution(model, tasks: list, images: list, res, path: Path, n: int = 1
     the final one always."""
     from learning.imagination import ImagineConfig
     from sim.dataset.sheet import show_task_image
+    from sim.feasibility import obstacle_union
 
     plt = _plt()
     by_type: dict[str, list[int]] = {}

@@ -100,6 +100,11 @@ def _rot(theta: np.ndarray) -> np.ndarray:
     return np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)  # (..., 2, 2)
 
 
+def obstacle_union(task: TaskSpec) -> BaseGeometry | None:
+    """The union of the task's obstacle footprints (a shapely shape), None without obstacles."""
+    return shapely.union_all([shapely.box(*b.bounds) for b in task.obstacles]) if task.obstacles else None
+
+
 def check(task: TaskSpec, polygon: BaseGeometry, cfg: CheckConfig = CheckConfig()) -> Verdict:
     """Judges a tool polygon (tool frame, metres) on a task; returns the verdict and proving pose.
 
@@ -131,7 +136,7 @@ def check(task: TaskSpec, polygon: BaseGeometry, cfg: CheckConfig = CheckConfig(
     if not task.obstacles:
         k = int(np.argmax(extra))
         return Verdict(True, REASON_FEASIBLE, _pose(thetas, pts, offsets, a_idx, p_idx, k), stats)
-    obstacles = shapely.union_all([shapely.box(*b.bounds) for b in task.obstacles])
+    obstacles = obstacle_union(task)
     shapely.prepare(obstacles)
     for start in range(0, len(a_idx), cfg.chunk):
         sl = slice(start, start + cfg.chunk)

@@ -59,7 +59,8 @@ def write_evolution_video(model, task, image: np.ndarray, res, path: Path, k: in
     spreads them over the run), the last held for ``hold_seconds``."""
     import imageio.v2 as imageio
 
-    from learning.figures import obstacle_union, placed_tool
+    from learning.figures import placed_tool
+    from sim.feasibility import obstacle_union
 
     obstacles = obstacle_union(task)
     stop, recorded = int(res.steps[k]), sorted(res.snapshots)

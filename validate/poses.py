@@ -66,7 +66,7 @@ def ranked_poses(task: TaskSpec, footprint: Polygon, need_behind: float, n: int,
 
     ``need_behind`` is the tool length [m] the hand needs behind the boundary.
     """
-    from sim.feasibility import CheckConfig, contact_points
+    from sim.feasibility import CheckConfig, contact_points, obstacle_union
 
     check = CheckConfig()
     pts = contact_points(footprint, check.n_points, check.inset)
@@ -85,7 +85,7 @@ def ranked_poses(task: TaskSpec, footprint: Polygon, need_behind: float, n: int,
     overlap = np.zeros(len(a_idx))
     clearance = np.full(len(a_idx), check.clearance_cap)
     if task.obstacles:
-        obstacles = shapely.union_all([shapely.box(*b.bounds) for b in task.obstacles])
+        obstacles = obstacle_union(task)
         n_coords = len(coords)
 
         def move(xy: np.ndarray) -> np.ndarray:
