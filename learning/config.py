@@ -1,13 +1,12 @@
-"""Config dataclasses <-> plain dicts (checkpoints, JSON) <-> command-line flags (DESIGN §9).
+"""Config dataclasses <-> plain dicts (checkpoints, JSON; DESIGN §9). Their command-line flags
+are ``toolsynth.cliutil``'s.
 
 Supported field types: bool, int, float, str, ``X | None`` of those, tuples of them
-(``tuple[int, ...]`` or fixed length) and nested config dataclasses (flattened to
-``--outer-inner`` flags).
+(``tuple[int, ...]`` or fixed length) and nested config dataclasses.
 """
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import types
 import typing
@@ -78,49 +77,3 @@ def from_dict(cls: type[T], d: dict[str, Any], where: str | None = None) -> T:
         raise LearningError(f"{where}: unknown fields {unknown}; valid fields are {names}")
     kwargs = {k: _coerce(hints[k], v, f"{where}.{k}") for k, v in d.items()}
     return cls(**kwargs)
-
-
-def add_arguments(parser: argparse.ArgumentParser, cls: type, prefix: str = "", base: Any = None) -> None:
-    """Adds one ``--flag`` per field of ``cls``, its help from the field's ``help`` metadata, its
-    valid values from ``choices``, the default of ``base`` (default: ``cls()``) shown. Flags not
-    given stay None, so ``from_args`` keeps the dataclass defaults."""
-    hints = typing.get_type_hints(cls)
-    base = base if base is not None else cls()
-    for f in dataclasses.fields(cls):
-        tp, _ = _strip_optional(hints[f.name])
-        name = f"{prefix}{f.name}".replace("_", "-")
-        default = getattr(base, f.name)
-        if dataclasses.is_dataclass(tp):
-            add_arguments(parser, tp, prefix=f"{prefix}{f.name}_", base=default)
-            continue
-        shown = " ".join(map(str, default)) if isinstance(default, tuple) else default
-        helptext = f.metadata.get("help", "") + ("" if shown in (None, "") else f" (default: {shown})")
-        kwargs: dict[str, Any] = {"default": None, "help": helptext.strip().replace("%", "%%")}  # argparse % format
-        if "choices" in f.metadata:
-            kwargs["choices"] = list(f.metadata["choices"])
-        elif tp is not bool:  # the field's own name, not the prefixed flag's, for each value
-            kwargs["metavar"] = f.name.upper()
-        if tp is bool:
-            parser.add_argument(f"--{name}", action=argparse.BooleanOptionalAction, **kwargs)
-        elif typing.get_origin(tp) is tuple:
-            args = typing.get_args(tp)
-            nargs: int | str = "+" if len(args) == 2 and args[1] is Ellipsis else len(args)
-            parser.add_argument(f"--{name}", type=args[0], nargs=nargs, **kwargs)
-        else:
-            parser.add_argument(f"--{name}", type=tp, **kwargs)
-
-
-def from_args(cls: type[T], ns: argparse.Namespace, base: T | None = None, prefix: str = "") -> T:
-    """``cls`` from parsed ``add_arguments`` flags, over ``base`` (default: ``cls()``)."""
-    base = base if base is not None else cls()
-    hints = typing.get_type_hints(cls)
-    changes: dict[str, Any] = {}
-    for f in dataclasses.fields(cls):  # type: ignore[arg-type]
-        tp, _ = _strip_optional(hints[f.name])
-        if dataclasses.is_dataclass(tp):
-            changes[f.name] = from_args(tp, ns, getattr(base, f.name), prefix=f"{prefix}{f.name}_")
-            continue
-        v = getattr(ns, f"{prefix}{f.name}", None)
-        if v is not None:
-            changes[f.name] = tuple(v) if isinstance(v, list) else v
-    return dataclasses.replace(base, **changes)  # type: ignore[type-var]

@@ -1,13 +1,15 @@
 """Smoke tests of the console script's subcommands."""
 
 import argparse
+import dataclasses
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from toolsynth.cli import build_parser, main
-from toolsynth.cliutil import command_line
+from toolsynth.cliutil import add_dataclass_args, command_line, dataclass_from_args
 from toolsynth.demo import CHECKPOINTS
 
 
@@ -239,6 +241,50 @@ def test_imagine_names_a_missing_spec_file(tmp_path, capsys):
     assert "task.json: no such file" in capsys.readouterr().err
 
 
+def test_nested_config_flags_overlay_a_base():
+    from learning.train import TrainConfig
+
+    parser = argparse.ArgumentParser()
+    add_dataclass_args(parser, TrainConfig, base=TrainConfig())
+    ns = parser.parse_args(["--variant", "task-driven", "--batch-size", "8", "--no-tensorboard",
+                            "--model-tool-encoder-channels", "16", "32", "64", "64"])
+    got = dataclass_from_args(TrainConfig, ns, TrainConfig())
+    assert got.variant == "task-driven" and got.batch_size == 8 and got.tensorboard is False
+    assert got.model.tool_encoder.channels == (16, 32, 64, 64) and got.lr == 1e-4
+    tiny = TrainConfig.tiny("runs/t")
+    over_tiny = dataclass_from_args(TrainConfig, parser.parse_args(["--lr", "0.001"]), tiny)
+    assert over_tiny == dataclasses.replace(tiny, lr=0.001)  # flags not given keep the base's values
+    helps = {a.dest: a.help for a in parser._actions}
+    assert "(default: 5000)" in helps["predictor_steps"] and "(default: 0.0001)" in helps["lr"]
+    assert f"(default: {TrainConfig().model.sigma_ndc})" in helps["model_sigma_ndc"]  # nested configs' defaults
+    with pytest.raises(SystemExit):  # choices are checked by the parser, which names them
+        parser.parse_args(["--variant", "all"])
+
+
+def test_flags_of_fields_without_a_default_are_required(capsys):
+    @dataclasses.dataclass(frozen=True)
+    class Args:
+        """Attributes:
+          data: where the data is.
+          sizes: sizes, several.
+        """
+
+        data: Path
+        sizes: tuple[int, ...] = (1, 2)
+        note: str | None = None
+
+    parser = argparse.ArgumentParser()
+    add_dataclass_args(parser, Args)
+    with pytest.raises(SystemExit):
+        parser.parse_args([])
+    assert "--data" in capsys.readouterr().err
+    assert dataclass_from_args(Args, parser.parse_args(["--data", "d"])) == Args(Path("d"))
+    assert dataclass_from_args(Args, parser.parse_args(["--data", "d", "--sizes", "3", "--note", "x"])) == \
+        Args(Path("d"), (3,), "x")
+    helps = {a.dest: a.help for a in parser._actions}
+    assert helps["data"] == "where the data is." and helps["sizes"] == "sizes, several. (default: 1 2)"
+
+
 def test_command_line_quotes_what_a_shell_would_lose():
     line = command_line(["benchmarks/mirror_probe.py", "--imagine", "", "--out", "a b.json"])
     assert line == "python benchmarks/mirror_probe.py --imagine '' --out 'a b.json'"
@@ -252,8 +298,7 @@ def test_help_keeps_a_default_explained_after_a_semicolon(capsys):
 
 def test_train_opens_the_splits_at_the_model_view_size_and_seed(small_dataset, tmp_path):
     from learning.checkpoint import load_checkpoint
-    from learning.train_cli import add_train_arguments, train_from_args
-    from toolsynth.cli import _open_split
+    from toolsynth.cli import _open_split, cmd_train
 
     opened = []
 
@@ -261,11 +306,9 @@ def test_train_opens_the_splits_at_the_model_view_size_and_seed(small_dataset, t
         opened.append((split, size, seed))
         return _open_split(root, split, size, seed)
 
-    parser = argparse.ArgumentParser()
-    add_train_arguments(parser)
-    ns = parser.parse_args(["--data", str(small_dataset[0]), "--tiny", "--out", str(tmp_path / "run"),
-                            "--variant", "task-unaware", "--seed", "3", "--model-tool-encoder-image-size", "32"])
-    train_from_args(ns, open_split)
+    ns = build_parser().parse_args(["train", "--data", str(small_dataset[0]), "--tiny", "--out", str(tmp_path / "run"),
+                                    "--variant", "task-unaware", "--seed", "3", "--model-tool-encoder-image-size", "32"])
+    assert cmd_train(ns, open_split) == 0
     assert opened == [("train", 32, 3), ("val", 32, 0)]
     ck = load_checkpoint(tmp_path / "run" / "task-unaware" / "best.pt")
     assert ck.seed == 3 and ck.model_config["tool_encoder"]["image_size"] == 32

@@ -113,7 +113,9 @@ def cmd_doctor(args: argparse.Namespace) -> int:
 def cmd_demo(args: argparse.Namespace) -> int:
     from toolsynth.demo import DemoConfig, run_demo
 
-    report = run_demo(dataclass_from_args(DemoConfig, args))
+    cfg = dataclass_from_args(DemoConfig, args)
+    check_out(cfg.out, "dir")  # the default --out too
+    report = run_demo(cfg)
     print(f"wrote {report}")
     return 0
 
@@ -124,12 +126,18 @@ def _open_split(root: Path, split: str, tool_size: int, seed: int = 0):
     return ToolTaskDataset(Path(root) / split, tool_size=tool_size, seed=seed)
 
 
-def cmd_train(args: argparse.Namespace) -> int:
+def cmd_train(args: argparse.Namespace, open_split=_open_split) -> int:
+    """Trains on ``open_split(data, split, view size, seed)``: the training views drawn by
+    ``--seed``, the validation views the same for every seed (seed 0), so that runs of
+    different seeds are scored on the same pairs."""
     import json
 
-    from learning.train_cli import train_from_args
+    from learning.train import TrainConfig, train
 
-    metrics = train_from_args(args, _open_split)
+    base = TrainConfig.tiny(args.out or "runs/tiny") if args.tiny else TrainConfig()
+    cfg = dataclass_from_args(TrainConfig, args, base)
+    size = cfg.model.view_size
+    metrics = train(cfg, open_split(args.data, "train", size, cfg.seed), open_split(args.data, "val", size, 0))
     print(json.dumps(metrics, indent=2))
     return 0
 
@@ -215,7 +223,7 @@ def build_parser() -> argparse.ArgumentParser:
     from learning.hardening import HardenConfig
     from learning.imagination import METHODS, OPTIMIZERS
     from learning.latent import LATENT_SPACES
-    from learning.train_cli import add_train_arguments
+    from learning.train import TrainConfig
     from sim.dataset.build import BuildConfig
     from sim.dataset.splits import SPLITS
     from toolsynth.demo import DemoConfig
@@ -250,7 +258,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.set_defaults(func=cmd_data_show, out_kind="file")
 
     tr = sub.add_parser("train", help="train psi, psi', phi and sigma with the paper's curriculum")
-    add_train_arguments(tr)
+    tr.add_argument("--data", type=Path, required=True, help="dataset directory (train and val splits)")
+    tr.add_argument("--tiny", action="store_true", help="start from TrainConfig.tiny (smoke runs, tests)")
+    add_dataclass_args(tr, TrainConfig, base=TrainConfig())
     tr.set_defaults(func=cmd_train)
 
     rd = sub.add_parser("refine-decoder", help="extension: train psi' further, alone, at a sharper rasterizer sigma")

@@ -1,10 +1,12 @@
 """CLI flags generated from config dataclasses (DESIGN §9: no hand-written parsers).
 
-Each field becomes ``--field-name``; its help text is the field's ``help`` metadata or else its
-line in the class docstring's ``Attributes:`` section; types come from the annotations (bool
-fields become on/off switches). Nested configs with an overlay of given flags are
-``learning.config``'s (``toolsynth train``).
-Also the command line that results record (``command_line``).
+Each field becomes ``--field-name``; nested config dataclasses flatten to ``--outer-inner``
+flags. A field's help text is its ``help`` metadata or else its line in the class docstring's
+``Attributes:`` section, its valid values its ``choices`` metadata or the ``choices`` given;
+types come from the annotations (bool fields become on/off switches, tuples take several
+values). Flags that are not given parse to None, so ``dataclass_from_args`` keeps the defaults
+of the class, or of a ``base`` instance (``toolsynth train --tiny``).
+Also the checks of ``--out`` and the command line that results record (``command_line``).
 """
 
 from __future__ import annotations
@@ -14,9 +16,12 @@ import dataclasses
 import re
 import shlex
 import sys
+import types
 import typing
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
+
+T = TypeVar("T")
 
 
 def _field_docs(cls: type) -> dict[str, str]:
@@ -43,49 +48,91 @@ def _field_docs(cls: type) -> dict[str, str]:
     return out
 
 
-def _scalar_type(tp: Any) -> Any:
+def _strip_optional(tp: Any) -> Any:
+    """``X`` of ``X | None``; other types unchanged."""
     args = [a for a in typing.get_args(tp) if a is not type(None)]
-    if typing.get_origin(tp) in (typing.Union, getattr(__import__("types"), "UnionType", None)) and args:
-        return _scalar_type(args[0])
-    if typing.get_origin(tp) is tuple:
-        return typing.get_args(tp)[0]
+    if typing.get_origin(tp) in (typing.Union, types.UnionType) and len(args) == 1:
+        return args[0]
     return tp
 
 
-def add_dataclass_args(parser: argparse.ArgumentParser, cls: type, choices: dict[str, list] | None = None) -> None:
-    """Adds one flag per dataclass field of ``cls``, its help from the class docstring's ``Attributes``."""
+def _default(f: dataclasses.Field, base: Any) -> Any:
+    """The value a flag not given keeps: ``base``'s, else the field's default (MISSING: required)."""
+    if base is not None:
+        return getattr(base, f.name)
+    if f.default is not dataclasses.MISSING:
+        return f.default
+    if f.default_factory is not dataclasses.MISSING:
+        return f.default_factory()
+    return dataclasses.MISSING
+
+
+def add_dataclass_args(parser: argparse.ArgumentParser, cls: type, choices: dict[str, list] | None = None,
+                       base: Any = None, prefix: str = "") -> None:
+    """Adds one flag per init field of ``cls`` (of nested configs too), the defaults of ``base``
+    (default: the class's) shown in its help; fields without a default are required flags."""
     docs = _field_docs(cls)
     hints = typing.get_type_hints(cls)
     choices = choices or {}
     for f in dataclasses.fields(cls):
         if not f.init:
             continue
-        tp = _scalar_type(hints[f.name])
-        required = f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
-        default = None if required else (f.default if f.default is not dataclasses.MISSING else f.default_factory())
+        tp = _strip_optional(hints[f.name])
+        default = _default(f, base)
+        if dataclasses.is_dataclass(tp):
+            nested = tp() if default is dataclasses.MISSING or default is None else default
+            add_dataclass_args(parser, tp, base=nested, prefix=f"{prefix}{f.name}_")
+            continue
+        required = default is dataclasses.MISSING
         help_ = f.metadata.get("help") or docs.get(f.name, "")
         shown = " ".join(map(str, default)) if isinstance(default, tuple) else default
         if not required and shown not in (None, ""):
             help_ += f" (default: {shown})"
-        kwargs: dict[str, Any] = {"help": help_}
-        if f.name in choices:
-            kwargs["choices"] = choices[f.name]
-        flag = "--" + f.name.replace("_", "-")
+        kwargs: dict[str, Any] = {"default": None, "dest": f"{prefix}{f.name}",
+                                  "help": help_.strip().replace("%", "%%")}  # argparse formats help with %
+        valid = f.metadata.get("choices", choices.get(f.name))
+        if valid is not None:
+            kwargs["choices"] = list(valid)
+        flag = "--" + f"{prefix}{f.name}".replace("_", "-")
         if tp is bool:
-            parser.add_argument(flag, action=argparse.BooleanOptionalAction, default=default, **kwargs)
-        elif tuple in (typing.get_origin(a) for a in (hints[f.name], *typing.get_args(hints[f.name]))):
-            if f.name in choices:  # not the choices, repeated for every value in the usage line
-                kwargs["metavar"] = f.name.upper().removesuffix("S")
-            parser.add_argument(flag, type=tp, nargs="+", default=default, required=required, **kwargs)
+            parser.add_argument(flag, action=argparse.BooleanOptionalAction, **kwargs)
+            continue
+        # each value is named after the field, not the prefixed flag; a tuple's value not after
+        # its choices, which the usage line would repeat
+        if valid is None:
+            kwargs["metavar"] = f.name.upper()
+        elif typing.get_origin(tp) is tuple:
+            kwargs["metavar"] = f.name.upper().removesuffix("S")
+        if typing.get_origin(tp) is tuple:
+            args = typing.get_args(tp)
+            nargs: int | str = "+" if len(args) == 2 and args[1] is Ellipsis else len(args)
+            parser.add_argument(flag, type=_converter(args[0]), nargs=nargs, required=required, **kwargs)
         else:
-            conv = tp if tp in (int, float, str, Path) else str
-            parser.add_argument(flag, type=conv, default=default, required=required, dest=f.name, **kwargs)
+            parser.add_argument(flag, type=_converter(tp), required=required, **kwargs)
 
 
-def dataclass_from_args(cls: type, args: argparse.Namespace) -> Any:
-    """``cls`` from the flags ``add_dataclass_args`` added (lists become tuples)."""
-    values = {f.name: getattr(args, f.name) for f in dataclasses.fields(cls) if f.init and hasattr(args, f.name)}
-    return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in values.items()})
+def _converter(tp: Any) -> Any:
+    return tp if tp in (int, float, str, Path) else str
+
+
+def dataclass_from_args(cls: type[T], args: argparse.Namespace, base: T | None = None, prefix: str = "") -> T:
+    """``cls`` from the flags ``add_dataclass_args`` added, over ``base`` (default: the class's
+    defaults): the flags given replace its values (lists become tuples)."""
+    hints = typing.get_type_hints(cls)
+    changes: dict[str, Any] = {}
+    for f in dataclasses.fields(cls):  # type: ignore[arg-type]
+        if not f.init:
+            continue
+        tp = _strip_optional(hints[f.name])
+        if dataclasses.is_dataclass(tp):
+            nested = _default(f, base)
+            nested = None if nested is dataclasses.MISSING else nested
+            changes[f.name] = dataclass_from_args(tp, args, nested, prefix=f"{prefix}{f.name}_")
+            continue
+        v = getattr(args, f"{prefix}{f.name}", None)
+        if v is not None:
+            changes[f.name] = tuple(v) if isinstance(v, list) else v
+    return dataclasses.replace(base, **changes) if base is not None else cls(**changes)  # type: ignore[type-var]
 
 
 class OutPathError(ValueError):

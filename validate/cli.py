@@ -16,7 +16,6 @@ imagined: 0 when the report was written; 2 when the input could not be used.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import math
 import os
@@ -27,7 +26,7 @@ from typing import Any
 
 from sim.dataset.store import write_json
 from sim.specs import Pose, TaskSpec
-from toolsynth.cliutil import add_dataclass_args, check_out
+from toolsynth.cliutil import add_dataclass_args, check_out, dataclass_from_args
 from validate.api import ValidateConfig, run_tool
 from validate.errors import ConfigError, ValidateError
 from validate.hulls import DEFAULT_CACHE, HullConfig
@@ -155,8 +154,7 @@ def cli_main(argv: list[str] | None = None) -> int:
 
 def cli_run(ns: argparse.Namespace, argv: list[str] | None = None) -> int:
     """Runs ``toolsynth validate`` from a parsed namespace (extra attributes, e.g. a subcommand's, are ignored)."""
-    names = {f.name for f in dataclasses.fields(ValidateArgs)}
-    args = ValidateArgs(**{k: v for k, v in vars(ns).items() if k in names})
+    args = dataclass_from_args(ValidateArgs, ns)
     try:
         form = args.form
         if args.out:  # before any rollout: the single-tool form writes one JSON file, the others a folder

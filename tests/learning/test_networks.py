@@ -10,7 +10,7 @@ import torch
 import trimesh
 from torch import nn
 
-from learning.config import add_arguments, from_args, from_dict, to_dict
+from learning.config import from_dict, to_dict
 from learning.errors import LearningError
 from learning.networks import (
     Classifier,
@@ -166,21 +166,9 @@ def test_default_model_fits_the_checkpoint_budget(model):
     assert sum(p.numel() for p in paper.parameters()) == 19_384_384  # SoftRas' encoder, for comparison
 
 
-def test_configs_round_trip_through_dicts_and_flags():
+def test_configs_round_trip_through_dicts():
     cfg = TrainConfig(variant="task-unaware", select_scenarios=(0, 2), model=ModelConfig.paper())
     assert from_dict(TrainConfig, to_dict(cfg)) == cfg
-    parser = argparse.ArgumentParser()
-    add_arguments(parser, TrainConfig)
-    ns = parser.parse_args(["--variant", "task-driven", "--batch-size", "8", "--no-tensorboard",
-                            "--model-tool-encoder-channels", "16", "32", "64", "64"])
-    got = from_args(TrainConfig, ns)
-    assert got.variant == "task-driven" and got.batch_size == 8 and got.tensorboard is False
-    assert got.model.tool_encoder.channels == (16, 32, 64, 64) and got.lr == 1e-4
-    helps = {a.dest: a.help for a in parser._actions}
-    assert "(default: 5000)" in helps["predictor_steps"] and "(default: 0.0001)" in helps["lr"]
-    assert f"(default: {TrainConfig().model.sigma_ndc})" in helps["model_sigma_ndc"]  # nested configs' defaults
-    with pytest.raises(SystemExit):  # choices are checked by the parser, which names them
-        parser.parse_args(["--variant", "all"])
     with pytest.raises(LearningError, match="valid fields"):
         from_dict(TrainConfig, {"varaint": "both"})
     with pytest.raises(LearningError, match="variant must be one of"):
