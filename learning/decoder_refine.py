@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import logging
 import math
-import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -31,6 +30,7 @@ from learning.config import to_dict
 from learning.data import EpochIndexed, StepBatchSampler, balanced_items, check_item, data_fingerprint, to_device
 from learning.errors import LearningError
 from learning.evaluate import evaluate
+from learning.loop import Schedule, run_steps
 from learning.losses import LAMBDA_FLATTEN, LAMBDA_LAPLACIAN
 from learning.train import adam, cosine_lr, decoder_loss
 from learning.train_config import STAGES, resolve_device
@@ -199,38 +199,19 @@ def _train(cfg: DecoderRefineConfig, model, base: Checkpoint, opt: torch.optim.O
         validate(0)
     if step >= cfg.steps:
         return
-    sampler = StepBatchSampler(len(train_set), cfg.batch_size, cfg.seed, step, cfg.steps)  # type: ignore[arg-type]
-    t_last = time.perf_counter()
-    for raw in DataLoader(EpochIndexed(train_set), batch_sampler=sampler, num_workers=cfg.num_workers):
+
+    def losses(raw: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         model.eval()
         model.decoder.train()
-        for g in opt.param_groups:
-            g["lr"] = cosine_lr(cfg.lr, step, cfg.steps)
-        losses = _losses(model, to_device(raw, device), cfg)
-        opt.zero_grad(set_to_none=True)
-        losses["recon"].backward()
-        opt.step()
-        losses = {k: v.detach() for k, v in losses.items()}
-        step += 1
-        now = time.perf_counter()
-        state["seconds"] += now - t_last
-        t_last = now
-        if not math.isfinite(float(losses["recon"])):
-            raise LearningError(f"decoder refinement step {step}: the loss is not finite "
-                                f"({ {k: float(v) for k, v in losses.items()} })")
-        if step % cfg.log_every == 0:
-            scalars("train", losses, step)
-            log.info("step %d/%d (%.3f s/step): %s", step, cfg.steps, state["seconds"] / step,
-                     {k: round(float(v), 4) for k, v in losses.items()})
-        if step % cfg.val_every == 0 or step == cfg.steps:
-            validate(step)
-        if step % cfg.checkpoint_every == 0 or step % cfg.val_every == 0 or step == cfg.steps:
-            # also after every validation, so a resume starts from the state best.pt was chosen in (a kill
-            # between the two saves replays that step, which rewrites best.pt where steps are deterministic:
-            # on the CPU; CUDA's atomic reductions in the rasterizer differ in the last bits)
-            save_checkpoint(out / LATEST, _refined(base, model, settings, step, state, opt))
-        if callback is not None:
-            callback(step)
+        return _losses(model, to_device(raw, device), cfg)
+
+    sampler = StepBatchSampler(len(train_set), cfg.batch_size, cfg.seed, step, cfg.steps)  # type: ignore[arg-type]
+    run_steps("refine-decoder", DataLoader(EpochIndexed(train_set), batch_sampler=sampler, num_workers=cfg.num_workers),
+              step, Schedule(cfg.steps, cfg.log_every, cfg.val_every, cfg.checkpoint_every), opt,
+              lambda at: cosine_lr(cfg.lr, at, cfg.steps), losses, "recon", state,
+              scalars=lambda values, at: scalars("train", values, at), validate=validate,
+              save=lambda at: save_checkpoint(out / LATEST, _refined(base, model, settings, at, state, opt)),
+              after=callback)
 
 
 def _same_encoder(base: Checkpoint, path: Path) -> Checkpoint:

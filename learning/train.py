@@ -53,6 +53,7 @@ from learning.data import (
 )
 from learning.errors import LearningError
 from learning.evaluate import evaluate, image_grid
+from learning.loop import Schedule, run_steps
 from learning.losses import reconstruction_loss, task_loss
 from learning.networks import ToolSynthModel
 from learning.train_config import STAGES, VARIANTS, TrainConfig, resolve_device
@@ -257,43 +258,29 @@ class _Run:
         val_every = cfg.recon_val_every if stage == "recon" else cfg.val_every
         val_items = cfg.recon_val_items if stage == "recon" else cfg.val_items
         w = self._writer()
-        t_last = t_log = time.perf_counter()
-        for raw in self._loader(EpochIndexed(self.train_set), batch_sampler=sampler):
+
+        def losses(raw: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
             _set_mode(model, stage)
-            for group in opt.param_groups:
-                group["lr"] = stage_lr(cfg, step - begin, end - begin)
-            losses = train_step(model, to_device(raw, self.device), stage, cfg)
-            opt.zero_grad(set_to_none=True)
-            losses["total"].backward()
-            opt.step()
-            step += 1
-            now = time.perf_counter()
-            state["seconds"] += now - t_last
-            t_last = now
-            losses = {k: v.detach() for k, v in losses.items()}
-            if not math.isfinite(float(losses["total"])):
-                raise LearningError(f"{stage} step {step}: the loss is not finite; losses "
-                                    f"{ {k: float(v) for k, v in losses.items()} }")
-            if w is not None and (step % cfg.log_every == 0 or step == end):
-                for k, v in losses.items():
-                    w.add_scalar(f"{stage}/train/{k}", float(v), step)
-                w.add_scalar(f"{stage}/train/seconds_total", state["seconds"], step)
-            if step % cfg.log_every == 0:
-                log.info("%s step %d/%d (%.3f s/step): %s", stage, step, end, (now - t_log) / cfg.log_every,
-                         {k: round(float(v), 4) for k, v in losses.items()})
-                t_log = now
-            if step % val_every == 0 or step == end:
-                metrics = self.validate(model, stage, step, val_items)
-                if stage != "recon" and metrics["task_loss"] < state["best_loss"]:
-                    state.update(best_loss=metrics["task_loss"], best_step=step)
-                    save_checkpoint(sdir / "best.pt", self._checkpoint(model, stage, step, None, None, metrics))
-            if step % cfg.checkpoint_every == 0 or step % val_every == 0 or step == end:
-                # also after every validation, so a resume starts from the state best.pt was chosen in (a kill
-                # between the two saves replays that step, which rewrites best.pt where steps are deterministic:
-                # on the CPU; CUDA's atomic reductions in the rasterizer differ in the last bits)
-                save_checkpoint(latest, self._checkpoint(model, stage, step, opt, state))
-            if self.callback is not None:
-                self.callback(stage, step)
+            return train_step(model, to_device(raw, self.device), stage, cfg)
+
+        def scalars(values: dict[str, torch.Tensor], at: int) -> None:
+            if w is not None:
+                for k, v in values.items():
+                    w.add_scalar(f"{stage}/train/{k}", float(v), at)
+                w.add_scalar(f"{stage}/train/seconds_total", state["seconds"], at)
+
+        def validate(at: int) -> None:
+            metrics = self.validate(model, stage, at, val_items)
+            if stage != "recon" and metrics["task_loss"] < state["best_loss"]:
+                state.update(best_loss=metrics["task_loss"], best_step=at)
+                save_checkpoint(sdir / "best.pt", self._checkpoint(model, stage, at, None, None, metrics))
+
+        step = run_steps(stage, self._loader(EpochIndexed(self.train_set), batch_sampler=sampler), step,
+                         Schedule(end, cfg.log_every, val_every, cfg.checkpoint_every), opt,
+                         lambda at: stage_lr(cfg, at - begin, end - begin), losses, "total", state,
+                         scalars=scalars, validate=validate,
+                         save=lambda at: save_checkpoint(latest, self._checkpoint(model, stage, at, opt, state)),
+                         after=None if self.callback is None else lambda at: self.callback(stage, at))
         if stage != "recon" and not (sdir / "best.pt").is_file():  # no step ran (predictor_steps = 0)
             metrics = self.validate(model, stage, step, val_items)
             state.update(best_loss=metrics["task_loss"], best_step=step)
