@@ -155,9 +155,9 @@ def export_meshes(out: Path, reader, indices: list[int], vertices: np.ndarray, f
         stem = out / f"{i:04d}_{SCENARIO_TYPES[int(reader.scenario[i])]}"
         if np.isfinite(v).all():
             trimesh.Trimesh(v, faces, process=False).export(stem.with_suffix(".obj"))
-        stem.with_suffix(".json").write_text(json.dumps(
-            {"task": reader.task(i).to_dict(), "index": i, "verdict": verdict.to_dict(), "sigma": float(res.prob[k]),
-             "steps": int(res.steps[k]), "sigma_reached": bool(res.reached[k])}, indent=2))
+        write_json(stem.with_suffix(".json"), {
+            "task": reader.task(i).to_dict(), "index": i, "verdict": verdict.to_dict(), "sigma": float(res.prob[k]),
+            "steps": int(res.steps[k]), "sigma_reached": bool(res.reached[k])})
 
 
 def run_eval(cfg: EvalConfig) -> dict:

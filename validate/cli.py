@@ -17,14 +17,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from sim.dataset.store import write_json
+from sim.dataset.store import json_safe, write_json
 from sim.specs import Pose, TaskSpec
 from toolsynth.cliutil import add_dataclass_args, check_out, dataclass_from_args
 from validate.api import ValidateConfig, run_tool
@@ -167,7 +166,7 @@ def cli_run(ns: argparse.Namespace, argv: list[str] | None = None) -> int:
     except (ValidateError, ValueError, OSError) as exc:  # SpecError, OutPathError: ValueErrors; DatasetError: OSError
         print(f"error: {exc}", file=sys.stderr)  # as every other subcommand
         return 2
-    record = _json_safe(verdict.to_dict())
+    record = json_safe(verdict.to_dict())
     if args.out:
         os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
         write_json(args.out, record, sort_keys=True)
@@ -246,15 +245,3 @@ def _json_arg(value: str, flag: str) -> dict[str, Any]:
     if not isinstance(data, dict):
         raise ConfigError(f"{flag} must hold a JSON object, got {type(data).__name__}")
     return data
-
-
-def _json_safe(obj: Any) -> Any:
-    """``obj`` with every non-finite float as None (null): strict JSON has no NaN (an IK error
-    that was never measured, say)."""
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {k: _json_safe(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_json_safe(v) for v in obj]
-    return obj

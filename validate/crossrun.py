@@ -11,13 +11,13 @@ a recorder attached, so the batch itself renders nothing.
 from __future__ import annotations
 
 import dataclasses
-import json
 import os
 import sys
 import time
 from collections import Counter
 from dataclasses import asdict, dataclass
 
+from sim.dataset.store import write_json
 from validate.api import ValidateConfig, run_tool
 from validate.batch import BatchResult, run_batch
 from validate.crosscheck import CrossRow, category, write_report
@@ -175,12 +175,11 @@ def _render(p: Pair, cfg: ValidateConfig, path: str, frames: bool = False) -> st
 def _write_case(folder: str, p: Pair, sim: SimVerdict) -> None:
     os.makedirs(folder, exist_ok=True)
     for name, obj in (("task.json", p.task.to_dict()), ("tool.json", p.tool.to_dict())):
-        with open(os.path.join(folder, name), "w") as fh:
-            json.dump(obj, fh, indent=2)
-    with open(os.path.join(folder, "verdicts.json"), "w") as fh:
-        json.dump({"key": p.key, "type": p.scenario, "task_index": p.index, "slot": p.slot, "tool_id": p.tool_id,
-                   "feasible_2d": p.feasible_2d, "reason_2d": p.reason_2d,
-                   "pose_2d": None if p.pose is None else p.pose.to_dict(), "sim": sim.to_dict()}, fh, indent=2)
+        write_json(os.path.join(folder, name), obj)
+    write_json(os.path.join(folder, "verdicts.json"), {
+        "key": p.key, "type": p.scenario, "task_index": p.index, "slot": p.slot, "tool_id": p.tool_id,
+        "feasible_2d": p.feasible_2d, "reason_2d": p.reason_2d,
+        "pose_2d": None if p.pose is None else p.pose.to_dict(), "sim": sim.to_dict()})
 
 
 def _with_video(r: CrossRow, video: str | None, out: str) -> CrossRow:

@@ -8,11 +8,11 @@ about a second each on two CPU cores (``docs/benchmarks/validate.json``).
 
 from __future__ import annotations
 
-import json
 import os
 from collections.abc import Sequence
 from typing import Any
 
+from sim.dataset.store import write_json
 from sim.specs import Pose, TaskSpec
 from validate.api import ValidateConfig, run_tool
 from validate.errors import ConfigError, ValidateError
@@ -54,6 +54,6 @@ def demo_validate(tasks_and_tools: Sequence[tuple[TaskSpec, Any, Pose | None]], 
         except ValidateError as exc:
             v = SimVerdict(False, ERROR, f"{type(exc).__name__}: {exc}", pose)
         verdicts.append(v)
-    with open(os.path.join(out_dir, VERDICTS_NAME), "w") as fh:
-        json.dump([{"task": t.to_dict(), **v.to_dict()} for (t, _, _), v in zip(items, verdicts)], fh, indent=2)
+    write_json(os.path.join(out_dir, VERDICTS_NAME),
+               [{"task": t.to_dict(), **v.to_dict()} for (t, _, _), v in zip(items, verdicts)])
     return verdicts

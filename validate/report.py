@@ -7,14 +7,15 @@ import json
 import os
 from typing import Any
 
+from sim.dataset.store import json_safe
 from validate.verdict import SimVerdict
 
 
 def write_rows_json(path: str, head: dict[str, Any], rows: list[dict[str, Any]]) -> None:
-    """Writes ``head`` and ``"rows"`` as indented JSON, one compact line per row (a file of
+    """Writes ``head`` and ``"rows"`` as indented strict JSON (NaN as null), one compact line per row (a file of
     thousands of rows stays small and diffable); atomic, so a killed run leaves no half a report."""
-    text = json.dumps(head, indent=1)
-    body = ",\n".join(json.dumps(r, separators=(",", ":")) for r in rows)
+    text = json.dumps(json_safe(head), indent=1, allow_nan=False)
+    body = ",\n".join(json.dumps(json_safe(r), separators=(",", ":"), allow_nan=False) for r in rows)
     tmp = f"{path}.{os.getpid()}.tmp"
     with open(tmp, "w") as fh:
         fh.write(text[:-2] + ',\n "rows": [\n' + body + "\n ]\n}\n")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -64,4 +65,6 @@ class SimVerdict:
     def from_dict(cls, d: dict[str, Any]) -> SimVerdict:
         pose = d.get("pose")
         return cls(bool(d["success"]), str(d["reason"]), str(d.get("detail", "")),
-                   None if pose is None else Pose.from_dict(pose), dict(d.get("stats", {})), d.get("video"))
+                   None if pose is None else Pose.from_dict(pose),
+                   {k: math.nan if v is None else v for k, v in d.get("stats", {}).items()},  # null: not measured
+                   d.get("video"))

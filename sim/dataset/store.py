@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import os
 from pathlib import Path
 from typing import Any
@@ -123,14 +124,27 @@ def fingerprint(split: str, digests: list[str]) -> str:
     return h.hexdigest()
 
 
+def json_safe(obj: Any) -> Any:
+    """``obj`` with every non-finite float as None (null): strict JSON has no NaN (a rate over no
+    instances, an IK error never measured), and other readers than Python's refuse it."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [json_safe(v) for v in obj]
+    return obj
+
+
 def write_json(path: str | os.PathLike, obj: Any, sort_keys: bool = False) -> None:
-    """Writes ``obj`` as indented JSON to ``path`` atomically: a temporary file beside it, flushed
-    to disk, then renamed into place, so a crash leaves the old file or the new one, never a part."""
+    """Writes ``obj`` as indented strict JSON (``json_safe``) to ``path`` atomically: a temporary
+    file beside it, flushed to disk, then renamed into place, so a crash leaves the old file or the
+    new one, never a part."""
     path = Path(path)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     try:
         with open(tmp, "w") as fh:
-            fh.write(json.dumps(obj, indent=2, sort_keys=sort_keys) + "\n")
+            fh.write(json.dumps(json_safe(obj), indent=2, sort_keys=sort_keys, allow_nan=False) + "\n")
             fh.flush()
             os.fsync(fh.fileno())
         os.replace(tmp, path)

@@ -233,11 +233,16 @@ def test_crosscheck_confusion_matrix(tmp_path):
     assert json.loads((tmp_path / "crosscheck.json").read_text())["rows"][0]["sim"]["reason"] == "success"
 
 
-def test_single_tool_output_is_strict_json():
+def test_results_are_written_as_strict_json(tmp_path):
     import json
 
-    from validate.cli import _json_safe
+    from sim.dataset.store import json_safe, write_json
 
-    record = _json_safe({"ik_error": float("nan"), "stats": {"times": [1.5, float("inf")]}, "reason": "no_plan"})
-    assert record == {"ik_error": None, "stats": {"times": [1.5, None]}, "reason": "no_plan"}
-    json.dumps(record, allow_nan=False)  # raises on NaN
+    record = {"ik_error": float("nan"), "stats": {"times": (1.5, float("inf"))}, "reason": "no_plan"}
+    assert json_safe(record) == {"ik_error": None, "stats": {"times": [1.5, None]}, "reason": "no_plan"}
+    write_json(tmp_path / "r.json", record)
+
+    def refuse(name):
+        raise ValueError(f"not strict JSON: {name}")
+
+    assert json.loads((tmp_path / "r.json").read_text(), parse_constant=refuse) == json_safe(record)
