@@ -19,6 +19,7 @@ import sys
 import time
 from pathlib import Path
 
+from sim.dataset.store import write_json
 from toolsynth.cliutil import command_line
 
 SPLITS = ("train", "val", "test-selection", "test-imagination")
@@ -62,7 +63,7 @@ def main() -> int:
     }
     report["images_per_s"] = round(report["total_images"] / total, 1)
     args.json.parent.mkdir(parents=True, exist_ok=True)
-    args.json.write_text(json.dumps(report, indent=2) + "\n")
+    write_json(args.json, report)
     print(json.dumps(report, indent=2))
     return 0
 

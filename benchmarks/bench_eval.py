@@ -25,6 +25,8 @@ from pathlib import Path
 
 import torch
 
+from sim.dataset.store import write_json
+
 TARGET_S = 15 * 60  # the whole evaluation on 2 CPU cores
 # σ's layers a z_T gradient passes through (appendix B; z_G's share of the first is constant)
 SIGMA_TOOL_LAYERS = ((512, 1024), (1024, 512))
@@ -92,7 +94,7 @@ def main() -> None:
     if args.note:
         result["note"] = args.note
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(result, indent=2) + "\n")
+    write_json(args.out, result)
     print(json.dumps(result, indent=2))
 
 

@@ -44,6 +44,7 @@ from learning.rasterizer import (
     soft_silhouette,
 )
 from models.cameras import tool_cameras, tool_topdown_camera
+from sim.dataset.store import write_json
 from toolsynth.cliutil import command_line
 
 BATCH, VIEWS, SIZE = 16, 2, 64
@@ -184,7 +185,7 @@ def main() -> int:
     result["load_average_before"] = list(load_before)
     result["load_average_after"] = list(os.getloadavg())
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(result, indent=2) + "\n")
+    write_json(args.out, result)
     print(json.dumps(result, indent=2))
     return 0
 

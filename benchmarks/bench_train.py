@@ -35,6 +35,7 @@ from learning.evaluate import evaluate
 from learning.losses import multiview_iou_loss
 from learning.networks import ModelConfig, ToolSynthModel, parameter_counts
 from learning.train import TrainConfig, _set_mode, _trainable, adam, train_step
+from sim.dataset.store import write_json
 
 
 def _batch(b: int, s: int, device: torch.device, seed: int = 0) -> dict[str, torch.Tensor]:
@@ -208,7 +209,7 @@ def record_run(out: Path, run: Path, command: str, note: str = "", key: str = "a
     }
     if note:
         result[key]["note"] = note
-    out.write_text(json.dumps(result, indent=2))
+    write_json(out, result)
     print(json.dumps(result[key], indent=2))
 
 
@@ -241,7 +242,7 @@ def main() -> None:
         old = json.loads(args.out.read_text())
         result.update({k: v for k, v in old.items() if k.startswith("actual_protocol")})
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(result, indent=2))
+    write_json(args.out, result)
     print(json.dumps(result, indent=2))
 
 

@@ -28,6 +28,7 @@ import numpy as np
 import trimesh
 
 from models.tools import footprint, tool_mesh
+from sim.dataset.store import write_json
 from sim.feasibility import check
 from sim.scenarios import SCENARIO_TYPES, sample_task, sample_tool
 from validate import ValidateConfig, run_tool
@@ -113,8 +114,7 @@ def main() -> None:
         "rows": rows,
     }
     os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
-    with open(args.out, "w") as fh:
-        json.dump(result, fh, indent=2)
+    write_json(args.out, result)
     print(json.dumps({k: result[k] for k in ("per_tool", "per_tool_decoded", "coacd_cold", "coacd_cache_hit",
                                              "stages_median_s", "verdicts")}, indent=2))
 

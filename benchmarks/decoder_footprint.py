@@ -25,6 +25,7 @@ from learning.data import item_groups, stratified
 from learning.judge import topdown_polygon
 from learning.latent import decode, encode_instances
 from models.tools import footprint
+from sim.dataset.store import write_json
 from sim.dataset.torch_data import ToolTaskDataset
 
 
@@ -64,7 +65,7 @@ def main() -> None:
         print(json.dumps(runs[-1]))
     result = {"split": str(args.data), "threads": torch.get_num_threads(), "cpu_count": os.cpu_count(), "runs": runs}
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(result, indent=2) + "\n")
+    write_json(args.out, result)
 
 
 if __name__ == "__main__":

@@ -31,6 +31,7 @@ from learning.checkpoint import load_model
 from learning.latent import encode_instances
 from models.tools import footprint
 from sim.dataset.reader import SplitReader
+from sim.dataset.store import write_json
 from sim.dataset.torch_data import ToolTaskDataset
 from sim.feasibility import check
 from sim.render import TaskRenderer
@@ -110,7 +111,7 @@ def main() -> None:
               "moved_2d_feasible_share": float(truth.mean()),
               "runs": [probe(c, reader, items, truth, *images) for c in args.checkpoint]}
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(result, indent=2) + "\n")
+    write_json(args.out, result)
     print(json.dumps(result, indent=2))
 
 

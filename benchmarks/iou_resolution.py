@@ -27,6 +27,7 @@ from learning.data import item_groups, stratified
 from learning.evaluate import EVAL_SIGMA, hard_iou
 from models.cameras import IMAGE_SIZE
 from sim.dataset.reader import SplitReader
+from sim.dataset.store import write_json
 from sim.dataset.torch_data import ToolTaskDataset
 from sim.specs import SCENARIO_TYPES
 
@@ -70,7 +71,7 @@ def main() -> None:
     result = {"threads": torch.get_num_threads(), "cpu_count": os.cpu_count(),
               "runs": [measure(c, args.data, args.n) for c in args.checkpoint]}
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(result, indent=2) + "\n")
+    write_json(args.out, result)
     print(json.dumps(result, indent=2))
 
 

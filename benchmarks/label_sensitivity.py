@@ -31,6 +31,7 @@ from learning.data import item_labels
 from models.cameras import IMAGE_SIZE, TASK_VIEW_EXTENT, TOOL_VIEW_EXTENT
 from models.tools import footprint
 from sim.dataset.reader import SplitReader
+from sim.dataset.store import write_json
 from sim.feasibility import check
 from sim.specs import SCENARIO_TYPES, Box, TaskSpec, ToolSpec
 
@@ -139,7 +140,7 @@ def main() -> None:
               "runs": [{"checkpoint": str(c), "by_type": errors(scenario[items], labels, n_flips, pred)}
                        for c, (pred, _) in zip(args.checkpoint, preds)]}
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(result, indent=2) + "\n")
+    write_json(args.out, result)
     print(json.dumps(result, indent=2))
 
 

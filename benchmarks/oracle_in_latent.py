@@ -29,6 +29,7 @@ from learning.latent import decode, task_bound_logits
 from learning.oracle import candidates
 from models.tools import footprint, tool_mesh
 from sim.dataset.reader import SplitReader
+from sim.dataset.store import write_json
 from sim.dataset.torch_data import task_tensor, tool_tensors
 from sim.feasibility import check
 from sim.render import render_tool_views
@@ -85,7 +86,7 @@ def main() -> None:
                               "sigma_median": float(np.median(r[:, 1])), "ensemble_median": float(np.median(r[:, 2]))}
         print(name, json.dumps(out["types"][name]))
     a.out.parent.mkdir(parents=True, exist_ok=True)
-    a.out.write_text(json.dumps(out, indent=2) + "\n")
+    write_json(a.out, out)
 
 
 if __name__ == "__main__":

@@ -18,6 +18,7 @@ import time
 from collections import defaultdict
 from pathlib import Path
 
+from sim.dataset.store import write_json
 from toolsynth.cliutil import command_line
 
 
@@ -72,7 +73,7 @@ def main() -> int:
         "disagreements": disagreements, "wall_s": round(time.perf_counter() - t0, 1),
     }
     args.json.parent.mkdir(parents=True, exist_ok=True)
-    args.json.write_text(json.dumps(report, indent=2) + "\n")
+    write_json(args.json, report)
     print(json.dumps({k: v for k, v in report.items() if k != "disagreements"}, indent=2))
     print(f"{len(disagreements)} disagreements")
     return 0

@@ -21,6 +21,7 @@ from torch.utils.data import DataLoader
 
 from learning.checkpoint import load_model
 from learning.evaluate import evaluate
+from sim.dataset.store import write_json
 from sim.dataset.torch_data import ToolTaskDataset
 from sim.specs import SCENARIO_TYPES
 
@@ -46,7 +47,7 @@ def main() -> None:
     result = {"threads": torch.get_num_threads(), "cpu_count": os.cpu_count(),
               "runs": [measure(c, args.data, args.seed) for c in args.checkpoint]}
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(result, indent=2) + "\n")
+    write_json(args.out, result)
     print(json.dumps(result, indent=2))
 
 

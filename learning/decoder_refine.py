@@ -190,7 +190,7 @@ def _train(cfg: DecoderRefineConfig, model, base: Checkpoint, opt: torch.optim.O
         metrics = _held_out(model, held, device)
         state["history"].append({"step": at, **metrics})
         scalars("val", metrics, at)
-        log.info("step %d validation: %s", at, {k: round(v, 4) for k, v in metrics.items()})
+        log.info("refine-decoder step %d validation: %s", at, {k: round(v, 4) for k, v in metrics.items()})
         if metrics["iou_heldout"] > state["best_iou"]:
             state.update(best_iou=metrics["iou_heldout"], best_step=at)
             save_checkpoint(out / BEST, _refined(base, model, settings, at, state))

@@ -36,7 +36,7 @@ def main() -> int:
         ck = load_checkpoint(args.run / v / "best.pt")
         ck.optimizer, ck.trainer = None, None
         path = save_checkpoint(args.out / f"{v}.pt", ck, half=True)
-        m = metrics.get(v, {})
+        m = {k: float("nan") if x is None else x for k, x in metrics.get(v, {}).items()}  # null: no items
         rows.append((v, ck, path, m))
     lines = ["# Shipped checkpoints", "",
              "Trained by:", "", "```bash", args.command, "```", "",

@@ -199,7 +199,7 @@ class Verdict:
     def from_dict(cls, d: dict[str, Any]) -> Verdict:
         pose = d.get("pose")
         return cls(bool(d["feasible"]), str(d["reason"]), None if pose is None else Pose.from_dict(pose),
-                   dict(d.get("stats", {})))
+                   {k: math.nan if v is None else v for k, v in d.get("stats", {}).items()})  # null: not measured
 
 
 def _from_dict(cls: type, d: dict[str, Any]) -> Any:

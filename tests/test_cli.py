@@ -285,6 +285,37 @@ def test_flags_of_fields_without_a_default_are_required(capsys):
     assert helps["data"] == "where the data is." and helps["sizes"] == "sizes, several. (default: 1 2)"
 
 
+def test_fields_without_a_flag_type_are_refused_when_the_parser_is_built():
+    @dataclasses.dataclass(frozen=True)
+    class Inner:
+        k: int = 1
+
+    @dataclasses.dataclass(frozen=True)
+    class Pair:
+        pair: tuple[int, float] = (1, 0.5)
+
+    @dataclasses.dataclass(frozen=True)
+    class Maybe:
+        inner: Inner | None = None
+
+    @dataclasses.dataclass(frozen=True)
+    class Switch:
+        on: bool
+        xy: tuple[float, float] = (0.0, 1.0)
+
+    for cls, why in ((Pair, "Pair.pair: no command-line flag for a field of type"),
+                     (Maybe, "Maybe.inner: a nested config needs a default instance")):
+        with pytest.raises(TypeError, match=why):
+            add_dataclass_args(argparse.ArgumentParser(), cls)
+    parser = argparse.ArgumentParser()
+    add_dataclass_args(parser, Switch)
+    with pytest.raises(SystemExit):  # a switch without a default is required too
+        parser.parse_args([])
+    assert dataclass_from_args(Switch, parser.parse_args(["--no-on", "--xy", "2", "3"])) == Switch(False, (2.0, 3.0))
+    with pytest.raises(SystemExit):  # a fixed-length tuple takes exactly its length
+        parser.parse_args(["--on", "--xy", "2"])
+
+
 def test_command_line_quotes_what_a_shell_would_lose():
     line = command_line(["benchmarks/mirror_probe.py", "--imagine", "", "--out", "a b.json"])
     assert line == "python benchmarks/mirror_probe.py --imagine '' --out 'a b.json'"

@@ -133,12 +133,14 @@ def cmd_train(args: argparse.Namespace, open_split=_open_split) -> int:
     import json
 
     from learning.train import TrainConfig, train
+    from sim.dataset.store import json_safe
 
-    base = TrainConfig.tiny(args.out or "runs/tiny") if args.tiny else TrainConfig()
+    base = TrainConfig.tiny(args.out or "runs/tiny") if getattr(args, "tiny", False) else TrainConfig()
     cfg = dataclass_from_args(TrainConfig, args, base)
+    check_out(cfg.out, "dir")  # the default --out too
     size = cfg.model.view_size
     metrics = train(cfg, open_split(args.data, "train", size, cfg.seed), open_split(args.data, "val", size, 0))
-    print(json.dumps(metrics, indent=2))
+    print(json.dumps(json_safe(metrics), indent=2))
     return 0
 
 
@@ -189,18 +191,20 @@ def cmd_ensemble(args: argparse.Namespace) -> int:
 def cmd_imagine(args: argparse.Namespace) -> int:
     import json
 
+    from sim.dataset.store import json_safe
     from toolsynth.imagine import ImagineArgs, imagine_one
 
-    summary = imagine_one(dataclass_from_args(ImagineArgs, args))
+    cfg = dataclass_from_args(ImagineArgs, args)
+    summary = imagine_one(cfg)
     v = summary["verdict"]
-    print(json.dumps({k: summary[k] for k in ("steps", "sigma", "sigma_reached")} | {"feasible": v["feasible"],
-                     "reason": v["reason"]}, indent=2))
+    print(json.dumps(json_safe({k: summary[k] for k in ("steps", "sigma", "sigma_reached")}
+                               | {"feasible": v["feasible"], "reason": v["reason"]}), indent=2))
     pose = ", pose.json" if v["feasible"] else ""
-    print(f"wrote {args.out}/: evolution.png, evolution.mp4, sigma.png, imagined.obj, warm_start.obj, verdict.json, task.json{pose}, "
+    print(f"wrote {cfg.out}/: evolution.png, evolution.mp4, sigma.png, imagined.obj, warm_start.obj, verdict.json, task.json{pose}, "
           f"inputs/")
     if v["feasible"]:
-        print(f"robot check: toolsynth validate --mesh {args.out}/imagined.obj --task {args.out}/task.json "
-              f"--pose {args.out}/pose.json")
+        print(f"robot check: toolsynth validate --mesh {cfg.out}/imagined.obj --task {cfg.out}/task.json "
+              f"--pose {cfg.out}/pose.json")
     return 0
 
 

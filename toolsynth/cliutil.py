@@ -48,7 +48,7 @@ def _field_docs(cls: type) -> dict[str, str]:
     return out
 
 
-def _strip_optional(tp: Any) -> Any:
+def _without_none(tp: Any) -> Any:
     """``X`` of ``X | None``; other types unchanged."""
     args = [a for a in typing.get_args(tp) if a is not type(None)]
     if typing.get_origin(tp) in (typing.Union, types.UnionType) and len(args) == 1:
@@ -67,29 +67,51 @@ def _default(f: dataclasses.Field, base: Any) -> Any:
     return dataclasses.MISSING
 
 
+_VALUE_TYPES = (int, float, str, Path)
+
+
+def _values(tp: Any, where: str) -> tuple[Any, int | str | None]:
+    """The type of each value of a flag of field type ``tp`` and its argparse ``nargs`` (None: one)."""
+    if typing.get_origin(tp) is tuple:
+        args = typing.get_args(tp)
+        several = len(args) == 2 and args[1] is Ellipsis  # tuple[X, ...]
+        elems = args[:1] if several else args
+        if len(set(elems)) == 1 and elems[0] in _VALUE_TYPES:
+            return elems[0], "+" if several else len(args)
+    elif tp in _VALUE_TYPES:
+        return tp, None
+    raise TypeError(f"{where}: no command-line flag for a field of type {tp}; flags take bool, "
+                    f"{', '.join(t.__name__ for t in _VALUE_TYPES)}, an optional one of those or a tuple of one of them")
+
+
 def add_dataclass_args(parser: argparse.ArgumentParser, cls: type, choices: dict[str, list] | None = None,
                        base: Any = None, prefix: str = "") -> None:
     """Adds one flag per init field of ``cls`` (of nested configs too), the defaults of ``base``
-    (default: the class's) shown in its help; fields without a default are required flags."""
+    (default: the class's) shown in its help; fields without a default are required flags. A
+    field's valid values come from its ``choices`` metadata or from ``choices``, not both."""
     docs = _field_docs(cls)
     hints = typing.get_type_hints(cls)
     choices = choices or {}
     for f in dataclasses.fields(cls):
         if not f.init:
             continue
-        tp = _strip_optional(hints[f.name])
+        where = f"{cls.__name__}.{f.name}"
+        tp = _without_none(hints[f.name])
         default = _default(f, base)
         if dataclasses.is_dataclass(tp):
-            nested = tp() if default is dataclasses.MISSING or default is None else default
-            add_dataclass_args(parser, tp, base=nested, prefix=f"{prefix}{f.name}_")
+            if tp is not hints[f.name] or default is dataclasses.MISSING:
+                raise TypeError(f"{where}: a nested config needs a default instance (not None) to take flags")
+            add_dataclass_args(parser, tp, base=default, prefix=f"{prefix}{f.name}_")
             continue
         required = default is dataclasses.MISSING
         help_ = f.metadata.get("help") or docs.get(f.name, "")
         shown = " ".join(map(str, default)) if isinstance(default, tuple) else default
         if not required and shown not in (None, ""):
             help_ += f" (default: {shown})"
-        kwargs: dict[str, Any] = {"default": None, "dest": f"{prefix}{f.name}",
+        kwargs: dict[str, Any] = {"default": None, "dest": f"{prefix}{f.name}", "required": required,
                                   "help": help_.strip().replace("%", "%%")}  # argparse formats help with %
+        if "choices" in f.metadata and f.name in choices:
+            raise TypeError(f"{where}: valid values given twice, in the field's metadata and as choices")
         valid = f.metadata.get("choices", choices.get(f.name))
         if valid is not None:
             kwargs["choices"] = list(valid)
@@ -97,22 +119,14 @@ def add_dataclass_args(parser: argparse.ArgumentParser, cls: type, choices: dict
         if tp is bool:
             parser.add_argument(flag, action=argparse.BooleanOptionalAction, **kwargs)
             continue
-        # each value is named after the field, not the prefixed flag; a tuple's value not after
-        # its choices, which the usage line would repeat
+        value, nargs = _values(tp, where)
+        # each value is named after the field, not the prefixed flag; several values not after
+        # their choices, which the usage line would repeat
         if valid is None:
             kwargs["metavar"] = f.name.upper()
-        elif typing.get_origin(tp) is tuple:
+        elif nargs is not None:
             kwargs["metavar"] = f.name.upper().removesuffix("S")
-        if typing.get_origin(tp) is tuple:
-            args = typing.get_args(tp)
-            nargs: int | str = "+" if len(args) == 2 and args[1] is Ellipsis else len(args)
-            parser.add_argument(flag, type=_converter(args[0]), nargs=nargs, required=required, **kwargs)
-        else:
-            parser.add_argument(flag, type=_converter(tp), required=required, **kwargs)
-
-
-def _converter(tp: Any) -> Any:
-    return tp if tp in (int, float, str, Path) else str
+        parser.add_argument(flag, type=value, nargs=nargs, **kwargs)
 
 
 def dataclass_from_args(cls: type[T], args: argparse.Namespace, base: T | None = None, prefix: str = "") -> T:
@@ -123,10 +137,9 @@ def dataclass_from_args(cls: type[T], args: argparse.Namespace, base: T | None =
     for f in dataclasses.fields(cls):  # type: ignore[arg-type]
         if not f.init:
             continue
-        tp = _strip_optional(hints[f.name])
+        tp = _without_none(hints[f.name])
         if dataclasses.is_dataclass(tp):
             nested = _default(f, base)
-            nested = None if nested is dataclasses.MISSING else nested
             changes[f.name] = dataclass_from_args(tp, args, nested, prefix=f"{prefix}{f.name}_")
             continue
         v = getattr(args, f"{prefix}{f.name}", None)

@@ -4,22 +4,19 @@ Markdown header of the run's settings (``validate.crosscheck``, ``validate.imagi
 from __future__ import annotations
 
 import json
-import os
 from typing import Any
 
-from sim.dataset.store import json_safe
+from sim.dataset.store import json_safe, write_text
 from validate.verdict import SimVerdict
 
 
 def write_rows_json(path: str, head: dict[str, Any], rows: list[dict[str, Any]]) -> None:
-    """Writes ``head`` and ``"rows"`` as indented strict JSON (NaN as null), one compact line per row (a file of
-    thousands of rows stays small and diffable); atomic, so a killed run leaves no half a report."""
-    text = json.dumps(json_safe(head), indent=1, allow_nan=False)
+    """Writes ``head`` and ``"rows"`` as indented strict JSON (``json_safe``), one compact line per
+    row (a file of thousands of rows stays small and diffable); atomic, so a killed run leaves no
+    half a report."""
+    text = json.dumps(json_safe(head), indent=1, allow_nan=False)  # "{\n ...\n}" or "{}"
     body = ",\n".join(json.dumps(json_safe(r), separators=(",", ":"), allow_nan=False) for r in rows)
-    tmp = f"{path}.{os.getpid()}.tmp"
-    with open(tmp, "w") as fh:
-        fh.write(text[:-2] + ',\n "rows": [\n' + body + "\n ]\n}\n")
-    os.replace(tmp, path)
+    write_text(path, (text[:-2] + ",\n" if head else "{\n") + ' "rows": [\n' + body + "\n ]\n}\n")
 
 
 def sim_dict(verdict: SimVerdict) -> dict[str, Any]:

@@ -125,8 +125,9 @@ def fingerprint(split: str, digests: list[str]) -> str:
 
 
 def json_safe(obj: Any) -> Any:
-    """``obj`` with every non-finite float as None (null): strict JSON has no NaN (a rate over no
-    instances, an IK error never measured), and other readers than Python's refuse it."""
+    """``obj`` with every non-finite float (NaN, ±inf) as None (null): strict JSON has none (a
+    rate over no instances, an IK error never measured), and other readers than Python's refuse
+    them. Tuples become lists."""
     if isinstance(obj, float):
         return obj if math.isfinite(obj) else None
     if isinstance(obj, dict):
@@ -136,20 +137,24 @@ def json_safe(obj: Any) -> Any:
     return obj
 
 
-def write_json(path: str | os.PathLike, obj: Any, sort_keys: bool = False) -> None:
-    """Writes ``obj`` as indented strict JSON (``json_safe``) to ``path`` atomically: a temporary
-    file beside it, flushed to disk, then renamed into place, so a crash leaves the old file or the
-    new one, never a part."""
+def write_text(path: str | os.PathLike, text: str) -> None:
+    """Writes ``text`` to ``path`` atomically: a temporary file beside it, flushed to disk, then
+    renamed into place, so a crash leaves the old file or the new one, never a part."""
     path = Path(path)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     try:
         with open(tmp, "w") as fh:
-            fh.write(json.dumps(json_safe(obj), indent=2, sort_keys=sort_keys, allow_nan=False) + "\n")
+            fh.write(text)
             fh.flush()
             os.fsync(fh.fileno())
         os.replace(tmp, path)
     finally:
         tmp.unlink(missing_ok=True)
+
+
+def write_json(path: str | os.PathLike, obj: Any, sort_keys: bool = False) -> None:
+    """Writes ``obj`` as indented strict JSON (``json_safe``) to ``path`` atomically (``write_text``)."""
+    write_text(path, json.dumps(json_safe(obj), indent=2, sort_keys=sort_keys, allow_nan=False) + "\n")
 
 
 def read_manifest(split_dir: Path) -> dict[str, Any]:

@@ -31,7 +31,7 @@ def test_steps_follow_the_schedule_and_the_learning_rate():
         w_ref -= lr * 2 * (w_ref - 1.0)
     assert float(w.detach()) == pytest.approx(w_ref)
     events = [c for c in calls if c[0] != "step"]
-    # steps 3..7: log at 4, 6 and the end; validate at 6 and the end; save after each validation and at 5
+    # steps 3..7: log at 4, 6 and the end; validate at 3, 6 and the end; save after each validation and at 5
     assert events == [("val", 3), ("save", 3), ("log", 4), ("save", 5), ("log", 6), ("val", 6), ("save", 6),
                       ("log", 7), ("val", 7), ("save", 7)]
     assert [c[1] for c in calls if c[0] == "step"] == [3, 4, 5, 6, 7] and state["seconds"] > 0

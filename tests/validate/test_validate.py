@@ -237,6 +237,7 @@ def test_results_are_written_as_strict_json(tmp_path):
     import json
 
     from sim.dataset.store import json_safe, write_json
+    from validate.report import write_rows_json
 
     record = {"ik_error": float("nan"), "stats": {"times": (1.5, float("inf"))}, "reason": "no_plan"}
     assert json_safe(record) == {"ik_error": None, "stats": {"times": [1.5, None]}, "reason": "no_plan"}
@@ -246,3 +247,7 @@ def test_results_are_written_as_strict_json(tmp_path):
         raise ValueError(f"not strict JSON: {name}")
 
     assert json.loads((tmp_path / "r.json").read_text(), parse_constant=refuse) == json_safe(record)
+    for head in ({}, {"meta": {"n": 2, "rate": float("nan")}}):  # the row reports too, with or without a head
+        write_rows_json(str(tmp_path / "rows.json"), head, [record, {"ik_error": 0.001}])
+        rows = json.loads((tmp_path / "rows.json").read_text(), parse_constant=refuse)
+        assert rows == json_safe(head) | {"rows": [json_safe(record), {"ik_error": 0.001}]}
