@@ -235,6 +235,27 @@ def test_imagine_with_the_shipped_hardened_checkpoint_uses_its_coordinates(tmp_p
     assert np.abs(frames[0].astype(int) - frames[-1]).mean() > 0.5  # the tool changed
 
 
+def test_imagine_with_robot_tries_the_accepted_tool_with_the_arm(tmp_path, capsys):
+    from sim.specs import TaskSpec, ToolSpec
+    from validate.verdict import REASONS
+
+    task = TaskSpec("A", (0.05, 0.3), ())
+    tool = ToolSpec("stick", 0.15, 0.03, 0.02)  # too short to reach the target behind the boundary
+    out = tmp_path / "im"
+    assert main(["imagine", "--checkpoint", str(CHECKPOINTS / "task-driven-hardened.pt"), "--task",
+                 json.dumps(task.to_dict()), "--tool", json.dumps(tool.to_dict()), "--out", str(out),
+                 "--max-steps", "300", "--robot"]) == 0
+    summary = json.loads((out / "verdict.json").read_text())
+    assert not summary["warm_start_verdict"]["feasible"] and summary["verdict"]["feasible"]
+    robot = json.loads((out / "robot.json").read_text())
+    assert robot == summary["robot"] and robot["reason"] in REASONS and (out / "robot.mp4").stat().st_size > 0
+    assert f"robot check: {'success' if robot['success'] else 'failure'}" in capsys.readouterr().out
+    assert main(["imagine", "--checkpoint", str(CHECKPOINTS / "task-driven-hardened.pt"), "--task",
+                 json.dumps(task.to_dict()), "--tool", json.dumps(tool.to_dict()), "--out", str(out),
+                 "--max-steps", "0"]) == 0  # no imagination: the warm start fails, nothing of the robot is left
+    assert not (out / "robot.json").exists() and not (out / "pose.json").exists()
+
+
 def test_imagine_names_a_missing_spec_file(tmp_path, capsys):
     assert main(["imagine", "--checkpoint", str(CHECKPOINTS / "task-driven-hardened.pt"), "--task",
                  str(tmp_path / "task.json"), "--tool", "{}", "--out", str(tmp_path / "im")]) == 2

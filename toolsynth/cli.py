@@ -202,9 +202,13 @@ def cmd_imagine(args: argparse.Namespace) -> int:
     pose = ", pose.json" if v["feasible"] else ""
     print(f"wrote {cfg.out}/: evolution.png, evolution.mp4, sigma.png, imagined.obj, warm_start.obj, verdict.json, task.json{pose}, "
           f"inputs/")
-    if v["feasible"]:
+    if "robot" in summary:
+        r = summary["robot"]
+        print(f"robot check: {'success' if r['success'] else 'failure'} ({r['reason']}: {r['detail']}); "
+              f"wrote robot.json, robot.mp4")
+    elif v["feasible"]:
         print(f"robot check: toolsynth validate --mesh {cfg.out}/imagined.obj --task {cfg.out}/task.json "
-              f"--pose {cfg.out}/pose.json")
+              f"--pose {cfg.out}/pose.json (or imagine with --robot)")
     return 0
 
 

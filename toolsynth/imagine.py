@@ -7,7 +7,8 @@ reads off it with ``sim.task_image``; ``--tool-image`` with ``--tool-silhouette`
 and its mask). Writes into ``--out`` the evolution figure and video, the σ trajectory, the imagined mesh
 (OBJ), ``verdict.json``, the task (``task.json``) and, when the 2D check accepts the tool, its
 proving pose (``pose.json``) for ``toolsynth validate``, and the model's input images
-(``inputs/``, in the form ``--task-image`` and ``--tool-image`` read).
+(``inputs/``, in the form ``--task-image`` and ``--tool-image`` read). With ``--robot`` a tool the
+2D check accepts is also tried by the JACO arm in MuJoCo (``robot.json``, ``robot.mp4``).
 """
 
 from __future__ import annotations
@@ -50,6 +51,9 @@ class ImagineArgs:
       optimizer: adam (appendix B) or sgd, for the gradient method.
       sigmas: a σ ensemble file built for the checkpoint (``toolsynth ensemble``): the gradient
         method then follows the least convinced of its σ and stops when all reach the threshold.
+      robot: when the 2D check accepts the imagined tool, try it with the JACO arm in MuJoCo too
+        (coacd hulls, mink IK, a physics rollout from the proving pose), as toolsynth validate
+        does; writes robot.json and robot.mp4.
     """
 
     checkpoint: Path
@@ -70,6 +74,7 @@ class ImagineArgs:
     seed: int = 0
     optimizer: str = "adam"
     sigmas: Path | None = None
+    robot: bool = False
 
     def __post_init__(self) -> None:
         task_given = self.task is not None or self.task_image is not None
@@ -183,7 +188,8 @@ def write_inputs(out: Path, image: np.ndarray, rgb: np.ndarray, sil: np.ndarray)
 
 
 def imagine_one(args: ImagineArgs) -> dict:
-    """Runs imagination for one instance; returns the verdict summary (also written to verdict.json)."""
+    """Runs imagination for one instance; returns the verdict summary (also written to verdict.json,
+    with the robot's verdict under ``robot`` when it was tried)."""
     import trimesh
 
     from learning.checkpoint import load_model, write_json
@@ -217,10 +223,30 @@ def imagine_one(args: ImagineArgs) -> dict:
                "sigma_reached": bool(res.reached[0]), "warm_start_verdict": before.to_dict(),
                "verdict": after.to_dict(), "method": args.method, "lr": cfg.lr,
                "space": run.space, "sigmas": run.sigmas}
-    write_json(out / "verdict.json", summary)
     write_json(out / "task.json", task.to_dict())  # for ``toolsynth validate --task``
+    for name in ("pose.json", "robot.json", "robot.mp4"):
+        (out / name).unlink(missing_ok=True)  # not an earlier run's
     if after.pose is not None:
         write_json(out / "pose.json", after.pose.to_dict())  # the proving pose, in the mesh's frame
-    else:
-        (out / "pose.json").unlink(missing_ok=True)  # not an earlier run's
+        if args.robot:
+            summary["robot"] = robot_check(task, out / "imagined.obj", after.pose, out)
+    write_json(out / "verdict.json", summary)
     return summary
+
+
+def robot_check(task: TaskSpec, mesh: Path, pose, out: Path) -> dict:
+    """The JACO arm's verdict on ``mesh`` from the 2D check's proving ``pose`` (``validate.run_tool``),
+    written to ``out/robot.json`` with its rollout ``out/robot.mp4``; a mesh the robot check
+    cannot take (CoACD failed, say) is a verdict with the reason, not a crash."""
+    from learning.checkpoint import write_json
+    from validate import ValidateConfig, run_tool
+    from validate.errors import ValidateError
+    from validate.verdict import ERROR, SimVerdict
+
+    try:
+        verdict = run_tool(task, str(mesh), pose, ValidateConfig(), video=str(out / "robot.mp4"))
+    except ValidateError as exc:
+        verdict = SimVerdict(False, ERROR, f"{type(exc).__name__}: {exc}", pose)
+    record = verdict.to_dict()
+    write_json(out / "robot.json", record)
+    return record
