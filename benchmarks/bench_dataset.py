@@ -41,7 +41,7 @@ def main() -> int:
         t0 = time.perf_counter()
         out = subprocess.run([sys.executable, "-m", "toolsynth.cli", "data", "build", "--split", split,
                               "--out", str(args.out), "--seed", str(args.seed), "--workers", str(args.workers),
-                              "--quiet"], capture_output=True, text=True)
+                              "--quiet"], check=False, capture_output=True, text=True)
         wall = time.perf_counter() - t0
         if out.returncode:
             print(out.stderr, file=sys.stderr)

@@ -24,8 +24,15 @@ from typing import Any
 import torch
 from torch.utils.data import DataLoader, Dataset, Subset
 
-from learning.checkpoint import (Checkpoint, CheckpointError, code_version, load_checkpoint, load_model,
-                                 save_checkpoint, write_json)
+from learning.checkpoint import (
+    Checkpoint,
+    CheckpointError,
+    code_version,
+    load_checkpoint,
+    load_model,
+    save_checkpoint,
+    write_json,
+)
 from learning.config import to_dict
 from learning.data import EpochIndexed, StepBatchSampler, balanced_items, check_item, data_fingerprint, to_device
 from learning.errors import LearningError

@@ -25,8 +25,15 @@ from learning.data import item_labels
 from learning.errors import LearningError
 from learning.imagination import ImagineConfig, ImagineResult
 from learning.judge import judge_meshes, judge_workers, parallel_map
-from learning.latent import (Region, check_region, decode, encode_instances, fit_region, imagine_in_region,
-                             task_bound_logits)
+from learning.latent import (
+    Region,
+    check_region,
+    decode,
+    encode_instances,
+    fit_region,
+    imagine_in_region,
+    task_bound_logits,
+)
 from learning.stats import Rate, paired_by_type, rates_by_type
 from sim.specs import SCENARIO_TYPES
 
@@ -122,7 +129,7 @@ def balanced_subset(scenarios: np.ndarray, n: int) -> list[int]:
     """The first n / types indices of every type (all when n = 0)."""
     if n <= 0:
         return list(range(len(scenarios)))
-    types = sorted(set(int(s) for s in scenarios))
+    types = sorted({int(s) for s in scenarios})
     per = max(1, n // len(types))
     out = []
     for t in types:

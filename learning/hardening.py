@@ -112,7 +112,7 @@ class HardenConfig:
         if not (self.lr > 0 and self.imagine_lr > 0):
             raise LearningError(f"--lr and --imagine-lr must be positive, got {self.lr}, {self.imagine_lr}")
         check_region(self.latent_region, self.latent_space)
-        object.__setattr__(self, "snapshots", tuple(sorted(set(int(s) for s in self.snapshots))))
+        object.__setattr__(self, "snapshots", tuple(sorted({int(s) for s in self.snapshots})))
 
 
 def imagined_latents(res, max_steps: int) -> tuple[np.ndarray, Tensor]:
@@ -263,7 +263,7 @@ def _harden(cfg: HardenConfig, executor: Executor | None) -> dict:
 def _fine_tune(sigma, opt, real: _Pairs, pool: _Pairs, cfg: HardenConfig, round_: int) -> None:
     sigma.train()
     gen = torch.Generator().manual_seed(cfg.seed * 1000 + round_)
-    n_real = int(round(cfg.batch_size * cfg.real_share))
+    n_real = round(cfg.batch_size * cfg.real_share)
     for _ in range(cfg.steps):
         parts = [real.sample(n_real, gen), pool.sample(cfg.batch_size - n_real, gen)]
         h, y = torch.cat([p[0] for p in parts]), torch.cat([p[1] for p in parts])

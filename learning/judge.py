@@ -101,7 +101,7 @@ def judge_mesh(task: TaskSpec, vertices: np.ndarray, faces: np.ndarray, template
         return Verdict(False, f"degenerate mesh: {defect}"), None
     try:
         poly = topdown_polygon(vertices, faces, size, template_vertices)
-    except Exception as exc:  # a render failure judges this mesh, not the batch
+    except Exception as exc:  # noqa: BLE001 -- a render failure judges this mesh, not the batch
         return Verdict(False, f"could not render the mesh: {exc}"), None
     if poly.is_empty:
         return Verdict(False, "empty top-down silhouette"), poly

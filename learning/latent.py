@@ -17,8 +17,14 @@ from torch.utils.data import DataLoader, Subset
 from learning.checkpoint import Checkpoint
 from learning.data import evenly_spaced
 from learning.errors import LearningError
-from learning.imagination import (ImagineConfig, ImagineResult, LatentRegion, PrincipalCoordinates, imagine,
-                                  imagine_in_coordinates)
+from learning.imagination import (
+    ImagineConfig,
+    ImagineResult,
+    LatentRegion,
+    PrincipalCoordinates,
+    imagine,
+    imagine_in_coordinates,
+)
 
 LATENT_SPACES = ("z", "principal")
 REGION_ITEMS = 2_000  # training items whose tool latents define the latent region

@@ -55,9 +55,9 @@ def _paired_markdown(paired: list[dict], rows: list[str]) -> list[str]:
     """Imagination methods compared on the same instances (``learning.stats.paired_difference``)."""
     if not paired:
         return []
-    lines = ["", "Imagination, method against method on the same instances: the difference in points with its 95% "
+    lines = ["", ("Imagination, method against method on the same instances: the difference in points with its 95% "
              "confidence interval (paired normal approximation), and McNemar's exact p on the instances where "
-             "they disagree:", "", "| a − b | " + " | ".join(rows) + " | a only / b only | p |",
+             "they disagree:"), "", "| a − b | " + " | ".join(rows) + " | a only / b only | p |",
              "|" + "---|" * (len(rows) + 3)]
     for d in paired:
         diff = {r: PairedDifference(int(d[r]["a_only"]), int(d[r]["b_only"]), int(d[r]["n"])) for r in rows if r in d}

@@ -40,14 +40,14 @@ def main() -> int:
         rows.append((v, ck, path, m))
     lines = ["# Shipped checkpoints", "",
              "Trained by:", "", "```bash", args.command, "```", "",
-             f"Data fingerprint (train split): `{rows[0][1].data_fingerprint}`; code `{rows[0][1].code_version}`; "
-             f"seed {rows[0][1].seed}; device {metrics.get('device', '?')}.", "",
+             (f"Data fingerprint (train split): `{rows[0][1].data_fingerprint}`; code `{rows[0][1].code_version}`; "
+             f"seed {rows[0][1].seed}; device {metrics.get('device', '?')}."), "",
              "Training time per stage (seconds spent in the stage's steps and validations, summed over "
              "resumes, from each stage's `final.pt`): " + ", ".join(
                  f"{name} {sec / 60:.1f} min" for name, sec in seconds.items())
              + f"; total {sum(seconds.values()) / 60:.1f} min.", "",
-             "Weights are stored in float16 (loaded back into float32). Selection: the step with the lowest "
-             "validation task loss on types A–D (E is never used for training or selection).", "",
+             ("Weights are stored in float16 (loaded back into float32). Selection: the step with the lowest "
+             "validation task loss on types A–D (E is never used for training or selection)."), "",
              "| file | step | MB | val task loss | val acc | A | B | C | D | E | val silhouette IoU |",
              "|---|---|---|---|---|---|---|---|---|---|---|"]
     for v, ck, path, m in rows:

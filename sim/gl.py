@@ -28,8 +28,8 @@ def probe(backend: str, timeout: float = 60.0) -> str | None:
     if backend == "osmesa":
         env.setdefault("PYOPENGL_PLATFORM", "osmesa")
     try:
-        out = subprocess.run([sys.executable, "-c", _PROBE], env=env, capture_output=True, text=True,
-                             timeout=timeout)
+        out = subprocess.run([sys.executable, "-c", _PROBE], check=False, env=env, capture_output=True,
+                             text=True, timeout=timeout)
     except subprocess.TimeoutExpired:
         return f"timed out after {timeout:.0f} s"
     if out.returncode == 0:

@@ -119,7 +119,7 @@ class ModelRenderer:
     def __del__(self) -> None:
         try:
             self.close()
-        except Exception:
+        except Exception:  # noqa: BLE001, S110 -- at interpreter exit the GL context may be gone already
             pass
 
 

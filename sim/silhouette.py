@@ -30,7 +30,7 @@ def mask_to_polygon(mask: np.ndarray, camera: OrthoCamera | None = None, min_are
     padded = np.pad(m, ((0, 0), (1, 1)))
     d = np.diff(padded.astype(np.int8), axis=1)
     rows_s, cols_s = np.nonzero(d == 1)
-    rows_e, cols_e = np.nonzero(d == -1)
+    _rows_e, cols_e = np.nonzero(d == -1)
     if len(rows_s) == 0:
         return shapely.Polygon()
     # Runs come out row-major from both nonzero calls, so starts and ends pair up.

@@ -6,7 +6,7 @@ import pytest
 
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # before torch is imported (see toolsynth/cli.py)
 
-from sim import gl  # noqa: E402
+from sim import gl
 
 gl.configure()
 

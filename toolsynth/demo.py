@@ -229,8 +229,8 @@ def report_lines(cfg: DemoConfig, tasks: list, verdicts: list, warm_names: list[
     header = "| type | " + " | ".join(n for n, _ in DEMO_TOOLS) + " |"
     lines = [
         "# toolsynth demo", "",
-        f"One task per scenario type (seed {cfg.seed}), each judged with the paper's 2D feasibility check "
-        "(appendix A) for a toolkit of five tools. Feasible tools are drawn at the pose that proves it.", "",
+        (f"One task per scenario type (seed {cfg.seed}), each judged with the paper's 2D feasibility check "
+        "(appendix A) for a toolkit of five tools. Feasible tools are drawn at the pose that proves it."), "",
         header, "|" + "---|" * (len(DEMO_TOOLS) + 1), *rows, "",
         "![verdicts](verdicts.png)", "", "The left hook in the 12 tool views and from the top:", "",
         "![tool views](tool_views.png)", "",
@@ -243,9 +243,9 @@ def report_lines(cfg: DemoConfig, tasks: list, verdicts: list, warm_names: list[
         ensemble = (f" for all {k} σ of {Path(cfg.sigmas).name}, following the least convinced"
                     if k > 1 else "")
         lines += ["## Imagined tools", "",
-                  f"From each task's first infeasible toolkit tool, the task-driven model ({cfg.checkpoint.name}) "
+                  (f"From each task's first infeasible toolkit tool, the task-driven model ({cfg.checkpoint.name}) "
                   f"imagines a tool by activation maximisation {how}, up to {cfg.max_steps} steps, stop at "
-                  f"σ ≥ 0.997{ensemble}); the decoded mesh is judged by the 2D check on its top-down silhouette.", "",
+                  f"σ ≥ 0.997{ensemble}); the decoded mesh is judged by the 2D check on its top-down silhouette."), "",
                   "| type | warm start | steps | σ | 2D verdict | mesh | evolution |", "|---|---|---|---|---|---|---|"]
         for name, r in zip(warm_names, imagined):
             v = r["verdict"]
@@ -256,8 +256,8 @@ def report_lines(cfg: DemoConfig, tasks: list, verdicts: list, warm_names: list[
     else:
         lines += [f"No checkpoint at {cfg.checkpoint}: imagination skipped.", ""]
     lines += ["## Robot check", "",
-              "Each task's first 2D-feasible toolkit tool, and each 2D-feasible imagined tool, decomposed with "
-              "coacd and held by the JACO arm (mink IK), lowered onto the button in a MuJoCo rollout.", "",
+              ("Each task's first 2D-feasible toolkit tool, and each 2D-feasible imagined tool, decomposed with "
+              "coacd and held by the JACO arm (mink IK), lowered onto the button in a MuJoCo rollout."), "",
               "| type | tool | sim verdict | detail |", "|---|---|---|---|"]
     for r in sim_rows:
         lines.append(f"| {r['scenario']} | {r['tool']} | {r['reason']} | {r['detail'][:80]} |")

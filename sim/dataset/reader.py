@@ -6,6 +6,7 @@ opened on first use in each process (so a reader can be handed to DataLoader wor
 
 from __future__ import annotations
 
+import itertools
 import json
 from collections import Counter
 from pathlib import Path
@@ -62,8 +63,8 @@ class SplitReader:
         self.tool_ids = np.concatenate(fields["tool_ids"])
         self.labels = np.concatenate(fields["labels"]).astype(np.int64)
         self.solvable_with = np.concatenate(fields["solvable_with"])
-        self._task_json = sum(fields["task"], [])
-        self._verdict_json = sum(fields["verdicts"], [])
+        self._task_json = list(itertools.chain.from_iterable(fields["task"]))
+        self._verdict_json = list(itertools.chain.from_iterable(fields["verdicts"]))
         self._tool_loc = {}
         self._tool_json: list[str] = []
         for s in tools:

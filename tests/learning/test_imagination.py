@@ -8,8 +8,14 @@ import pytest
 import torch
 
 from learning.errors import LearningError
-from learning.imagination import (ImagineConfig, LatentRegion, PrincipalCoordinates, imagine,
-                                  imagine_in_coordinates, random_walk_step)
+from learning.imagination import (
+    ImagineConfig,
+    LatentRegion,
+    PrincipalCoordinates,
+    imagine,
+    imagine_in_coordinates,
+    random_walk_step,
+)
 from learning.judge import judge_mesh, judge_meshes, judge_workers, mesh_defect, parallel_map
 from learning.oracle import oracle
 from learning.stats import Rate, paired_by_type, paired_difference, rates_by_type, separated, wald_halfwidth
@@ -135,8 +141,8 @@ def _sigma_model(seed: int = 0):
 
 
 def test_closed_form_sigma_gradient_matches_autograd():
-    from learning.latent import task_bound_logits
     from learning.imagination import _loss_and_grad
+    from learning.latent import task_bound_logits
 
     model = _sigma_model()
     zg, z = torch.randn(6, 8, dtype=torch.float64), torch.randn(6, 16, dtype=torch.float64)
@@ -305,7 +311,7 @@ def test_a_worker_that_dies_costs_its_chunk_time_not_the_batch():
 def test_oracle_solves_what_the_family_can():
     assert oracle(TaskSpec("A", (0.0, 0.3)))[0] is not None
     wall = TaskSpec("C", (0.0, 0.4), (Box.from_bounds(-0.2, 0.34, 0.2, 0.37),))
-    tool, verdict, tried = oracle(wall)
+    tool, verdict, _tried = oracle(wall)
     assert tool.kind == "hook" and verdict.feasible
     unreachable = TaskSpec("A", (0.0, 0.59), (Box.from_bounds(-0.45, 0.3, 0.45, 0.4),))
     assert oracle(unreachable)[0] is None

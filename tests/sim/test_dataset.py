@@ -37,7 +37,7 @@ def test_same_seed_same_fingerprint_any_worker_count(built, tmp_path):
 
 
 def test_different_seed_different_fingerprint(built, tmp_path):
-    root, manifests = built
+    _root, manifests = built
     other = build(small("train", tmp_path / "other", seed=1), progress=False)
     assert other["fingerprint"] != manifests["train"]["fingerprint"]
 
@@ -96,7 +96,7 @@ def test_build_killed_midway_resumes_without_duplicates(built, tmp_path):
     assert 0 < len(done) < 6
     # A half-written shard left behind as .tmp, and a truncated shard, are both rebuilt.
     (split / "tasks-0001.h5.tmp").write_bytes(b"half a file")
-    victim = sorted(done)[0]
+    victim = min(done)
     victim.write_bytes(victim.read_bytes()[:1000])
     m = build(small("train", out), progress=False)
     assert m["fingerprint"] == built[1]["train"]["fingerprint"]

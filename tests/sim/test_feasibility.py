@@ -6,8 +6,15 @@ import pytest
 import shapely
 
 from models.tools import footprint
-from sim.feasibility import (REASON_COLLIDES, REASON_NOT_BEHIND, CheckConfig, check, contact_points, place,
-                             pose_violations)
+from sim.feasibility import (
+    REASON_COLLIDES,
+    REASON_NOT_BEHIND,
+    CheckConfig,
+    check,
+    contact_points,
+    place,
+    pose_violations,
+)
 from sim.specs import Box, Pose, TaskSpec, ToolSpec
 
 W = 0.45  # workspace half width
