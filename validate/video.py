@@ -99,7 +99,7 @@ def overlay(frame: np.ndarray, text: str, colour: tuple[int, int, int], max_line
     img = Image.fromarray(frame)
     draw = ImageDraw.Draw(img)
     size = max(10, frame.shape[0] // 24)
-    lines = textwrap.wrap(text, width=max(10, int(frame.shape[1] / (0.55 * size))))[:max_lines]
+    lines = textwrap.wrap(text, width=max(10, int(frame.shape[1] / (0.5 * size))))[:max_lines]
     draw.rectangle((0, 0, frame.shape[1], len(lines) * (size + 3) + 6), fill=colour)
     for i, line in enumerate(lines):
         draw.text((6, 3 + i * (size + 3)), line, fill=(255, 255, 255), font_size=size)
