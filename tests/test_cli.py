@@ -27,6 +27,15 @@ def test_demo_writes_a_report(tmp_path):
     assert len(imagined) == 5 and {r["space"] for r in imagined} == {"principal coordinates"}
     assert {r["sigmas"] for r in imagined} == {3} and "task-driven-hardened-sigmas.pt" in report  # and its σ ensemble
     assert any(r["verdict"]["feasible"] for r in imagined)
+    # every 2D-feasible imagined tool has its rollout video, and their last frames one sheet
+    tried = [r for r in summary["sim"] if r["tool"].startswith("imagined")]
+    assert len(tried) == sum(r["verdict"]["feasible"] for r in imagined)
+    for r in tried:
+        assert (tmp_path / "demo" / r["video"]).stat().st_size > 5_000 and f"[video]({r['video']})" in report
+    from PIL import Image
+
+    sheet = Image.open(tmp_path / "demo" / "robot_check.png")
+    assert sheet.height == 320 and sheet.width > len(tried) * 300 and "robot_check.png" in report
 
 
 def test_demo_into_an_unwritable_place(tmp_path, capsys):

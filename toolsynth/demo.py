@@ -118,30 +118,42 @@ def demo_tasks(seed: int) -> list:
 
 
 def validate_in_sim(tasks: list, verdicts: list, imagined: list[dict], out: Path) -> list[dict]:
-    """Sim verdicts of each task's first feasible toolkit tool and of the 2D-feasible imagined tools."""
+    """Sim verdicts of each task's first feasible toolkit tool and of the 2D-feasible imagined tools;
+    rollout videos of the first toolkit tool (``validate/rollout.mp4``) and of every imagined tool,
+    whose last frames make ``robot_check.png``."""
     import trimesh
 
     from models.tools import tool_mesh
     from sim.specs import Verdict
     from validate import demo_validate
+    from validate.video import last_frame_sheet
 
-    items, names = [], []
+    items, names, videos, of_imagined = [], [], {}, []
     for task, vs in zip(tasks, verdicts):
         c = next((c for c, v in enumerate(vs) if v.feasible), None)
         if c is not None:
             tool = DEMO_TOOLS[c][1]
+            if not videos:  # the first toolkit tool's
+                videos[len(items)] = "rollout.mp4"
             items.append((task, tool_mesh(tool), vs[c].pose))
             names.append((task.scenario, DEMO_TOOLS[c][0]))
     for task, r in zip(tasks, imagined):
         v = Verdict.from_dict(r["verdict"])
         if v.feasible:
+            of_imagined.append(len(items))
+            videos[len(items)] = f"rollout_imagined_{task.scenario}.mp4"
             items.append((task, trimesh.load(out / r["mesh"], force="mesh", process=False), v.pose))
             names.append((task.scenario, f"imagined ({r['mesh']})"))
+    (out / "robot_check.png").unlink(missing_ok=True)  # not an earlier run's
     if not items:
         return []
-    sim = demo_validate(items, str(out / "validate"), video_index=0)
-    return [{"scenario": s, "tool": n, "success": v.success, "reason": v.reason, "detail": v.detail}
-            for (s, n), v in zip(names, sim)]
+    sim = demo_validate(items, str(out / "validate"), videos=videos)
+    if of_imagined:
+        last_frame_sheet([str(out / "validate" / videos[k]) for k in of_imagined],
+                         [f"type {names[k][0]}, imagined tool" for k in of_imagined], str(out / "robot_check.png"))
+    return [{"scenario": s, "tool": n, "success": v.success, "reason": v.reason, "detail": v.detail,
+             "video": f"validate/{videos[k]}" if k in videos else None}
+            for k, ((s, n), v) in enumerate(zip(names, sim))]
 
 
 def run_demo(cfg: DemoConfig) -> Path:
@@ -260,7 +272,8 @@ def report_lines(cfg: DemoConfig, tasks: list, verdicts: list, warm_names: list[
               "coacd and held by the JACO arm (mink IK), lowered onto the button in a MuJoCo rollout."), "",
               "| type | tool | sim verdict | detail |", "|---|---|---|---|"]
     for r in sim_rows:
-        lines.append(f"| {r['scenario']} | {r['tool']} | {r['reason']} | {r['detail'][:80]} |")
-    if (out / "validate" / "rollout.mp4").exists():
-        lines += ["", "Rollout video of the first row: [validate/rollout.mp4](validate/rollout.mp4).", ""]
+        video = f" [video]({r['video']})" if r.get("video") else ""
+        lines.append(f"| {r['scenario']} | {r['tool']} | {r['reason']}{video} | {r['detail'][:80]} |")
+    if (out / "robot_check.png").exists():
+        lines += ["", "The imagined tools at the end of their rollouts:", "", "![robot check](robot_check.png)", ""]
     return lines

@@ -114,3 +114,29 @@ def first_last_png(video: str) -> None:
     stem = os.path.splitext(video)[0]
     imageio.imwrite(stem + "_first.png", frames[0])
     imageio.imwrite(stem + "_last.png", frames[-1])
+
+
+def last_frame_sheet(videos: list[str], labels: list[str], path: str, height: int = 320, gap: int = 6) -> None:
+    """Writes the last frames of ``videos`` (each a rollout's end, its verdict on the banner) side by
+    side as one PNG at ``path``, each scaled to ``height`` px with its label in the lower left."""
+    import imageio.v2 as imageio
+    from PIL import Image, ImageDraw
+
+    if not videos or len(videos) != len(labels):
+        raise ConfigError(f"last_frame_sheet: {len(videos)} videos for {len(labels)} labels; give one label each")
+    panels = []
+    for video, label in zip(videos, labels):
+        frame = imageio.mimread(video, memtest=False)[-1]
+        img = Image.fromarray(frame).resize((round(frame.shape[1] * height / frame.shape[0]), height), Image.LANCZOS)
+        size, draw = height // 14, ImageDraw.Draw(img)
+        at = (8, height - size - 10)
+        box = draw.textbbox(at, label, font_size=size)
+        draw.rectangle((box[0] - 4, box[1] - 4, box[2] + 4, box[3] + 4), fill=(255, 255, 255))
+        draw.text(at, label, fill=(0, 0, 0), font_size=size)
+        panels.append(img)
+    sheet = Image.new("RGB", (sum(p.width for p in panels) + gap * (len(panels) - 1), height), "white")
+    x = 0
+    for p in panels:
+        sheet.paste(p, (x, 0))
+        x += p.width + gap
+    sheet.save(path, optimize=True)

@@ -106,17 +106,18 @@ def test_single_form_takes_a_dataset_task_and_forms_exclude_each_other(split, ca
     assert cli_main(["--n", "5"]) == 2 and "needs --data" in capsys.readouterr().err
 
 
-def test_demo_hook_validates_all_and_writes_one_video(split, cache, tmp_path):
+def test_demo_hook_validates_all_and_writes_the_videos_asked_for(split, cache, tmp_path):
     reader = open_split(split / "val")
     pairs = [pair_at(reader, i) for i in (0, 5)]  # a feasible and an infeasible pair of type A
     items = [(p.task, tool_mesh(p.tool), p.pose) for p in pairs]
     items.append((pairs[0].task, "missing.obj", None))
-    verdicts = demo_validate(items, str(tmp_path), video_index=0,
-                             cfg=ValidateConfig(hulls=HullConfig(cache_dir=cache)))
+    verdicts = demo_validate(items, str(tmp_path), cfg=ValidateConfig(hulls=HullConfig(cache_dir=cache)))
     assert verdicts[0].reason == "success" and not verdicts[1].success
     assert verdicts[2].reason == "error" and "does not exist" in verdicts[2].detail
     assert (tmp_path / "rollout.mp4").stat().st_size > 5_000
     assert len(json.loads((tmp_path / "verdicts.json").read_text())) == 3
+    with pytest.raises(ConfigError, match=r"videos: items \[3\] do not exist; there are 3"):
+        demo_validate(items, str(tmp_path), videos={0: "a.mp4", 3: "b.mp4"})  # refused before any rollout
 
 
 def test_thin_handle_keeps_its_grasp_behind_the_boundary():
