@@ -94,6 +94,8 @@ def main() -> int:
         sel = select_tools(model, dataset, batch_size=50)
         test[path.name], test_types = np.array(sel["probs"]), sel["types"]
         test_labels = np.asarray(dataset.reader.labels).reshape(len(dataset), -1)  # (tasks, 3 tools)
+        chosen = test[path.name].argmax(1)
+        assert (test_labels[np.arange(len(chosen)), chosen] == 1).tolist() == sel["correct"]
         print(path.name, accuracy(val[path.name], labels, types), flush=True)
     members = greedy(val, labels, types)
     ensembles = {"all": list(val), "greedy on val": members}

@@ -38,6 +38,24 @@ def test_demo_writes_a_report(tmp_path):
     assert sheet.height == 320 and sheet.width > len(tried) * 300 and "robot_check.png" in report
 
 
+def test_demo_robot_check_of_a_mesh_it_cannot_take_leaves_no_video(tmp_path):
+    from models.tools import footprint
+    from sim.feasibility import check
+    from sim.specs import TaskSpec, Verdict
+    from toolsynth.demo import DEMO_TOOLS, validate_in_sim
+
+    task = TaskSpec("A", (0.05, 0.3), ())
+    proof = next(v for v in (check(task, footprint(t)) for _, t in DEMO_TOOLS) if v.feasible)
+    (tmp_path / "flat.obj").write_text("v 0 0 0\nv 0.2 0 0\nv 0.2 0.03 0\nv 0 0.03 0\nf 1 2 3\nf 1 3 4\n")
+    (tmp_path / "validate").mkdir()
+    stale = [tmp_path / "validate" / "rollout_imagined_A.mp4", tmp_path / "robot_check.png"]
+    for path in stale:  # an earlier run's
+        path.write_bytes(b"old")
+    rows = validate_in_sim([task], [[Verdict(False, "not tried")] * len(DEMO_TOOLS)], [{"verdict": proof.to_dict(), "mesh": "flat.obj"}], tmp_path)
+    assert [(r["reason"], r["video"]) for r in rows] == [("error", None)]  # a verdict, no video, no crash
+    assert not any(p.exists() for p in stale)
+
+
 def test_demo_into_an_unwritable_place(tmp_path, capsys):
     blocker = tmp_path / "file"
     blocker.write_text("x")
@@ -257,7 +275,8 @@ def test_imagine_with_robot_tries_the_accepted_tool_with_the_arm(tmp_path, capsy
     summary = json.loads((out / "verdict.json").read_text())
     assert not summary["warm_start_verdict"]["feasible"] and summary["verdict"]["feasible"]
     robot = json.loads((out / "robot.json").read_text())
-    assert robot == summary["robot"] and robot["reason"] in REASONS and (out / "robot.mp4").stat().st_size > 0
+    assert robot == summary["robot"] and robot["reason"] in REASONS and robot["video"] == "robot.mp4"
+    assert (out / "robot.mp4").stat().st_size > 0
     assert f"robot check: {'success' if robot['success'] else 'failure'}" in capsys.readouterr().out
     assert main(["imagine", "--checkpoint", str(CHECKPOINTS / "task-driven-hardened.pt"), "--task",
                  json.dumps(task.to_dict()), "--tool", json.dumps(tool.to_dict()), "--out", str(out),

@@ -9,7 +9,7 @@
     toolsynth eval --checkpoints TD.pt TU.pt --data D --out DIR   Table 1 and figures
     toolsynth harden --checkpoint TD.pt --data D --out RUN   fine-tune σ on its imagined tools (extension)
     toolsynth ensemble --checkpoint TD.pt --members R4.pt R8.pt --out S.pt   several σ for imagination (extension)
-    toolsynth imagine --checkpoint TD.pt --data D/test-imagination --index 0 --out DIR
+    toolsynth imagine --checkpoint TD.pt --data D/test-imagination --index 0 --out DIR [--robot]
     toolsynth validate --mesh tool.obj --task task.json   try a tool with the JACO arm in MuJoCo
     toolsynth validate --data D --split val --n 1000 --out OUT   2D-vs-sim cross-check
     toolsynth validate --imagined EVAL_OUT --out OUT      robot check of 2D-successful imagined tools
@@ -205,7 +205,9 @@ def cmd_imagine(args: argparse.Namespace) -> int:
     if "robot" in summary:
         r = summary["robot"]
         print(f"robot check: {'success' if r['success'] else 'failure'} ({r['reason']}: {r['detail']}); "
-              f"wrote robot.json, robot.mp4")
+              f"wrote robot.json{', robot.mp4' if r['video'] else ''}")
+    elif cfg.robot:
+        print("robot check: skipped, the 2D check rejects the imagined tool")
     elif v["feasible"]:
         print(f"robot check: toolsynth validate --mesh {cfg.out}/imagined.obj --task {cfg.out}/task.json "
               f"--pose {cfg.out}/pose.json (or imagine with --robot)")
@@ -292,8 +294,9 @@ def build_parser() -> argparse.ArgumentParser:
     im = sub.add_parser("imagine", help="imagine a tool for one task from one warm-start tool", description=(
         "Imagine a tool for one task from one warm-start tool, taken from a dataset, from specs or from images. "
         "Writes into --out: evolution.png and evolution.mp4 (the tool as imagination changes it), sigma.png, "
-        "imagined.obj, warm_start.obj, verdict.json, task.json, pose.json (when the 2D check accepts the tool) "
-        "and inputs/ (the model's input images)."))
+        "imagined.obj, warm_start.obj, verdict.json, task.json, pose.json (when the 2D check accepts the tool), "
+        "inputs/ (the model's input images) and, with --robot and a tool the 2D check accepts, robot.json and "
+        "robot.mp4 (the JACO arm's verdict and rollout)."))
     add_dataclass_args(im, ImagineArgs, choices={"method": list(METHODS), "optimizer": list(OPTIMIZERS)})
     im.set_defaults(func=cmd_imagine)
 

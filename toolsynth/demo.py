@@ -144,16 +144,18 @@ def validate_in_sim(tasks: list, verdicts: list, imagined: list[dict], out: Path
             videos[len(items)] = f"rollout_imagined_{task.scenario}.mp4"
             items.append((task, trimesh.load(out / r["mesh"], force="mesh", process=False), v.pose))
             names.append((task.scenario, f"imagined ({r['mesh']})"))
-    (out / "robot_check.png").unlink(missing_ok=True)  # not an earlier run's
+    for old in [out / "robot_check.png", *(out / "validate").glob("rollout*.mp4")]:
+        old.unlink(missing_ok=True)  # not an earlier run's
     if not items:
         return []
     sim = demo_validate(items, str(out / "validate"), videos=videos)
-    if of_imagined:
-        last_frame_sheet([str(out / "validate" / videos[k]) for k in of_imagined],
-                         [f"type {names[k][0]}, imagined tool" for k in of_imagined], str(out / "robot_check.png"))
+    written = {k: f"validate/{name}" for k, name in videos.items() if sim[k].video}  # none for an error verdict
+    shown = [k for k in of_imagined if k in written]
+    if shown:
+        last_frame_sheet([str(out / written[k]) for k in shown], [f"type {names[k][0]}, imagined tool" for k in shown],
+                         str(out / "robot_check.png"))
     return [{"scenario": s, "tool": n, "success": v.success, "reason": v.reason, "detail": v.detail,
-             "video": f"validate/{videos[k]}" if k in videos else None}
-            for k, ((s, n), v) in enumerate(zip(names, sim))]
+             "video": written.get(k)} for k, ((s, n), v) in enumerate(zip(names, sim))]
 
 
 def run_demo(cfg: DemoConfig) -> Path:

@@ -52,8 +52,9 @@ class ImagineArgs:
       sigmas: a σ ensemble file built for the checkpoint (``toolsynth ensemble``): the gradient
         method then follows the least convinced of its σ and stops when all reach the threshold.
       robot: when the 2D check accepts the imagined tool, try it with the JACO arm in MuJoCo too
-        (coacd hulls, mink IK, a physics rollout from the proving pose), as toolsynth validate
-        does; writes robot.json and robot.mp4.
+        (coacd hulls, mink IK, a physics rollout from the proving pose, then from two more ranked
+        poses if that fails), as toolsynth validate does; a few seconds; writes robot.json and
+        robot.mp4.
     """
 
     checkpoint: Path
@@ -226,27 +227,31 @@ def imagine_one(args: ImagineArgs) -> dict:
     write_json(out / "task.json", task.to_dict())  # for ``toolsynth validate --task``
     for name in ("pose.json", "robot.json", "robot.mp4"):
         (out / name).unlink(missing_ok=True)  # not an earlier run's
+    write_json(out / "verdict.json", summary)  # this run's, should the robot check be stopped
     if after.pose is not None:
         write_json(out / "pose.json", after.pose.to_dict())  # the proving pose, in the mesh's frame
         if args.robot:
             summary["robot"] = robot_check(task, out / "imagined.obj", after.pose, out)
-    write_json(out / "verdict.json", summary)
+            write_json(out / "verdict.json", summary)
     return summary
 
 
 def robot_check(task: TaskSpec, mesh: Path, pose, out: Path) -> dict:
-    """The JACO arm's verdict on ``mesh`` from the 2D check's proving ``pose`` (``validate.run_tool``),
-    written to ``out/robot.json`` with its rollout ``out/robot.mp4``; a mesh the robot check
-    cannot take (CoACD failed, say) is a verdict with the reason, not a crash."""
+    """The JACO arm's verdict on ``mesh`` as ``toolsynth validate`` gives it: from the 2D check's
+    proving ``pose``, then from two more ranked poses if that fails (``validate.run_tool``);
+    written to ``out/robot.json``, its rollout to ``out/robot.mp4`` (the record's ``video``,
+    relative to ``out``). A check that cannot run on the mesh (CoACD failed, say) is a verdict
+    with the reason, not a crash."""
     from learning.checkpoint import write_json
     from validate import ValidateConfig, run_tool
-    from validate.errors import ValidateError
+    from validate.poses import PoseSearchConfig
     from validate.verdict import ERROR, SimVerdict
 
     try:
-        verdict = run_tool(task, str(mesh), pose, ValidateConfig(), video=str(out / "robot.mp4"))
-    except ValidateError as exc:
+        verdict = run_tool(task, str(mesh), pose, ValidateConfig(search=PoseSearchConfig(retry_given_pose=True)),
+                           video=str(out / "robot.mp4"))
+    except Exception as exc:  # noqa: BLE001 -- the verdict on this mesh, as validate.batch gives it
         verdict = SimVerdict(False, ERROR, f"{type(exc).__name__}: {exc}", pose)
-    record = verdict.to_dict()
+    record = verdict.to_dict() | {"video": "robot.mp4" if verdict.video else None}
     write_json(out / "robot.json", record)
     return record

@@ -92,14 +92,18 @@ class VideoRecorder:
 
 def overlay(frame: np.ndarray, text: str, colour: tuple[int, int, int], max_lines: int = 3) -> np.ndarray:
     """``frame`` (H, W, 3) uint8 with ``text`` wrapped on a coloured banner along its top."""
-    import textwrap
-
     from PIL import Image, ImageDraw
 
     img = Image.fromarray(frame)
     draw = ImageDraw.Draw(img)
     size = max(10, frame.shape[0] // 24)
-    lines = textwrap.wrap(text, width=max(10, int(frame.shape[1] / (0.5 * size))))[:max_lines]
+    lines: list[str] = []
+    for word in text.split():  # as many words a line as fit the frame's width
+        if lines and draw.textlength(f"{lines[-1]} {word}", font_size=size) <= frame.shape[1] - 12:
+            lines[-1] += f" {word}"
+        else:
+            lines.append(word)
+    lines = lines[:max_lines]
     draw.rectangle((0, 0, frame.shape[1], len(lines) * (size + 3) + 6), fill=colour)
     for i, line in enumerate(lines):
         draw.text((6, 3 + i * (size + 3)), line, fill=(255, 255, 255), font_size=size)
@@ -119,14 +123,20 @@ def first_last_png(video: str) -> None:
 def last_frame_sheet(videos: list[str], labels: list[str], path: str, height: int = 320, gap: int = 6) -> None:
     """Writes the last frames of ``videos`` (each a rollout's end, its verdict on the banner) side by
     side as one PNG at ``path``, each scaled to ``height`` px with its label in the lower left."""
-    import imageio.v2 as imageio
+    import imageio.v3 as iio
     from PIL import Image, ImageDraw
 
-    if not videos or len(videos) != len(labels):
+    if not videos:
+        raise ConfigError("last_frame_sheet: no videos given")
+    if len(videos) != len(labels):
         raise ConfigError(f"last_frame_sheet: {len(videos)} videos for {len(labels)} labels; give one label each")
     panels = []
     for video, label in zip(videos, labels):
-        frame = imageio.mimread(video, memtest=False)[-1]
+        frame = None
+        for frame in iio.imiter(video):  # the last one is kept
+            pass
+        if frame is None:
+            raise ConfigError(f"last_frame_sheet: {video} has no frames")
         img = Image.fromarray(frame).resize((round(frame.shape[1] * height / frame.shape[0]), height), Image.LANCZOS)
         size, draw = height // 14, ImageDraw.Draw(img)
         at = (8, height - size - 10)
