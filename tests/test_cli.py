@@ -56,6 +56,18 @@ def test_demo_robot_check_of_a_mesh_it_cannot_take_leaves_no_video(tmp_path):
     assert not any(p.exists() for p in stale)
 
 
+def test_data_build_all_builds_every_split_and_resumes(tmp_path, capsys):
+    from sim.dataset.reader import find_splits
+    from sim.dataset.splits import SPLITS
+
+    args = ["data", "build", "--split", "all", "--out", str(tmp_path), "--n", "40", "--library", "40", "--quiet"]
+    assert main(args) == 0
+    assert sorted(d.name for d in find_splits(tmp_path)) == sorted(SPLITS)
+    capsys.readouterr()
+    assert main(args) == 0  # a second run finds every split built
+    assert capsys.readouterr().out.count("built 0/") == len(SPLITS)
+
+
 def test_demo_into_an_unwritable_place(tmp_path, capsys):
     blocker = tmp_path / "file"
     blocker.write_text("x")

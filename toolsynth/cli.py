@@ -1,7 +1,7 @@
 """The ``toolsynth`` console script: one command, one subcommand per job.
 
     toolsynth demo --out DIR                     the main job on shipped defaults
-    toolsynth data build --split train --out D   build (or resume) a dataset split
+    toolsynth data build --split train --out D   build (or resume) a dataset split (--split all: every one)
     toolsynth data info D                        counts per type x label and the fingerprint
     toolsynth data show D --out sheet.png        contact sheet of examples
     toolsynth train --data D --variant both --out RUN   train the model (paper protocol)
@@ -34,15 +34,17 @@ from toolsynth.version import code_version
 
 def cmd_data_build(args: argparse.Namespace) -> int:
     from sim.dataset.build import BuildConfig, build
+    from sim.dataset.splits import SPLITS
 
-    cfg = dataclass_from_args(BuildConfig, args)
-    manifest = build(cfg, progress=not args.quiet)
-    stats = manifest.pop("build_stats")
-    print(f"{cfg.split}: {manifest['n_tasks']} tasks, {manifest['library']} tools, "
-          f"{manifest['bytes'] / 1e6:.1f} MB in {cfg.split_dir}")
-    print(f"built {stats['units_built']}/{stats['units_total']} shards in {stats['wall_s']:.1f} s "
-          f"({stats['images'] / max(stats['wall_s'], 1e-9):.0f} images/s)")
-    print(f"fingerprint: {manifest['fingerprint']}")
+    for split in SPLITS if args.split == "all" else [args.split]:
+        cfg = dataclass_from_args(BuildConfig, argparse.Namespace(**vars(args) | {"split": split}))
+        manifest = build(cfg, progress=not args.quiet)
+        stats = manifest.pop("build_stats")
+        print(f"{cfg.split}: {manifest['n_tasks']} tasks, {manifest['library']} tools, "
+              f"{manifest['bytes'] / 1e6:.1f} MB in {cfg.split_dir}")
+        print(f"built {stats['units_built']}/{stats['units_total']} shards in {stats['wall_s']:.1f} s "
+              f"({stats['images'] / max(stats['wall_s'], 1e-9):.0f} images/s)")
+        print(f"fingerprint: {manifest['fingerprint']}")
     return 0
 
 
@@ -252,7 +254,7 @@ def build_parser() -> argparse.ArgumentParser:
     data = sub.add_parser("data", help="build, inspect and draw datasets")
     dsub = data.add_subparsers(dest="data_command", required=True, metavar="ACTION")
     b = dsub.add_parser("build", help="build or resume one split (atomic shards, worker processes)")
-    add_dataclass_args(b, BuildConfig, choices={"split": list(SPLITS)})
+    add_dataclass_args(b, BuildConfig, choices={"split": [*SPLITS, "all"]})
     b.add_argument("--quiet", action="store_true", help="no progress bar")
     b.set_defaults(func=cmd_data_build)
     i = dsub.add_parser("info", help="counts per type x label and the content fingerprint")

@@ -42,7 +42,8 @@ class BuildConfig:
     """``toolsynth data build`` options.
 
     Attributes:
-      split: which split to build (sizes and types: the README's dataset table).
+      split: which split to build (sizes and types: the README's dataset table; toolsynth data
+        build --split all builds every split in turn).
       out: dataset root; the split is written to ``out/<split>/``.
       n: number of tasks, a multiple of the split's types (x 2 labels for train and val, which are
         exactly balanced) (default: the paper's size for the split).
