@@ -178,18 +178,12 @@ def run_eval(cfg: EvalConfig) -> dict:
         return _run_eval(cfg, device, out, executor)
 
 
-def _run_eval(cfg: EvalConfig, device, out: Path, executor: Executor | None) -> dict:
+def _load_models(cfg: EvalConfig, device) -> tuple[dict[str, nn.Module], dict[str, dict]]:
+    """The task-driven and the task-unaware model of ``cfg.checkpoints``, frozen, by variant, and
+    what Table 1 records of each checkpoint."""
     from learning.checkpoint import load_model
-    from learning.figures import draw_evolution, draw_trajectories
-    from learning.oracle import oracle
-    from learning.selection import select_tools
-    from learning.tables import write_table1
-    from sim.dataset.reader import SplitReader
-    from sim.dataset.torch_data import ToolTaskDataset
 
-    timings: dict[str, float] = {}
-    models = {}
-    meta = {}
+    models, meta = {}, {}
     for path in cfg.checkpoints:
         model, ck = load_model(path, device)
         if ck.stage not in VARIANTS:
@@ -200,28 +194,78 @@ def _run_eval(cfg: EvalConfig, device, out: Path, executor: Executor | None) -> 
                           "code_version": ck.code_version}
     if set(models) != set(VARIANTS):
         raise LearningError(f"--checkpoints must hold one task-driven and one task-unaware model, got {list(models)}")
+    return models, meta
+
+
+def _selection(cfg: EvalConfig, models: dict, device, table: dict, timings: dict) -> list[int]:
+    """Tool selection on test-selection by every model into ``table``; returns the tasks' indices."""
+    from learning.selection import select_tools
+    from sim.dataset.reader import SplitReader
+    from sim.dataset.torch_data import ToolTaskDataset
+
+    t0 = time.perf_counter()
+    sel = SplitReader(Path(cfg.data) / "test-selection")
+    idx = balanced_subset(sel.scenario, cfg.n)
+    dataset = Subset(ToolTaskDataset(sel, seed=cfg.seed), idx)
+    for variant, model in models.items():
+        r = select_tools(model, dataset, device=device, mirror=cfg.selection_mirror)
+        table[variant] = {k: v.to_dict() for k, v in rates_by_type(r["correct"], r["types"]).items()}
+    timings["selection_s"] = time.perf_counter() - t0
+    return idx
+
+
+def _imagination_summary(success: list[bool], types: list[str], res: ImagineResult, verdicts: list,
+                         region: Region) -> dict:
+    """One method's Table 1 entry: success per type and total, how often and how fast σ reached γ,
+    success given that, and the 2D check's reasons."""
+    reached = res.reached.tolist()
+    out: dict = {k: v.to_dict() for k, v in rates_by_type(success, types).items()}
+    out["sigma_reached"] = float(res.reached.float().mean())
+    out["median_steps"] = float(res.steps.float().median())
+    out["success_given_reached"] = {
+        key: Rate(sum(ok for ok, r in zip(success, reached) if r == want), reached.count(want)).to_dict()
+        for key, want in (("reached", True), ("not_reached", False))}
+    out["reasons"] = _reason_counts(verdicts)
+    if region is not None:
+        out["latent_region_dims"] = region.dims
+    return out
+
+
+def _draw_method(cfg: EvalConfig, method: str, model, img, idx: list[int], types: list[str], res: ImagineResult,
+                 out: Path) -> None:
+    """``sigma_<method>.png`` (every instance's σ) and ``evolution_<method>.png`` (the strips of
+    ``cfg.strips`` instances, balanced over the types)."""
+    from learning.figures import draw_evolution, draw_trajectories
+
+    draw_trajectories(res, types, out / f"sigma_{method}.png", cfg.threshold, title=f"σ during imagination: {method}")
+    keep = balanced_subset(np.array([img.scenario[i] for i in idx]), cfg.strips) if cfg.strips else []
+    picks = [idx[k] for k in keep]
+    sub = ImagineResult(res.z[keep], res.prob[keep], res.steps[keep], res.reached[keep], res.trajectory[:, keep],
+                        {s: z[keep] for s, z in res.snapshots.items()})
+    draw_evolution(model, [img.task(i) for i in picks], [img.task_image(i) for i in picks], sub,
+                   out / f"evolution_{method}.png", n=cfg.strips, title=method,
+                   names=[f"#{i} {SCENARIO_TYPES[int(img.scenario[i])]}" for i in picks])
+
+
+def _run_eval(cfg: EvalConfig, device, out: Path, executor: Executor | None) -> dict:
+    from learning.tables import write_table1
+    from sim.dataset.reader import SplitReader
+    from sim.dataset.torch_data import ToolTaskDataset
+
+    models, meta = _load_models(cfg, device)
     sigmas = ensembles_for(models, cfg.sigmas)
     for variant, (path, _) in sigmas.items():
         meta[variant]["sigmas"] = str(path)
     results: dict = {"config": json.loads(json.dumps(asdict(cfg), default=str)),  # plain types only
                      "checkpoints": meta, "selection": {}, "imagination": {}}
-
+    timings: dict[str, float] = {}
     t0 = time.perf_counter()
-    sel_idx: list[int] = []
-    if cfg.selection:
-        sel = SplitReader(Path(cfg.data) / "test-selection")
-        sel_idx = balanced_subset(sel.scenario, cfg.n)
-        sel_ds = Subset(ToolTaskDataset(sel, seed=cfg.seed), sel_idx)
-        for variant, model in models.items():
-            r = select_tools(model, sel_ds, device=device, mirror=cfg.selection_mirror)
-            results["selection"][variant] = {k: v.to_dict() for k, v in rates_by_type(r["correct"], r["types"]).items()}
-        timings["selection_s"] = time.perf_counter() - t0
+    sel_idx = _selection(cfg, models, device, results["selection"], timings) if cfg.selection else []
 
     img = SplitReader(Path(cfg.data) / cfg.imagination_split)
     idx = imagination_instances(img, cfg.n) if cfg.imagination else []
     types = [SCENARIO_TYPES[int(img.scenario[i])] for i in idx]
     img_ds = Subset(ToolTaskDataset(img, seed=cfg.seed), idx)
-    runs: dict[str, tuple[object, ImagineResult]] = {}
     outcomes: dict[str, list[bool]] = {}
     encoded: dict[str, tuple[Tensor, Tensor, Region]] = {}
     for method, variant, kind in (("task-driven", "task-driven", "gradient"),
@@ -246,30 +290,14 @@ def _run_eval(cfg: EvalConfig, device, out: Path, executor: Executor | None) -> 
         verts = decode(model, res.z.to(device))
         verdicts = judge_all(img, idx, verts, faces, template, executor)
         timings[f"{method}_judge_s"] = time.perf_counter() - t2
-        success = outcomes[method] = [v.feasible for v, _ in verdicts]
-        results["imagination"][method] = {k: v.to_dict() for k, v in rates_by_type(success, types).items()}
-        results["imagination"][method]["sigma_reached"] = float(res.reached.float().mean())
-        results["imagination"][method]["median_steps"] = float(res.steps.float().median())
-        reached = res.reached.tolist()
-        results["imagination"][method]["success_given_reached"] = {
-            key: Rate(sum(ok for ok, r in zip(success, reached) if r == want), reached.count(want)).to_dict()
-            for key, want in (("reached", True), ("not_reached", False))}
-        results["imagination"][method]["reasons"] = _reason_counts(verdicts)
-        if region is not None:
-            results["imagination"][method]["latent_region_dims"] = region.dims
+        outcomes[method] = [v.feasible for v, _ in verdicts]
+        results["imagination"][method] = _imagination_summary(outcomes[method], types, res, verdicts, region)
         export_meshes(out / "meshes" / method, img, idx, verts, faces, verdicts, res)
-        runs[method] = (model, res)
         write_json(out / "partial.json", results)  # survives a stopped run
-        draw_trajectories(res, types, out / f"sigma_{method}.png", cfg.threshold,
-                          title=f"σ during imagination: {method}")
-        keep = balanced_subset(np.array([img.scenario[i] for i in idx]), cfg.strips) if cfg.strips else []
-        picks = [idx[k] for k in keep]
-        sub = ImagineResult(res.z[keep], res.prob[keep], res.steps[keep], res.reached[keep], res.trajectory[:, keep],
-                            {s: z[keep] for s, z in res.snapshots.items()})
-        draw_evolution(model, [img.task(i) for i in picks], [img.task_image(i) for i in picks], sub,
-                       out / f"evolution_{method}.png", n=cfg.strips, title=method,
-                       names=[f"#{i} {SCENARIO_TYPES[int(img.scenario[i])]}" for i in picks])
+        _draw_method(cfg, method, model, img, idx, types, res, out)
     if "oracle" in cfg.methods:
+        from learning.oracle import oracle
+
         t3 = time.perf_counter()
         found = [tool is not None for tool, _, _ in parallel_map(oracle, [(img.task(i),) for i in idx], executor)]
         results["imagination"]["oracle"] = {k: v.to_dict() for k, v in rates_by_type(found, types).items()}
