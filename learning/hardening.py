@@ -187,33 +187,17 @@ def _harden(cfg: HardenConfig, executor: Executor | None) -> dict:
     region = fit_region(model, Path(cfg.data), cfg.latent_region, cfg.latent_space, device, cfg.seed)
     faces, template = model.faces.cpu().numpy(), model.decoder.template_vertices.cpu().numpy()
 
-    history: list[dict] = []
-    pool = _Pairs(*(torch.empty(0, d, device=device) for d in (TASK_LATENT, model.cfg.tool_encoder.latent)),
-                  torch.empty(0, dtype=torch.long, device=device))
-    start = 0
     settings = json.loads(json.dumps(to_dict(cfg), default=str))  # plain types only
     # the 2D check judges decoded meshes, so a refined ψ' (learning.decoder_refine) makes another run
     settings["decoder_refine"] = base.config.get("decoder_refine")
     # an already hardened checkpoint hardens on: its rounds stay on record, and a run of the
     # checkpoint it came from is not resumed with it
     settings["previous_hardening"] = base.config.get("hardening")
+    start, history, pool = 0, [], _Pairs(*(torch.empty(0, d, device=device)
+                                           for d in (TASK_LATENT, model.cfg.tool_encoder.latent)),
+                                         torch.empty(0, dtype=torch.long, device=device))
     if (out / STATE).is_file():
-        state = load_checkpoint(out / STATE, device)
-        differ = {k: state.config.get(k) for k, v in settings.items() if k not in MOVABLE and state.config.get(k) != v}
-        differ |= {f"checkpoint {k}": getattr(state, k) for k in ("stage", "step", "data_fingerprint")
-                   if getattr(state, k) != getattr(base, k)}
-        if differ:
-            raise LearningError(f"{out / STATE}: this run was started with other settings (there {differ}); resume "
-                                f"with the same flags and checkpoint, or a new --out")
-        load_weights(sigma, {k[len("classifier."):]: v for k, v in state.model.items()}, str(out / STATE))
-        opt.load_state_dict(state.optimizer)
-        t = state.trainer
-        pool = _Pairs(t["pool_zg"].to(device), t["pool_zt"].to(device), t["pool_y"].to(device))
-        start, history = int(t["round"]), json.loads(t["history"])
-        if cfg.rounds < start:
-            raise LearningError(f"{out / STATE}: this run has finished {start} rounds; --rounds {cfg.rounds} would "
-                                f"ship an older one (its round<k>.pt are in {out}); give --rounds {start} or more")
-        log.info("resuming after round %d with %d labelled latents", start, len(pool.y))
+        start, history, pool = _resume(out / STATE, cfg, settings, base, sigma, opt, device)
     t0 = time.perf_counter()
     real = _encoded_pairs(model, train, stratified(item_groups(train), cfg.real_items), device)
     held = _encoded_pairs(model, val, stratified(item_groups(val), cfg.val_items), device)
@@ -223,22 +207,8 @@ def _harden(cfg: HardenConfig, executor: Executor | None) -> dict:
              time.perf_counter() - t0)
     for r in range(start, cfg.rounds):
         t1 = time.perf_counter()
-        items = [int(i) for i in order[r * cfg.items:(r + 1) * cfg.items]]
-        mined = _encoded_pairs(model, train, items, device)
-        icfg = ImagineConfig("gradient", cfg.imagine_lr, cfg.max_steps, snapshots=cfg.snapshots, seed=cfg.seed)
-        sigma.requires_grad_(False)
-        res = imagine_in_region(task_bound_logits(model, mined.zg), mined.zt, icfg, region)
-        sigma.requires_grad_(True)
-        rows, z = imagined_latents(res, cfg.max_steps)
-        verdicts = judge_all(train.reader, [items[k] for k in rows], decode(model, z.to(device)), faces, template,
-                             executor)
-        y = torch.tensor([int(v.feasible) for v, _ in verdicts], device=device)
-        pool = _Pairs(torch.cat([pool.zg, mined.zg[torch.as_tensor(rows, device=device)]]),
-                      torch.cat([pool.zt, z.to(device)]), torch.cat([pool.y, y]))
-        final = slice(len(rows) - len(items), len(rows))  # each instance's final latent comes last
-        mine = {"sigma_reached": float(res.reached.float().mean()), "median_steps": float(res.steps.float().median()),
-                "judged": len(rows), "feasible_share": float(y.float().mean()),
-                "final_feasible_share": float(y[final].float().mean()), "imagine_judge_s": time.perf_counter() - t1}
+        pool, mine = _mine(cfg, model, train, [int(i) for i in order[r * cfg.items:(r + 1) * cfg.items]], region,
+                           pool, faces, template, executor, device)
         _fine_tune(sigma, opt, real, pool, cfg, r)
         history.append(_report(model, r + 1, held, mine | {"pool": len(pool.y), "round_s": time.perf_counter() - t1}))
         log.info("round %d: %s", r + 1, json.dumps(history[-1]))
@@ -258,6 +228,51 @@ def _harden(cfg: HardenConfig, executor: Executor | None) -> dict:
     last = out / f"round{cfg.rounds}.pt"
     save_checkpoint(out / "hardened.pt", load_checkpoint(last), half=True)
     return {"rounds": history, "checkpoint": str(out / "hardened.pt")}
+
+
+def _resume(path: Path, cfg: HardenConfig, settings: dict, base: Checkpoint, sigma, opt, device
+            ) -> tuple[int, list[dict], _Pairs]:
+    """(rounds done, history, labelled pool) of a stopped run, its σ and optimiser loaded; refused
+    when the run had other settings or another checkpoint."""
+    state = load_checkpoint(path, device)
+    differ = {k: state.config.get(k) for k, v in settings.items() if k not in MOVABLE and state.config.get(k) != v}
+    differ |= {f"checkpoint {k}": getattr(state, k) for k in ("stage", "step", "data_fingerprint")
+               if getattr(state, k) != getattr(base, k)}
+    if differ:
+        raise LearningError(f"{path}: this run was started with other settings (there {differ}); resume "
+                            f"with the same flags and checkpoint, or a new --out")
+    load_weights(sigma, {k[len("classifier."):]: v for k, v in state.model.items()}, str(path))
+    opt.load_state_dict(state.optimizer)
+    t = state.trainer
+    start, history = int(t["round"]), json.loads(t["history"])
+    if cfg.rounds < start:
+        raise LearningError(f"{path}: this run has finished {start} rounds; --rounds {cfg.rounds} would "
+                            f"ship an older one (its round<k>.pt are in {path.parent}); give --rounds {start} or more")
+    log.info("resuming after round %d with %d labelled latents", start, len(t["pool_y"]))
+    return start, history, _Pairs(t["pool_zg"].to(device), t["pool_zt"].to(device), t["pool_y"].to(device))
+
+
+def _mine(cfg: HardenConfig, model, train, items: list[int], region, pool: _Pairs, faces, template,
+          executor: Executor | None, device) -> tuple[_Pairs, dict]:
+    """One round's new labels: σ imagines on the infeasible training ``items``, and every latent it
+    passed through, decoded and judged by the 2D check, joins ``pool``. Returns the pool and the
+    round's record."""
+    t0 = time.perf_counter()
+    mined = _encoded_pairs(model, train, items, device)
+    icfg = ImagineConfig("gradient", cfg.imagine_lr, cfg.max_steps, snapshots=cfg.snapshots, seed=cfg.seed)
+    model.classifier.requires_grad_(False)
+    res = imagine_in_region(task_bound_logits(model, mined.zg), mined.zt, icfg, region)
+    model.classifier.requires_grad_(True)
+    rows, z = imagined_latents(res, cfg.max_steps)
+    verdicts = judge_all(train.reader, [items[k] for k in rows], decode(model, z.to(device)), faces, template,
+                         executor)
+    y = torch.tensor([int(v.feasible) for v, _ in verdicts], device=device)
+    pool = _Pairs(torch.cat([pool.zg, mined.zg[torch.as_tensor(rows, device=device)]]),
+                  torch.cat([pool.zt, z.to(device)]), torch.cat([pool.y, y]))
+    final = slice(len(rows) - len(items), len(rows))  # each instance's final latent comes last
+    return pool, {"sigma_reached": float(res.reached.float().mean()), "median_steps": float(res.steps.float().median()),
+                  "judged": len(rows), "feasible_share": float(y.float().mean()),
+                  "final_feasible_share": float(y[final].float().mean()), "imagine_judge_s": time.perf_counter() - t0}
 
 
 def _fine_tune(sigma, opt, real: _Pairs, pool: _Pairs, cfg: HardenConfig, round_: int) -> None:
