@@ -8,6 +8,7 @@ Supported field types: bool, int, float, str, ``X | None`` of those, tuples of t
 from __future__ import annotations
 
 import dataclasses
+import json
 import types
 import typing
 from typing import Any, TypeVar
@@ -77,3 +78,16 @@ def from_dict(cls: type[T], d: dict[str, Any], where: str | None = None) -> T:
         raise LearningError(f"{where}: unknown fields {unknown}; valid fields are {names}")
     kwargs = {k: _coerce(hints[k], v, f"{where}.{k}") for k, v in d.items()}
     return cls(**kwargs)
+
+
+def field_defaults(cls: type) -> dict[str, Any]:
+    """The defaults of ``cls``'s fields that have one, in JSON form (tuples as lists, paths as
+    text): what a run recorded before a field existed stands for, when it is resumed."""
+    out: dict[str, Any] = {}
+    for f in dataclasses.fields(cls):
+        if f.default is not dataclasses.MISSING:
+            out[f.name] = f.default
+        elif f.default_factory is not dataclasses.MISSING:
+            out[f.name] = f.default_factory()
+    out = {k: to_dict(v) if dataclasses.is_dataclass(v) else v for k, v in out.items()}
+    return json.loads(json.dumps(out, default=str))

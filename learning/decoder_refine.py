@@ -33,7 +33,7 @@ from learning.checkpoint import (
     save_checkpoint,
     write_json,
 )
-from learning.config import to_dict
+from learning.config import field_defaults, to_dict
 from learning.data import EpochIndexed, StepBatchSampler, balanced_items, check_item, data_fingerprint, to_device
 from learning.errors import LearningError
 from learning.evaluate import evaluate
@@ -263,7 +263,8 @@ def _resume(path: Path, base: Checkpoint, settings: dict, model, opt, device) ->
     ck = load_checkpoint(path, device)
     if KEY not in ck.config or ck.optimizer is None or ck.trainer is None:
         raise CheckpointError(f"{path} is not the resumable state of a refine-decoder run; give another --out")
-    old = {k: v for k, v in ck.config[KEY].items() if k not in ("step", "base_code_version")}
+    old = {k: v for k, v in field_defaults(DecoderRefineConfig).items() if k in settings}  # fields added since
+    old |= {k: v for k, v in ck.config[KEY].items() if k not in ("step", "base_code_version")}
     differ = {k: (old.get(k), settings.get(k)) for k in set(old) | set(settings) if old.get(k) != settings.get(k)}
     identity = ("stage", "step", "seed", "data_fingerprint")
     same_base = ([getattr(ck, k) for k in identity] == [getattr(base, k) for k in identity]

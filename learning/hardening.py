@@ -35,7 +35,7 @@ from learning.checkpoint import (
     save_checkpoint,
     write_json,
 )
-from learning.config import to_dict
+from learning.config import field_defaults, to_dict
 from learning.data import item_groups, item_labels, stratified
 from learning.errors import LearningError
 from learning.experiments import VARIANTS, judge_all
@@ -235,7 +235,8 @@ def _resume(path: Path, cfg: HardenConfig, settings: dict, base: Checkpoint, sig
     """(rounds done, history, labelled pool) of a stopped run, its σ and optimiser loaded; refused
     when the run had other settings or another checkpoint."""
     state = load_checkpoint(path, device)
-    differ = {k: state.config.get(k) for k, v in settings.items() if k not in MOVABLE and state.config.get(k) != v}
+    old = field_defaults(HardenConfig) | state.config  # fields added since the run started: their defaults
+    differ = {k: old.get(k) for k, v in settings.items() if k not in MOVABLE and old.get(k) != v}
     differ |= {f"checkpoint {k}": getattr(state, k) for k in ("stage", "step", "data_fingerprint")
                if getattr(state, k) != getattr(base, k)}
     if differ:

@@ -92,7 +92,10 @@ def test_refine_resumes_where_it_stopped(small_dataset, tiny_run, tmp_path):
     cut = DecoderRefineConfig(**{**cfg.__dict__, "out": tmp_path / "cut"})
     with pytest.raises(Killed):
         refine_decoder(cut, train, val, callback=kill)
-    assert load_checkpoint(tmp_path / "cut" / "latest.pt").config[KEY]["step"] == 2
+    latest = load_checkpoint(tmp_path / "cut" / "latest.pt")
+    assert latest.config[KEY]["step"] == 2
+    del latest.config[KEY]["lambda_flatten"]  # as a run from before the field existed: resumed at its default
+    save_checkpoint(tmp_path / "cut" / "latest.pt", latest)
     assert not (tmp_path / "cut" / "model.pt").exists()
     resumed = refine_decoder(cut, train, val)
     assert [h["step"] for h in resumed["history"]] == [0, 2, 4, 6]  # step 2 validated once, before the kill

@@ -6,7 +6,7 @@ import shutil
 import pytest
 import torch
 
-from learning.checkpoint import load_checkpoint
+from learning.checkpoint import load_checkpoint, save_checkpoint
 from learning.errors import LearningError
 from learning.hardening import HardenConfig, _fine_tune, _Pairs, accuracy, imagined_latents
 from learning.imagination import ImagineResult, PrincipalCoordinates
@@ -56,7 +56,10 @@ def test_harden_changes_only_sigma_and_resumes(small_dataset, tiny_run, tmp_path
             "--val-items", "10", "--latent-space", "principal", "--latent-region", "1", "--imagine-lr", "0.1"]
     assert main([*args, "--rounds", "1"]) == 0
     first = (tmp_path / "round1.pt").read_bytes()
-    assert main([*args, "--rounds", "2"]) == 0  # resumes: round 1 is not run again
+    state = load_checkpoint(tmp_path / "state.pt")  # as a run from before the field real_share existed
+    del state.config["real_share"]
+    save_checkpoint(tmp_path / "state.pt", state)
+    assert main([*args, "--rounds", "2"]) == 0  # resumes (the missing field at its default): round 1 is not run again
     assert (tmp_path / "round1.pt").read_bytes() == first
     history = json.loads((tmp_path / "history.json").read_text())
     assert [h["round"] for h in history] == [0, 1, 2] and history[2]["pool"] > history[1]["pool"] > 0
