@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from learning.stats import PairedDifference, Rate
+from sim.specs import SCENARIO_TYPES
 
 #: Table 1 of the paper (percent), for comparison.
 PAPER = {
@@ -27,7 +28,7 @@ def table1_markdown(results: dict) -> str:
     def first(exp: str) -> dict:  # any method's per-type rates (all share the instances)
         return next(iter(results[exp].values()), {})
 
-    rows = [k for k in ("A", "B", "C", "D", "E") if k in first("imagination") or k in first("selection")] + ["total"]
+    rows = [k for k in SCENARIO_TYPES if k in first("imagination") or k in first("selection")] + ["total"]
     head = "| type | N sel. | N img. | " + " | ".join(c[2] for c in COLUMNS) + " |"
     lines = [head, "|" + "---|" * (len(COLUMNS) + 3)]
     for r in rows:

@@ -12,6 +12,7 @@ from learning.errors import LearningError
 from learning.losses import LAMBDA_FLATTEN, LAMBDA_LAPLACIAN
 from learning.networks import MeshDecoderConfig, ModelConfig, ToolEncoderConfig
 from learning.template import TemplateConfig
+from sim.specs import SCENARIO_TYPES
 
 VARIANTS = ("task-driven", "task-unaware", "both")
 LR_SCHEDULES = ("constant", "cosine")
@@ -111,8 +112,10 @@ class TrainConfig:
             raise LearningError(f"TrainConfig.lr must be positive, got {self.lr!r}")
         if self.lambda_laplacian < 0 or self.lambda_flatten < 0:
             raise LearningError(f"TrainConfig lambdas must be >= 0, got {self.lambda_laplacian!r}, {self.lambda_flatten!r}")
-        if not self.select_scenarios or not all(isinstance(s, int) and 0 <= s <= 4 for s in self.select_scenarios):
-            raise LearningError(f"TrainConfig.select_scenarios must be ints in 0..4 (A..E), got {self.select_scenarios!r}")
+        n = len(SCENARIO_TYPES)
+        if not self.select_scenarios or not all(isinstance(s, int) and 0 <= s < n for s in self.select_scenarios):
+            raise LearningError(f"TrainConfig.select_scenarios must be ints in 0..{n - 1} ({', '.join(SCENARIO_TYPES)}), "
+                                f"got {self.select_scenarios!r}")
         if not re.fullmatch(r"auto|cpu|cuda(:\d+)?", self.device):
             raise LearningError(f"--device must be auto, cpu, cuda or cuda:N, got {self.device!r}")
         object.__setattr__(self, "select_scenarios", tuple(self.select_scenarios))

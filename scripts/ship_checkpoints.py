@@ -16,6 +16,7 @@ from pathlib import Path
 
 from learning.checkpoint import load_checkpoint, save_checkpoint
 from learning.train import stage_seconds
+from sim.specs import SCENARIO_TYPES
 
 ASSETS = Path(__file__).resolve().parent.parent / "assets" / "checkpoints"
 VARIANTS = ("task-driven", "task-unaware")
@@ -51,7 +52,7 @@ def main() -> int:
              "| file | step | MB | val task loss | val acc | A | B | C | D | E | val silhouette IoU |",
              "|---|---|---|---|---|---|---|---|---|---|---|"]
     for v, ck, path, m in rows:
-        accs = " | ".join(f"{100 * m[f'acc_{t}']:.1f}" if f"acc_{t}" in m else "?" for t in "ABCDE")
+        accs = " | ".join(f"{100 * m[f'acc_{t}']:.1f}" if f"acc_{t}" in m else "?" for t in SCENARIO_TYPES)
         lines.append(f"| `{path.name}` | {ck.step} | {path.stat().st_size / 1e6:.1f} | {m.get('task_loss', float('nan')):.3f} "
                      f"| {100 * m.get('acc', float('nan')):.1f} | {accs} | {m.get('iou_heldout', float('nan')):.3f} |")
     if args.notes:

@@ -18,6 +18,7 @@ from collections import Counter
 from dataclasses import asdict, dataclass
 
 from sim.dataset.store import write_json
+from sim.specs import SCENARIO_TYPES
 from validate.api import ValidateConfig, run_tool
 from validate.batch import BatchResult, run_batch
 from validate.crosscheck import CrossRow, category, write_report
@@ -47,7 +48,7 @@ class DatasetRun:
     data: str
     split: str | None = None
     n: int = 100
-    types: str = "ABCDE"
+    types: str = "".join(SCENARIO_TYPES)
     workers: int = 1
     out: str = "crosscheck"
     media: str | None = None
