@@ -181,8 +181,10 @@ def imagine(logits_fn: LogitsFn, z0: Tensor, cfg: ImagineConfig = ImagineConfig(
             idx, g, full = idx[keep], g[keep.to(g.device)], False
         if cfg.method == "gradient":
             delta = adam.step(idx, g, cfg.lr) if adam is not None else -cfg.lr * g
-        else:
+        elif cfg.method == "random-walk":
             delta = random_walk_step(g, cfg.lr, gen)
+        else:  # a method of METHODS without its step rule here
+            raise LearningError(f"imagine: no step rule for method {cfg.method!r}")
         if full:
             z = z.add_(delta) if project is None else project(z + delta)
         else:

@@ -13,6 +13,7 @@ import shapely
 import trimesh
 from shapely.geometry import Polygon
 
+from models.errors import ModelError
 from sim.specs import N_TEXTURES, ToolSpec
 
 
@@ -22,6 +23,8 @@ def footprint(tool: ToolSpec) -> Polygon:
     if tool.kind == "stick":
         poly = shapely.box(-w / 2, -length / 2, w / 2, length / 2)
         return shapely.normalize(poly)
+    if tool.kind != "hook":  # a kind of sim.specs.TOOL_KINDS without its outline here
+        raise ModelError(f"footprint: no outline for tool kind {tool.kind!r}; models.tools draws stick and hook")
     h = tool.hook_length
     s = 1.0 if tool.hook_side == "right" else -1.0
     # L outline: handle x in [-w/2, w/2], y in [0, L]; hook bar y in [L - w, L] reaching h past the edge.
