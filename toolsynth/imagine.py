@@ -243,15 +243,12 @@ def robot_check(task: TaskSpec, mesh: Path, pose, out: Path) -> dict:
     relative to ``out``). A check that cannot run on the mesh (CoACD failed, say) is a verdict
     with the reason, not a crash."""
     from learning.checkpoint import write_json
-    from validate import ValidateConfig, run_tool
+    from validate import ValidateConfig
+    from validate.batch import BatchItem, validate_item
     from validate.poses import PoseSearchConfig
-    from validate.verdict import ERROR, SimVerdict
 
-    try:
-        verdict = run_tool(task, str(mesh), pose, ValidateConfig(search=PoseSearchConfig(retry_given_pose=True)),
-                           video=str(out / "robot.mp4"))
-    except Exception as exc:  # noqa: BLE001 -- the verdict on this mesh, as validate.batch gives it
-        verdict = SimVerdict(False, ERROR, f"{type(exc).__name__}: {exc}", pose)
+    cfg = ValidateConfig(search=PoseSearchConfig(retry_given_pose=True))
+    verdict = validate_item(BatchItem("robot", task, str(mesh), pose), cfg, video_dir=str(out)).verdict  # robot.mp4
     record = verdict.to_dict() | {"video": "robot.mp4" if verdict.video else None}
     write_json(out / "robot.json", record)
     return record
