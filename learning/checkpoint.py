@@ -19,7 +19,7 @@ import torch
 from torch import nn
 
 from learning.errors import LearningError
-from sim.dataset.store import write_json  # the one atomic JSON writer, re-exported
+from sim.dataset.store import atomic_path, write_json  # the atomic writers; write_json re-exported
 from toolsynth.version import code_version  # one definition of the recorded code version
 
 __all__ = ["Checkpoint", "CheckpointError", "code_version", "load_checkpoint", "load_model", "load_weights",
@@ -79,16 +79,8 @@ def save_checkpoint(path: str | os.PathLike, ckpt: Checkpoint, half: bool = Fals
         "half": bool(half), "optimizer": ckpt.optimizer, "trainer": ckpt.trainer, "metrics": dict(ckpt.metrics),
         "extras": {k: v.detach().cpu().contiguous() for k, v in ckpt.extras.items()},
     }
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        with open(tmp, "wb") as fh:
-            torch.save(payload, fh)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+    with atomic_path(path) as tmp:
+        torch.save(payload, tmp)
     return path
 
 

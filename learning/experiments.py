@@ -35,6 +35,7 @@ from learning.latent import (
     task_bound_logits,
 )
 from learning.stats import Rate, paired_by_type, rates_by_type
+from sim.dataset.store import atomic_path
 from sim.specs import SCENARIO_TYPES
 
 log = logging.getLogger(__name__)
@@ -161,7 +162,8 @@ def export_meshes(out: Path, reader, indices: list[int], vertices: np.ndarray, f
     for k, (i, v, (verdict, _)) in enumerate(zip(indices, vertices, verdicts)):
         stem = out / f"{i:04d}_{SCENARIO_TYPES[int(reader.scenario[i])]}"
         if np.isfinite(v).all():
-            trimesh.Trimesh(v, faces, process=False).export(stem.with_suffix(".obj"))
+            with atomic_path(stem.with_suffix(".obj")) as tmp:
+                trimesh.Trimesh(v, faces, process=False).export(tmp)
         write_json(stem.with_suffix(".json"), {
             "task": reader.task(i).to_dict(), "index": i, "verdict": verdict.to_dict(), "sigma": float(res.prob[k]),
             "steps": int(res.steps[k]), "sigma_reached": bool(res.reached[k])})

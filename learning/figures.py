@@ -7,6 +7,8 @@ from pathlib import Path
 import numpy as np
 import shapely
 
+from sim.dataset.store import atomic_path
+
 TYPE_COLOURS = {"A": "tab:blue", "B": "tab:orange", "C": "tab:green", "D": "tab:red", "E": "tab:purple"}
 
 
@@ -42,7 +44,8 @@ def draw_trajectories(res, types: list[str], path: Path, threshold: float, title
     ax.legend(fontsize=7, loc="lower right")
     ax.set_title(title, fontsize=9)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110)
     plt.close(fig)
     return Path(path)
 
@@ -144,7 +147,8 @@ def draw_evolution(model, tasks: list, images: list, res, path: Path, n: int = 1
         axes[r, 0].set_ylabel(names[k] if names else task.scenario, fontsize=7)
     fig.suptitle(f"tool evolution: {title}", fontsize=9)
     fig.tight_layout(rect=(0, 0, 1, 0.98))  # room for the suptitle
-    fig.savefig(path, dpi=100)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=100)
     plt.close(fig)
     return Path(path)
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from learning.stats import PairedDifference, Rate
+from sim.dataset.store import write_text
 from sim.specs import SCENARIO_TYPES
 
 #: Table 1 of the paper (percent), for comparison.
@@ -101,4 +102,4 @@ def write_table1(results: dict, path: Path) -> None:
                                         + ")"
                                         for k, v in results["checkpoints"].items()),
             f"Evaluation wall time {t.get('total_s', float('nan')):.0f} s.", ""]
-    Path(path).write_text("\n".join(text))
+    write_text(path, "\n".join(text))

@@ -16,6 +16,7 @@ from pathlib import Path
 
 from learning.checkpoint import load_checkpoint, save_checkpoint
 from learning.train import stage_seconds
+from sim.dataset.store import write_text
 from sim.specs import SCENARIO_TYPES
 
 ASSETS = Path(__file__).resolve().parent.parent / "assets" / "checkpoints"
@@ -58,7 +59,7 @@ def main() -> int:
     if args.notes:
         lines += ["", args.notes]
     lines += ["", "Full metrics of the run:", "", "```json", json.dumps(metrics, indent=2), "```", ""]
-    (args.out / "README.md").write_text("\n".join(lines))
+    write_text(args.out / "README.md", "\n".join(lines))
     print("\n".join(lines[:20]))
     return 0
 

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from sim.dataset.store import atomic_path, write_text
 from sim.errors import DatasetError, SpecError
 from sim.specs import SCENARIO_TYPES, ToolSpec
 
@@ -88,7 +89,8 @@ def imagine_for_tasks(cfg: DemoConfig, tasks: list, images: list, warm: list[Too
     for k, task in enumerate(tasks):
         verdict, _ = judge_mesh(task, verts[k], faces, template)
         path = out / f"imagined_{task.scenario}.obj"
-        trimesh.Trimesh(verts[k], faces, process=False).export(path)
+        with atomic_path(path) as tmp:
+            trimesh.Trimesh(verts[k], faces, process=False).export(tmp)
         video = write_evolution_video(model, task, images[k], res, out / f"evolution_{task.scenario}.mp4", k=k)
         results.append({"scenario": task.scenario, "steps": int(res.steps[k]), "sigma": float(res.prob[k]),
                         "verdict": verdict.to_dict(), "mesh": path.name, "video": video.name, "vertices": verts[k],
@@ -190,7 +192,7 @@ def run_demo(cfg: DemoConfig) -> Path:
     lines = report_lines(cfg, tasks, verdicts, warm_names, imagined, sim_rows, out)
     lines += [f"Code {code_version()}, {time.perf_counter() - t0:.1f} s.", ""]
     report = out / "report.md"
-    report.write_text("\n".join(lines))
+    write_text(report, "\n".join(lines))
     summary = {"tasks": [t.to_dict() for t in tasks], "tools": {n: t.to_dict() for n, t in DEMO_TOOLS},
                "verdicts": [[v.to_dict() for v in vs] for vs in verdicts], "code_version": code_version(),
                "imagined": [{k: v for k, v in r.items() if k != "vertices"} for r in imagined], "sim": sim_rows}
@@ -219,7 +221,8 @@ def draw_figures(tasks: list, images: list, verdicts: list, out: Path) -> None:
             if not v.feasible:
                 axes[r, c].set_xlabel(v.reason[:40], fontsize=5)
     fig.tight_layout()
-    fig.savefig(out / "verdicts.png", dpi=100)
+    with atomic_path(out / "verdicts.png") as tmp:
+        fig.savefig(tmp, dpi=100)
     plt.close(fig)
 
     rgb, _ = render_tool_views(tool_mesh(DEMO_TOOLS[3][1]), DEMO_TOOLS[3][1].texture)
@@ -229,7 +232,8 @@ def draw_figures(tasks: list, images: list, verdicts: list, out: Path) -> None:
         ax.set_title("top" if k == len(rgb) - 1 else f"view {k}", fontsize=6)
         ax.axis("off")
     fig.tight_layout()
-    fig.savefig(out / "tool_views.png", dpi=100)
+    with atomic_path(out / "tool_views.png") as tmp:
+        fig.savefig(tmp, dpi=100)
     plt.close(fig)
 
 

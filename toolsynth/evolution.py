@@ -60,24 +60,27 @@ def write_evolution_video(model, task, image: np.ndarray, res, path: Path, k: in
     import imageio.v2 as imageio
 
     from learning.figures import placed_tool
+    from sim.dataset.store import atomic_path
     from sim.feasibility import obstacle_union
 
     obstacles = obstacle_union(task)
     stop, recorded = int(res.steps[k]), sorted(res.snapshots)
     # a stopped instance keeps its z, so the first record at or after its stop shows its final tool
     steps = [s for s in recorded if s < stop] + [next(s for s in recorded if s >= stop)]
-    writer = imageio.get_writer(path, fps=fps, codec="libx264", quality=7, macro_block_size=16)
-    try:
-        for i, s in enumerate(steps):
-            verdict, placed, hit = placed_tool(model, task, res.snapshots[s][k:k + 1], obstacles)
-            p = float(res.trajectory[min(s, res.trajectory.shape[0] - 1), k])
-            last = i == len(steps) - 1
-            said = "feasible" if verdict.feasible else verdict.reason.split(" (")[0]
-            colour = _FEASIBLE if verdict.feasible else _FAILED if last else _INFEASIBLE
-            frame = evolution_frame(image, placed, hit, verdict.feasible,
-                                    f"{task.scenario}, step {min(s, stop)}: sigma {p:.3f}; 2D check: {said}", colour)
-            for _ in range(1 + (round(hold_seconds * fps) if last else 0)):
-                writer.append_data(frame)
-    finally:
-        writer.close()
+    with atomic_path(path) as tmp:
+        writer = imageio.get_writer(tmp, fps=fps, codec="libx264", quality=7, macro_block_size=16)
+        try:
+            for i, s in enumerate(steps):
+                verdict, placed, hit = placed_tool(model, task, res.snapshots[s][k:k + 1], obstacles)
+                p = float(res.trajectory[min(s, res.trajectory.shape[0] - 1), k])
+                last = i == len(steps) - 1
+                said = "feasible" if verdict.feasible else verdict.reason.split(" (")[0]
+                colour = _FEASIBLE if verdict.feasible else _FAILED if last else _INFEASIBLE
+                frame = evolution_frame(image, placed, hit, verdict.feasible,
+                                        f"{task.scenario}, step {min(s, stop)}: sigma {p:.3f}; 2D check: {said}",
+                                        colour)
+                for _ in range(1 + (round(hold_seconds * fps) if last else 0)):
+                    writer.append_data(frame)
+        finally:
+            writer.close()
     return Path(path)

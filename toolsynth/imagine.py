@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from models.cameras import N_TOOL_VIEWS as N_VIEWS
+from sim.dataset.store import atomic_path
 from sim.errors import SpecError
 from sim.specs import TaskSpec, ToolSpec
 
@@ -183,9 +184,9 @@ def write_inputs(out: Path, image: np.ndarray, rgb: np.ndarray, sil: np.ndarray)
     import imageio.v3 as iio
 
     (out / "inputs").mkdir(parents=True, exist_ok=True)
-    iio.imwrite(out / "inputs" / "task.png", image)
-    iio.imwrite(out / "inputs" / "tool_view.png", rgb)
-    iio.imwrite(out / "inputs" / "tool_silhouette.png", sil.astype(np.uint8) * 255)
+    for name, picture in (("task.png", image), ("tool_view.png", rgb), ("tool_silhouette.png", sil.astype(np.uint8) * 255)):
+        with atomic_path(out / "inputs" / name) as tmp:
+            iio.imwrite(tmp, picture)
 
 
 def imagine_one(args: ImagineArgs) -> dict:
@@ -214,8 +215,9 @@ def imagine_one(args: ImagineArgs) -> dict:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     write_inputs(out, image, rgb, sil)
-    trimesh.Trimesh(final, faces, process=False).export(out / "imagined.obj")
-    trimesh.Trimesh(start, faces, process=False).export(out / "warm_start.obj")
+    for name, vertices in (("imagined.obj", final), ("warm_start.obj", start)):
+        with atomic_path(out / name) as tmp:
+            trimesh.Trimesh(vertices, faces, process=False).export(tmp)
     draw_evolution(model, [task], [image], res, out / "evolution.png", n=1, title=f"{task.scenario} ({args.method})")
     write_evolution_video(model, task, image, res, out / "evolution.mp4")
     draw_trajectories(res, [task.scenario], out / "sigma.png", cfg.threshold, title="σ during imagination")

@@ -11,7 +11,6 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import tempfile
 from dataclasses import asdict, dataclass
 from importlib import metadata
 from pathlib import Path
@@ -19,6 +18,7 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
+from sim.dataset.store import atomic_path
 from validate.errors import ConfigError, MeshError
 from validate.intake import ToolMesh
 
@@ -169,10 +169,8 @@ def _atomic_save(path: Path, parts: tuple[np.ndarray, ...]) -> None:
     """Writes the parts to ``path`` via a temporary file, so parallel workers never read half a file."""
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
-        with os.fdopen(fd, "wb") as fh:
+        with atomic_path(path) as tmp, open(tmp, "wb") as fh:
             np.savez(fh, n=len(parts), **{f"p{i}": p for i, p in enumerate(parts)})
-        os.replace(tmp, path)
     except OSError:
         pass  # a read-only or full cache only costs speed
 

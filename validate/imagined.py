@@ -34,6 +34,7 @@ from typing import Any
 
 import numpy as np
 
+from sim.dataset.store import write_text
 from sim.specs import SCENARIO_TYPES, Pose, TaskSpec
 from validate.api import ValidateConfig, run_tool
 from validate.batch import BatchItem, BatchResult, run_batch
@@ -498,8 +499,7 @@ def write_imagined_report(rows: list[ImaginedRow], out_dir: str, meta: dict | No
     os.makedirs(out_dir, exist_ok=True)
     row_dicts = [_row_dict(r) for r in rows]
     write_rows_json(os.path.join(out_dir, JSON_NAME), {"meta": meta, **summary}, row_dicts)
-    with open(os.path.join(out_dir, MD_NAME), "w") as fh:
-        fh.write(markdown_imagined({**summary, "rows": row_dicts}, header=meta_header(meta)))
+    write_text(os.path.join(out_dir, MD_NAME), markdown_imagined({**summary, "rows": row_dicts}, header=meta_header(meta)))
     return summary
 
 

@@ -8,6 +8,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from sim.dataset.store import atomic_path
 from validate.errors import ConfigError
 from validate.scene import VIDEO_CAMERA, Scene
 
@@ -73,17 +74,18 @@ class VideoRecorder:
             raise ConfigError("no frames were recorded; pass the recorder as rollout(..., on_step=recorder)")
         os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
         n = len(self.frames)
-        writer = imageio.get_writer(path, fps=self.cfg.fps, codec="libx264", quality=7, macro_block_size=16)
-        try:
-            for i, frame in enumerate(self.frames):
-                last = i == n - 1
-                text = verdict if last else f"t = {i / self.cfg.fps:.2f} s"
-                writer.append_data(overlay(frame, text, (_OK if success else _FAIL) if last else _RUN))
-            final = overlay(self.frames[-1], verdict, _OK if success else _FAIL)
-            for _ in range(round(self.cfg.hold_seconds * self.cfg.fps)):
-                writer.append_data(final)
-        finally:
-            writer.close()
+        with atomic_path(path) as tmp:
+            writer = imageio.get_writer(tmp, fps=self.cfg.fps, codec="libx264", quality=7, macro_block_size=16)
+            try:
+                for i, frame in enumerate(self.frames):
+                    last = i == n - 1
+                    text = verdict if last else f"t = {i / self.cfg.fps:.2f} s"
+                    writer.append_data(overlay(frame, text, (_OK if success else _FAIL) if last else _RUN))
+                final = overlay(self.frames[-1], verdict, _OK if success else _FAIL)
+                for _ in range(round(self.cfg.hold_seconds * self.cfg.fps)):
+                    writer.append_data(final)
+            finally:
+                writer.close()
         return path
 
     def close(self) -> None:
@@ -116,8 +118,9 @@ def first_last_png(video: str) -> None:
 
     frames = imageio.mimread(video, memtest=False)
     stem = os.path.splitext(video)[0]
-    imageio.imwrite(stem + "_first.png", frames[0])
-    imageio.imwrite(stem + "_last.png", frames[-1])
+    for suffix, frame in (("_first.png", frames[0]), ("_last.png", frames[-1])):
+        with atomic_path(stem + suffix) as tmp:
+            imageio.imwrite(tmp, frame)
 
 
 def last_frame_sheet(videos: list[str], labels: list[str], path: str, height: int = 320, gap: int = 6) -> None:
@@ -149,4 +152,5 @@ def last_frame_sheet(videos: list[str], labels: list[str], path: str, height: in
     for p in panels:
         sheet.paste(p, (x, 0))
         x += p.width + gap
-    sheet.save(path, optimize=True)
+    with atomic_path(path) as tmp:
+        sheet.save(tmp, optimize=True)

@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from models.cameras import task_camera
+from sim.dataset.store import atomic_path
 from sim.errors import DatasetError
 from sim.specs import SCENARIO_TYPES, TaskSpec, ToolSpec, Verdict
 
@@ -96,8 +97,7 @@ def contact_sheet(reader, out: Path, per_cell: int = 2, dpi: int = 110) -> Path:
     fig.tight_layout()
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(out.stem + ".tmp" + out.suffix)
-    fig.savefig(tmp, dpi=dpi)
+    with atomic_path(out) as tmp:
+        fig.savefig(tmp, dpi=dpi)
     plt.close(fig)
-    tmp.replace(out)
     return out

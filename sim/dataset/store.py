@@ -13,10 +13,12 @@ or any timestamp, so equal content gives an equal fingerprint.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import math
 import os
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -137,19 +139,31 @@ def json_safe(obj: Any) -> Any:
     return obj
 
 
-def write_text(path: str | os.PathLike, text: str) -> None:
-    """Writes ``text`` to ``path`` atomically: a temporary file beside it, flushed to disk, then
-    renamed into place, so a crash leaves the old file or the new one, never a part."""
+@contextlib.contextmanager
+def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
+    """A temporary path beside ``path`` for a writer to fill (a figure, a video, a mesh, a
+    checkpoint); when the block ends without an error the file is flushed to disk and renamed onto
+    ``path``, so a crash leaves the old file or the new one, never a part; otherwise it is deleted.
+    The temporary name keeps ``path``'s suffix, from which writers such as ``savefig``, imageio and
+    trimesh take the format."""
     path = Path(path)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp{path.suffix}")
     try:
-        with open(tmp, "w") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
+        yield tmp
+        fd = os.open(tmp, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
         os.replace(tmp, path)
     finally:
         tmp.unlink(missing_ok=True)
+
+
+def write_text(path: str | os.PathLike, text: str) -> None:
+    """Writes ``text`` to ``path`` atomically (``atomic_path``)."""
+    with atomic_path(path) as tmp:
+        tmp.write_text(text)
 
 
 def write_json(path: str | os.PathLike, obj: Any, sort_keys: bool = False) -> None:

@@ -95,7 +95,7 @@ def test_checkpoint_round_trip_full_and_half(tmp_path):
         for k, v in model.state_dict().items():
             tol = 1e-3 * (1 + v.abs().max().item()) if half and v.is_floating_point() else 0
             assert torch.allclose(loaded.state_dict()[k].float(), v.float(), atol=tol), k
-    assert not list(tmp_path.glob("*.tmp"))  # atomic write leaves no temporary file
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["mFalse.pt", "mTrue.pt"]  # no temporary file left
 
 
 def test_corrupt_or_wrong_checkpoints_fail_clearly(tmp_path):

@@ -229,3 +229,18 @@ def test_a_tool_past_the_task_image_keeps_the_panel_frame():
     xmin, xmax, ymin, ymax = task_extent()
     assert ax.get_xlim() == pytest.approx((xmin, xmax)) and ax.get_ylim() == pytest.approx((ymin, ymax))
     plt.close(fig)
+
+
+def test_an_atomic_write_that_fails_keeps_the_old_file_and_leaves_no_part(tmp_path):
+    from sim.dataset.store import atomic_path, write_text
+
+    path = tmp_path / "figure.png"
+    write_text(path, "old")
+    with pytest.raises(RuntimeError), atomic_path(path) as tmp:
+        assert tmp.suffix == ".png" and tmp.parent == tmp_path  # writers take the format from the suffix
+        tmp.write_text("half a fig")
+        raise RuntimeError("the writer crashed")
+    assert path.read_text() == "old" and os.listdir(tmp_path) == ["figure.png"]
+    with atomic_path(path) as tmp:
+        tmp.write_text("new")
+    assert path.read_text() == "new" and os.listdir(tmp_path) == ["figure.png"]
