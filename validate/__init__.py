@@ -10,7 +10,7 @@ Public API::
     write_report([CrossRow(key, type, feasible_2d, verdict), ...], "docs/results")
     run_dataset(DatasetRun(data="data", split="val", n=1000, out="docs/results"))   # the cross-check
     demo_validate([(task, mesh, pose), ...], "out/validate")    # the demo: verdicts + rollout videos
-    run_imagined("docs/results/eval", "docs/results")   # 2D-feasible imagined tools in sim, per method x type
+    run_imagined(ImaginedRun("docs/results/eval", out="docs/results"))   # imagined tools in sim, per method x type
 
 CLI: mount ``build_parser(subparser)`` and call ``cli_run(namespace)`` (or ``cli_main(argv)``).
 """

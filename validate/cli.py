@@ -208,11 +208,11 @@ def _run_batch(args: ValidateArgs, argv: list[str] | None) -> int:
 
 
 def _run_imagined(args: ValidateArgs, argv: list[str] | None) -> int:
-    from validate.imagined import ImaginedRun, run_imagined_config
+    from validate.imagined import ImaginedRun, run_imagined
 
     run = ImaginedRun(args.imagined, out=args.out or "imagined", workers=args.workers or 1,
                       methods=args.methods_tuple(), media=args.media, per_type=args.per_type)
-    summary = run_imagined_config(run, args.config(), progress=not args.quiet, command=_command(argv))
+    summary = run_imagined(run, args.config(), progress=not args.quiet, command=_command(argv))
     for method, types in summary["methods"].items():
         t = types["all"]
         share = "n/a" if t["share"] is None else f"{100 * t['share']:.1f}%"

@@ -8,11 +8,11 @@ mesh's top-down silhouette and its proving pose (tool frame = the mesh's frame, 
 the given pose fails, the best-ranked poses of the 2D pose set); its exact top-down footprint,
 the union of the mesh's projected triangles, feeds the grasp choice and the retries.
 
-    summary = run_imagined("docs/results/eval", "docs/results", workers=1)
+    summary = run_imagined(ImaginedRun("docs/results/eval", out="docs/results"))
 
-writes ``imagined_sim.json`` and ``imagined_sim.md`` (per method x type: 2D-feasible tools, sim
-successes, their share with a 95% Wilson interval, the sim's failure reasons) and a few example
-rollout videos. A tool that cannot be validated (missing or degenerate mesh, unreadable sidecar)
+writes ``imagined_sim.json`` and ``imagined_sim.md`` (``validate.imagined_report``: per method x
+type, 2D-feasible tools, sim successes, their share with a 95% Wilson interval, the sim's failure
+reasons) and a few example rollout videos. A tool that cannot be validated (missing or degenerate mesh, unreadable sidecar)
 gets an ``error`` verdict with its reason and counts as not pressed; the batch goes on.
 """
 
@@ -20,34 +20,28 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import math
 import os
 import re
-import statistics
 import sys
 import time
 from collections import Counter
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
-from sim.dataset.store import write_text
-from sim.specs import SCENARIO_TYPES, Pose, TaskSpec
+from sim.specs import Pose, TaskSpec
 from validate.api import ValidateConfig, run_tool
 from validate.batch import BatchItem, BatchResult, run_batch
 from validate.errors import ConfigError
-from validate.report import meta_header, sim_dict, write_rows_json
+from validate.imagined_report import write_imagined_report
 from validate.verdict import ERROR, SimVerdict
 
 #: A sidecar's file name: ``<index>_<type>.json`` next to ``<index>_<type>.obj``.
 SIDECAR = re.compile(r"^(?P<index>\d+)_(?P<type>[A-Z])\.json$")
 #: Methods listed first in reports and preferred for example videos (the paper's main method first).
 METHOD_ORDER = ("task-driven", "task-unaware", "random-walk")
-#: Report file names in ``out``.
-JSON_NAME, MD_NAME = "imagined_sim.json", "imagined_sim.md"
 
 
 @dataclass(frozen=True)
@@ -237,37 +231,15 @@ def mesh_footprint(mesh_path: str):
     return shape if shape.geom_type == "Polygon" else None
 
 
-def run_imagined(meshes_dir: str | Path, out_dir: str | Path, workers: int = 1, methods: Sequence[str] | None = None,
-                 only_feasible: bool = True, video_per_type: int = 1, cfg: ValidateConfig | None = None,
-                 progress: bool = False, command: str = "", max_videos: int = 2, media: str | None = None,
-                 per_type: int | None = None) -> dict:
-    """Validates the imagined tools of an evaluation in sim and writes the report; returns the summary.
+def run_imagined(run: ImaginedRun, cfg: ValidateConfig | None = None, progress: bool = False,
+                 command: str = "") -> dict:
+    """Validates the imagined tools of an evaluation in sim and writes the report
+    (``validate.imagined_report``); returns its summary: ``methods`` -> method -> type (and ``all``)
+    -> counts, share, reasons.
 
-    Args:
-      meshes_dir: the evaluation output folder or its ``meshes/`` folder (see ``meshes_root``).
-      out_dir: folder of ``imagined_sim.json`` and ``imagined_sim.md``.
-      workers: worker processes (1 runs in this process).
-      methods: method folders to check (None: all).
-      only_feasible: validate only the 2D-feasible tools.
-      video_per_type: example videos per scenario type (``max_videos`` in all).
-      cfg: the validation config (default: the cross-check's: the 2D pose, then two ranked poses).
-      progress: show a progress bar.
-      command: the command line, recorded in the report.
-      max_videos: example videos in all.
-      media: folder of the videos (default ``out_dir/imagined``).
-      per_type: at most this many 2D-feasible tools per method x type (None: all).
-
-    Returns:
-      The summary: ``methods`` -> method -> type (and ``all``) -> counts, share, reasons.
+    ``cfg`` defaults to the cross-check's: the 2D pose, then two ranked poses; ``command`` (the
+    command line) is recorded in the report.
     """
-    run = ImaginedRun(str(meshes_dir), str(out_dir), workers, None if methods is None else tuple(methods),
-                      only_feasible, video_per_type, max_videos, media, per_type)
-    return run_imagined_config(run, cfg, progress, command)
-
-
-def run_imagined_config(run: ImaginedRun, cfg: ValidateConfig | None = None, progress: bool = False,
-                        command: str = "") -> dict:
-    """``run_imagined`` from an ``ImaginedRun``."""
     from tqdm import tqdm
 
     from validate.poses import PoseSearchConfig
@@ -372,143 +344,3 @@ def _videos(rows: list[ImaginedRow], cfg: ValidateConfig, run: ImaginedRun) -> l
             r = ImaginedRow(r.entry, dataclasses.replace(r.sim, video=videos[r.entry.key]))
         out.append(r)
     return out
-
-
-def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float] | None:
-    """The 95% Wilson score interval of a share ``k / n`` (None when n = 0)."""
-    if n == 0:
-        return None
-    p = k / n
-    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
-    return max(0.0, centre - half), min(1.0, centre + half)
-
-
-def summarize_imagined(rows: list[ImaginedRow]) -> dict:
-    """Per method, per type and ``all``: counts, the share of 2D-feasible tools the arm pressed with, reasons.
-
-    Keys per cell: ``imagined`` (tools), ``feasible_2d``, ``sim_run`` (2D-feasible tools run in
-    sim: all of them unless a per-type cap drew a sample), ``validated`` (run without an error),
-    ``errors``, ``sim_success``, ``share`` (sim successes / ``sim_run``; an error counts as a
-    failure), ``share_ci95`` (Wilson), ``share_validated`` (sim successes / validated),
-    ``success_2d_and_sim`` (``share`` x the 2D-feasible share of all imagined tools: Table 1's rate
-    with the robot as a second judge), ``sim_reasons`` (the verdicts of the 2D-feasible tools run),
-    ``infeasible_2d_run`` and ``sim_success_2d_infeasible`` (2D-infeasible tools run, when asked),
-    ``seconds_per_tool``.
-    """
-    out: dict = {"methods": {}, "failures": [], "errors": []}
-    methods = list(dict.fromkeys(r.entry.method for r in rows))
-    for method in methods:
-        mrows = [r for r in rows if r.entry.method == method]
-        types = sorted({r.entry.scenario for r in mrows}, key=lambda t: SCENARIO_TYPES.index(t)
-                       if t in SCENARIO_TYPES else len(SCENARIO_TYPES))
-        out["methods"][method] = {t: _cell([r for r in mrows if t == "all" or r.entry.scenario == t])
-                                  for t in types + ["all"]}
-    for r in rows:
-        e, s = r.entry, r.sim
-        if s is None or s.success or not e.feasible_2d:
-            continue
-        item = {"key": e.key, "method": e.method, "type": e.scenario, "index": e.index, "reason": s.reason,
-                "detail": s.detail, "video": s.video}
-        out["errors" if s.reason == ERROR else "failures"].append(item)
-    stages = sorted({k for r in rows if r.sim is not None for k in r.sim.stats if k.startswith("t_")})
-    out["stage_median_s"] = {k: statistics.median([r.sim.stats[k] for r in rows if r.sim and k in r.sim.stats])
-                             for k in stages}
-    return out
-
-
-def _cell(rows: list[ImaginedRow]) -> dict:
-    feas = [r for r in rows if r.entry.feasible_2d]
-    run = [r for r in feas if r.sim is not None]
-    errors = sum(r.sim.reason == ERROR for r in run)
-    ok = sum(r.sim.success for r in run)
-    infeas_run = [r for r in rows if not r.entry.feasible_2d and r.sim is not None and r.sim.reason != ERROR]
-    times = [r.sim.stats["total"] for r in rows if r.sim is not None and "total" in r.sim.stats]
-    share = ok / len(run) if run else None
-    return {
-        "imagined": len(rows), "feasible_2d": len(feas), "sim_run": len(run), "validated": len(run) - errors,
-        "errors": errors, "sim_success": ok, "share": share, "share_ci95": wilson(ok, len(run)),
-        "share_validated": ok / (len(run) - errors) if len(run) > errors else None,
-        "success_2d_and_sim": (0.0 if not feas else None if share is None else share * len(feas) / len(rows)),
-        "sim_reasons": dict(Counter(r.sim.reason for r in run)),
-        "infeasible_2d_run": len(infeas_run), "sim_success_2d_infeasible": sum(r.sim.success for r in infeas_run),
-        "seconds_per_tool": ({"n": len(times), "median": statistics.median(times),
-                              "p90": float(np.percentile(times, 90))} if times else {"n": 0}),
-    }
-
-
-def _pct(x: float | None) -> str:
-    return "n/a" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{100 * x:.1f}%"
-
-
-def markdown_imagined(summary: dict, header: str = "", max_listed: int = 100) -> str:
-    """The summary as Markdown: the share per method x type with the failure reasons, timings, failures, errors."""
-    lines = ["# Imagined tools in the robot check", ""]
-    if header:
-        lines += [header.rstrip(), ""]
-    lines += [("Of the imagined tools the 2D judge accepts (top-down silhouette, `learning.judge`), the share the "
-              "JACO arm, holding the tool's CoACD hulls, presses the button with in MuJoCo from the 2D proving "
-              "pose (then up to two ranked poses of the same pose set, as in the cross-check). An `error` (a mesh "
-              "that cannot be taken in or decomposed) counts as a failure; *of validated* leaves errors out. "
-              "*2D and sim*: the share of all imagined tools that pass both checks (Table 1's rate with the robot "
-              "as a second judge). *run*: 2D-feasible tools run in sim (fewer than 2D-feasible when a per-type "
-              "cap drew a sample). Intervals: 95% Wilson."), "",
-              ("| method | type | imagined | 2D-feasible | run | sim success | share | 95% CI | of validated | "
-               "2D and sim | sim failures |"), "|---|---|---|---|---|---|---|---|---|---|---|"]
-    for method, types in summary["methods"].items():
-        for t, c in types.items():
-            name = "**all**" if t == "all" else t
-            ci = "" if c["share_ci95"] is None else f"{100 * c['share_ci95'][0]:.0f}-{100 * c['share_ci95'][1]:.0f}%"
-            fails = ", ".join(f"{k} {v}" for k, v in sorted(c["sim_reasons"].items(), key=lambda kv: -kv[1])
-                              if k != "success")
-            lines.append(f"| {method} | {name} | {c['imagined']} | {c['feasible_2d']} | {c['sim_run']} | "
-                         f"{c['sim_success']} | {_pct(c['share'])} | {ci} | {_pct(c['share_validated'])} | "
-                         f"{_pct(c['success_2d_and_sim'])} | {fails} |")
-    if any(c["infeasible_2d_run"] for types in summary["methods"].values() for c in types.values()):
-        lines += ["", "## 2D-infeasible tools run in sim (pose search)", "", "| method | type | run | sim success |",
-                  "|---|---|---|---|"]
-        for method, types in summary["methods"].items():
-            for t, c in types.items():
-                lines.append(f"| {method} | {t} | {c['infeasible_2d_run']} | {c['sim_success_2d_infeasible']} |")
-    times = [(m, c["all"]["seconds_per_tool"]) for m, c in summary["methods"].items()]
-    if any(s["n"] for _, s in times):
-        lines += ["", "## Seconds per tool (intake + CoACD + scene + IK + rollout; every pose tried)", "",
-                  "| method | n | median | p90 |", "|---|---|---|---|"]
-        lines += [f"| {m} | {s['n']} | {s['median']:.2f} | {s['p90']:.2f} |" for m, s in times if s["n"]]
-        if summary.get("stage_median_s"):
-            lines += ["", "Median per stage [s]: " + ", ".join(f"{k[2:]} {v:.3f}"
-                                                              for k, v in summary["stage_median_s"].items())]
-    videos = [(r["key"], r["video"]) for r in summary.get("rows", []) if r.get("video")]
-    if videos:
-        lines += ["", "## Example rollouts", ""] + [f"- `{k}`: [video]({v})" for k, v in videos]
-    for title, key in (("2D-feasible tools the arm failed with", "failures"), ("Errors", "errors")):
-        items = summary[key]
-        lines += ["", f"## {title}: {len(items)}", ""]
-        for d in items[:max_listed]:
-            video = f" [video]({d['video']})" if d.get("video") else ""
-            lines.append(f"- `{d['key']}` ({d['type']}): {d['reason']}: {d['detail']}{video}")
-        if len(items) > max_listed:
-            lines.append(f"- ... {len(items) - max_listed} more in {JSON_NAME}")
-    return "\n".join(lines) + "\n"
-
-
-def write_imagined_report(rows: list[ImaginedRow], out_dir: str, meta: dict | None = None) -> dict:
-    """Writes ``imagined_sim.json`` (meta, summary, one row per tool) and ``imagined_sim.md``; returns the summary."""
-    summary = summarize_imagined(rows)
-    meta = meta or {}
-    os.makedirs(out_dir, exist_ok=True)
-    row_dicts = [_row_dict(r) for r in rows]
-    write_rows_json(os.path.join(out_dir, JSON_NAME), {"meta": meta, **summary}, row_dicts)
-    write_text(os.path.join(out_dir, MD_NAME), markdown_imagined({**summary, "rows": row_dicts}, header=meta_header(meta)))
-    return summary
-
-
-def _row_dict(r: ImaginedRow) -> dict:
-    e = r.entry
-    d: dict[str, Any] = {"key": e.key, "method": e.method, "type": e.scenario, "index": e.index,
-                         "feasible_2d": e.feasible_2d, "reason_2d": e.reason_2d,
-                         "pose_2d": None if e.pose is None else e.pose.to_dict()}
-    if r.sim is not None:
-        d["sim"] = sim_dict(r.sim)
-        d["video"] = r.sim.video
-    return d

@@ -12,10 +12,11 @@ import trimesh
 from models.tools import footprint, tool_mesh
 from sim.feasibility import check
 from sim.specs import Pose, TaskSpec, ToolSpec
-from validate import ValidateConfig, cli_main, run_imagined
+from validate import ImaginedRun, ValidateConfig, cli_main, run_imagined
 from validate.errors import ConfigError
 from validate.hulls import HullConfig
-from validate.imagined import load_entries, mesh_footprint, meshes_root, wilson
+from validate.imagined import load_entries, mesh_footprint, meshes_root
+from validate.imagined_report import wilson
 from validate.poses import PoseSearchConfig
 
 STICK = ToolSpec("stick", 0.45, 0.03, 0.02)
@@ -63,7 +64,7 @@ def test_shares_per_method_and_type_with_errors_and_a_video(eval_dir, cfg, tmp_p
     assert entries["task-driven/0000_A"].pose == Pose.from_dict(
         json.loads((eval_dir / "meshes/task-driven/0000_A.json").read_text())["verdict"]["pose"])
 
-    summary = run_imagined(eval_dir, tmp_path, workers=1, cfg=cfg)
+    summary = run_imagined(ImaginedRun(str(eval_dir), out=str(tmp_path)), cfg)
     td, rw = summary["methods"]["task-driven"], summary["methods"]["random-walk"]
     assert td["all"]["imagined"] == 4 and td["all"]["feasible_2d"] == 3 and td["all"]["sim_run"] == 3
     assert td["A"]["sim_success"] == 1 and td["A"]["share"] == 1.0, summary["failures"]
