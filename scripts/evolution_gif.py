@@ -18,6 +18,7 @@ import imageio.v2 as imageio
 import numpy as np
 from PIL import Image
 
+from sim.dataset.store import atomic_path
 from sim.specs import SCENARIO_TYPES
 
 
@@ -60,10 +61,9 @@ def main() -> int:
         raise SystemExit(f"no evolution video at {missing}; run `toolsynth demo --out {args.demo}` first")
     frames = tile([read_frames(q, args.scale) for q in paths], args.columns)
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = args.out.with_name(f".{args.out.name}.tmp")
-    frames[0].save(tmp, format="GIF", save_all=True, append_images=frames[1:], duration=round(1000 / args.fps),
-                   loop=0, optimize=True)
-    tmp.replace(args.out)
+    with atomic_path(args.out) as tmp:
+        frames[0].save(tmp, format="GIF", save_all=True, append_images=frames[1:], duration=round(1000 / args.fps),
+                       loop=0, optimize=True)
     print(f"wrote {args.out}: {len(frames)} frames, {args.out.stat().st_size / 1e6:.2f} MB")
     return 0
 
