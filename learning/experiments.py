@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import logging
+import re
 import time
 from concurrent.futures import Executor
 from dataclasses import asdict, dataclass
@@ -63,6 +64,9 @@ class EvalConfig:
       strips: tool-evolution strips drawn per method.
       seed: seed of the input views and the random walk.
       optimizer: ``adam`` (appendix B: all experiments use Adam) or ``sgd`` for the gradient methods.
+      random_walk_scale: the random walk's per-dimension step scale: ``gradient`` (η |∂L/∂z_T|, the
+        paper's words) or ``matched`` (an extension: the magnitude of ``optimizer``'s step from the
+        same gradients; ``learning.imagination``).
       imagination_split: split whose infeasible (task, tool) items are the imagination instances:
         ``test-imagination`` for Table 1, ``val`` to study settings without touching the test set.
       methods: imagination methods to run: task-driven, task-unaware, random-walk, oracle.
@@ -95,6 +99,7 @@ class EvalConfig:
     strips: int = 10
     seed: int = 0
     optimizer: str = "adam"
+    random_walk_scale: str = "gradient"
     imagination_split: str = "test-imagination"
     methods: tuple[str, ...] = IMAGINATION_METHODS
     selection: bool = True
@@ -113,6 +118,11 @@ class EvalConfig:
         if self.n < 0 or self.strips < 0:
             raise LearningError(f"--n and --strips must be >= 0, got {self.n}, {self.strips}")
         check_region(self.latent_region, self.latent_space)
+        try:  # checked here, before any work, and said with the flags' names
+            self.imagine_config("gradient")
+        except LearningError as exc:
+            raise LearningError(re.sub(r"ImagineConfig\.(\w+)", lambda m: "--" + m[1].replace("_", "-"),
+                                       str(exc))) from None
         if self.imagination_split not in IMAGINATION_SPLITS:
             raise LearningError(f"--imagination-split must be one of {list(IMAGINATION_SPLITS)}, "
                                 f"got {self.imagination_split!r}")
@@ -124,6 +134,12 @@ class EvalConfig:
         if bad or (self.imagination and not self.methods):
             raise LearningError(f"--methods must be some of {list(IMAGINATION_METHODS)}, got {list(self.methods)}")
         object.__setattr__(self, "methods", tuple(self.methods))
+
+    def imagine_config(self, method: str) -> ImagineConfig:
+        """The imagination settings of a method's run (``gradient`` or ``random-walk``)."""
+        return ImagineConfig(method, self.lr, self.max_steps, self.threshold, seed=self.seed,
+                             optimizer=self.optimizer, random_walk_scale=self.random_walk_scale,
+                             snapshots=tuple(s for s in ImagineConfig().snapshots if s <= self.max_steps))
 
 
 def balanced_subset(scenarios: np.ndarray, n: int) -> list[int]:
@@ -281,8 +297,7 @@ def _run_eval(cfg: EvalConfig, device, out: Path, executor: Executor | None) -> 
             region = fit_region(model, Path(cfg.data), cfg.latent_region, cfg.latent_space, device, cfg.seed)
             encoded[variant] = (*encode_instances(model, img_ds, device), region)
         z0, zg, region = encoded[variant]
-        icfg = ImagineConfig(kind, cfg.lr, cfg.max_steps, cfg.threshold, seed=cfg.seed, optimizer=cfg.optimizer,
-                             snapshots=tuple(s for s in ImagineConfig().snapshots if s <= cfg.max_steps))
+        icfg = cfg.imagine_config(kind)
         members = sigmas[variant][1] if kind == "gradient" and variant in sigmas else None
         res = imagine_in_region(task_bound_logits(model, zg, members), z0, icfg, region)
         timings[f"{method}_imagine_s"] = time.perf_counter() - t1

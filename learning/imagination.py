@@ -10,8 +10,15 @@ gradient of -log σ shrinks as σ nears 1 and σ ≥ γ = 0.997 is out of reach 
 Adam's normalised steps reach it.
 
 The random-walk baseline takes the same number of steps, each an isotropic Gaussian draw
-scaled per dimension by the magnitude of the same gradient, η |∂L/∂z_T| ⊙ ε with ε ~ N(0, I):
-steps as large as the gradient method's, in random directions. It stops by the same rule.
+scaled per dimension by the magnitude of the same gradient, η |∂L/∂z_T| ⊙ ε with ε ~ N(0, I),
+and stops by the same rule. The paper (§4) gives "the absolute value of the ground-truth
+gradient ... as the variance" of the draw, "to match the step size of our approach"; as the
+scale of a plain gradient step η g, that matches SGD's step, not Adam's, which moves about η
+per dimension whatever |g| is (38 times η |g| at the warm starts of ``task-driven.pt``, and
+more as σ nears 1). ``random_walk_scale="matched"`` (an extension) scales each draw by the
+magnitude of the step the configured optimiser would take from the same gradients instead.
+Each step draws ε for every instance, stopped or not, so an instance's walk does not depend on
+when the others stop.
 
 Everything is batched over instances; ``logits_fn(z, idx)`` gets the still-active rows and
 their instance indices (sorted), so the caller can pair them with each instance's task
@@ -26,6 +33,7 @@ coordinates of the training latents instead of z_T itself.
 from __future__ import annotations
 
 import logging
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -38,6 +46,7 @@ from learning.errors import LearningError
 log = logging.getLogger(__name__)
 METHODS = ("gradient", "random-walk")
 OPTIMIZERS = ("adam", "sgd")
+RANDOM_WALK_SCALES = ("gradient", "matched")
 ADAM_BETAS, ADAM_EPS = (0.9, 0.999), 1e-8  # torch.optim.Adam defaults
 LogitsFn = Callable[[Tensor, Tensor], Tensor]
 
@@ -56,6 +65,9 @@ class ImagineConfig:
       threshold: stop once σ's success probability reaches γ (paper §4: 0.997).
       snapshots: steps at which z_T is recorded for evolution figures (plus the final step).
       seed: seed of the random walk's draws.
+      random_walk_scale: the random walk's per-dimension step scale: ``gradient``, η |∂L/∂z_T|
+        (paper §4, as the module docstring reads it), or ``matched``, the magnitude of the step
+        ``optimizer`` would take from the same gradients (an extension; with ``sgd`` the same).
     """
 
     method: str = "gradient"
@@ -65,16 +77,22 @@ class ImagineConfig:
     snapshots: tuple[int, ...] = (0, 10, 30, 100, 300, 1000, 3000, 10_000)
     seed: int = 0
     optimizer: str = "adam"
+    random_walk_scale: str = "gradient"
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
             raise LearningError(f"ImagineConfig.method must be one of {list(METHODS)}, got {self.method!r}")
         if self.optimizer not in OPTIMIZERS:
             raise LearningError(f"ImagineConfig.optimizer must be one of {list(OPTIMIZERS)}, got {self.optimizer!r}")
-        if not self.lr > 0:
-            raise LearningError(f"ImagineConfig.lr must be positive, got {self.lr}")
-        if self.max_steps < 0:
-            raise LearningError(f"ImagineConfig.max_steps must be >= 0, got {self.max_steps}")
+        if self.random_walk_scale not in RANDOM_WALK_SCALES:
+            raise LearningError(f"ImagineConfig.random_walk_scale must be one of {list(RANDOM_WALK_SCALES)}, "
+                                f"got {self.random_walk_scale!r}")
+        if not 0 < self.lr < math.inf:
+            raise LearningError(f"ImagineConfig.lr must be positive and finite, got {self.lr}")
+        if not isinstance(self.max_steps, int) or self.max_steps < 0:
+            raise LearningError(f"ImagineConfig.max_steps must be an int >= 0, got {self.max_steps!r}")
+        if not isinstance(self.seed, int) or self.seed < 0:
+            raise LearningError(f"ImagineConfig.seed must be an int >= 0, got {self.seed!r}")
         if not 0 < self.threshold <= 1:
             raise LearningError(f"ImagineConfig.threshold must be in (0, 1], got {self.threshold}")
 
@@ -118,12 +136,6 @@ def _loss_and_grad(logits_fn: LogitsFn, z: Tensor, idx: Tensor) -> tuple[Tensor,
     return torch.softmax(logits.detach(), dim=1)[:, 1], grad
 
 
-def random_walk_step(grad: Tensor, lr: float, generator: torch.Generator | None = None) -> Tensor:
-    """η |g| ⊙ ε, ε ~ N(0, I): the baseline's step for gradient g (B, D)."""
-    eps = torch.randn(grad.shape, generator=generator, device=grad.device, dtype=grad.dtype)
-    return lr * grad.abs() * eps
-
-
 class _Adam:
     """Adam on the rows of z, each row its own problem: moments per row, one shared step count
     (rows only ever leave the active set, so every active row has taken the same steps)."""
@@ -158,8 +170,11 @@ def imagine(logits_fn: LogitsFn, z0: Tensor, cfg: ImagineConfig = ImagineConfig(
     # step's large temporaries leave, and fragment the heap by about one batch of z per step
     history = torch.zeros(cfg.max_steps + 1, B, dtype=z.dtype)
     snapshots: dict[int, Tensor] = {}
-    gen = torch.Generator(device=z.device).manual_seed(cfg.seed) if cfg.method == "random-walk" else None
-    adam = _Adam(z) if cfg.optimizer == "adam" else None
+    if cfg.method not in ("gradient", "random-walk"):  # a method of METHODS without its step rule here
+        raise LearningError(f"imagine: no step rule for method {cfg.method!r}")
+    walk = cfg.method == "random-walk"
+    gen = torch.Generator(device=z.device).manual_seed(cfg.seed) if walk else None
+    adam = _Adam(z) if cfg.optimizer == "adam" and (not walk or cfg.random_walk_scale == "matched") else None
     for step in range(cfg.max_steps + 1):
         idx = torch.nonzero(active).squeeze(1)
         full = len(idx) == B  # every row still active: no gathers and scatters
@@ -179,12 +194,11 @@ def imagine(logits_fn: LogitsFn, z0: Tensor, cfg: ImagineConfig = ImagineConfig(
         if done.any():
             keep = ~done
             idx, g, full = idx[keep], g[keep.to(g.device)], False
-        if cfg.method == "gradient":
-            delta = adam.step(idx, g, cfg.lr) if adam is not None else -cfg.lr * g
-        elif cfg.method == "random-walk":
-            delta = random_walk_step(g, cfg.lr, gen)
-        else:  # a method of METHODS without its step rule here
-            raise LearningError(f"imagine: no step rule for method {cfg.method!r}")
+        # the gradient method's step; the random walk takes its magnitude (``gradient``: SGD's)
+        delta = adam.step(idx, g, cfg.lr) if adam is not None else -cfg.lr * g
+        if walk:
+            eps = torch.randn(z.shape, generator=gen, device=z.device, dtype=z.dtype)  # every row, as said above
+            delta = delta.abs() * (eps if full else eps[idx.to(z.device)])
         if full:
             z = z.add_(delta) if project is None else project(z + delta)
         else:

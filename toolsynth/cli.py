@@ -233,7 +233,7 @@ def build_parser() -> argparse.ArgumentParser:
     from learning.ensemble import EnsembleConfig
     from learning.experiments import IMAGINATION_METHODS, IMAGINATION_SPLITS, EvalConfig
     from learning.hardening import HardenConfig
-    from learning.imagination import METHODS, OPTIMIZERS
+    from learning.imagination import METHODS, OPTIMIZERS, RANDOM_WALK_SCALES
     from learning.latent import LATENT_SPACES
     from learning.train import TrainConfig
     from sim.dataset.build import BuildConfig
@@ -282,7 +282,8 @@ def build_parser() -> argparse.ArgumentParser:
     ev = sub.add_parser("eval", help="tool selection and tool imagination: Table 1, figures, meshes")
     add_dataclass_args(ev, EvalConfig, choices={"methods": list(IMAGINATION_METHODS), "optimizer": list(OPTIMIZERS),
                                                 "latent_space": list(LATENT_SPACES),
-                                                "imagination_split": list(IMAGINATION_SPLITS)})
+                                                "imagination_split": list(IMAGINATION_SPLITS),
+                                                "random_walk_scale": list(RANDOM_WALK_SCALES)})
     ev.set_defaults(func=cmd_eval)
 
     hd = sub.add_parser("harden", help="extension: fine-tune σ on its own imagined tools, judged by the 2D check")

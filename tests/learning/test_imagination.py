@@ -9,12 +9,12 @@ import torch
 
 from learning.errors import LearningError
 from learning.imagination import (
+    RANDOM_WALK_SCALES,
     ImagineConfig,
     LatentRegion,
     PrincipalCoordinates,
     imagine,
     imagine_in_coordinates,
-    random_walk_step,
 )
 from learning.judge import judge_mesh, judge_meshes, judge_workers, mesh_defect, parallel_map
 from learning.oracle import oracle
@@ -192,15 +192,28 @@ def test_budget_exhausted_is_not_reached():
     assert not res.reached.any() and (res.steps == 20).all() and res.trajectory.shape == (21, 2)
 
 
-def test_random_walk_step_scale_follows_the_gradient_magnitude():
-    g = torch.tensor([[0.0, 0.1, -2.0, 5.0]]).repeat(20000, 1)
-    gen = torch.Generator().manual_seed(0)
-    steps = random_walk_step(g, lr=0.01, generator=gen)
-    std = steps.std(dim=0)
-    expected = 0.01 * g[0].abs()
-    assert torch.allclose(std, expected, rtol=0.03, atol=1e-12)
-    assert steps.mean(dim=0).abs().max() < 0.05 * 0.01 * 5.0 + 1e-12  # isotropic, zero mean
+@pytest.mark.parametrize("scale", RANDOM_WALK_SCALES)
+def test_random_walk_step_scale_follows_the_rule(scale):
+    # σ's success logit w·z: at z = 0, p = 1/2 and ∂(-log p)/∂z = -w/2 for every instance
+    w = torch.tensor([0.0, 0.2, -4.0, 10.0])
+    cfg = ImagineConfig(method="random-walk", lr=0.01, max_steps=1, random_walk_scale=scale)
+    steps = imagine(linear_predictor(w), torch.zeros(20000, 4), cfg).z  # one step from z = 0
+    # gradient: η |g|; matched: Adam's first step, η g / (|g| + ε) = η sign(g)
+    expected = 0.01 * (w.abs() / 2 if scale == "gradient" else torch.sign(w.abs()))
+    assert torch.allclose(steps.std(dim=0), expected, rtol=0.03, atol=1e-12)
+    assert (steps.mean(dim=0).abs() <= 0.05 * expected + 1e-12).all()  # isotropic, zero mean
     assert (steps[:, 0] == 0).all()
+
+
+def test_a_random_walk_does_not_depend_on_when_the_others_stop():
+    w = torch.randn(8)
+    cfg = ImagineConfig(method="random-walk", lr=0.1, max_steps=50, seed=3)
+    far = -3 * w / w.norm()  # σ well below γ: walks all 50 steps
+    sure = 100 * w / w.norm()  # σ ≥ γ at once: stops at step 0
+    a = imagine(linear_predictor(w), torch.stack([torch.zeros(8), far]), cfg)
+    b = imagine(linear_predictor(w), torch.stack([torch.zeros(8), sure]), cfg)
+    assert b.steps[1] == 0 and a.steps[1] > 0
+    assert torch.equal(a.z[0], b.z[0]) and torch.equal(a.trajectory[:, 0], b.trajectory[:, 0])
 
 
 def test_random_walk_is_seeded():
