@@ -140,6 +140,21 @@ def load_weights(module: nn.Module, state: dict[str, torch.Tensor], source: str 
     module.load_state_dict({k: state[k].to(dtype=own[k].dtype) for k in own})
 
 
+def weights_digest(model: nn.Module, skip: str | None = None) -> str:
+    """SHA-256 of a model's weights in key order (those whose key starts with ``skip`` left out) as
+    float32, floating ones first rounded to float16 as checkpoints ship them, so a file and its
+    half-precision copy have one digest."""
+    import hashlib
+
+    h = hashlib.sha256()
+    for k, v in sorted(model.state_dict().items()):
+        if skip is None or not k.startswith(skip):
+            h.update(k.encode())
+            v = v.detach().cpu()
+            h.update((v.half() if v.is_floating_point() else v).float().contiguous().numpy().tobytes())
+    return h.hexdigest()
+
+
 def load_model(path: str | os.PathLike, map_location: str | torch.device = "cpu"):
     """A ``ToolSynthModel`` built from a checkpoint's model config with its weights (eval mode).
 

@@ -14,7 +14,6 @@ file cannot be used with another checkpoint by mistake.
 from __future__ import annotations
 
 import copy
-import hashlib
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -31,6 +30,7 @@ from learning.checkpoint import (
     load_model,
     load_weights,
     save_checkpoint,
+    weights_digest,
 )
 from learning.errors import LearningError
 
@@ -53,13 +53,8 @@ class EnsembleConfig:
 
 
 def encoder_digest(model: nn.Module) -> str:
-    """SHA-256 of every weight but σ's (ψ, ψ', φ) as float32, in key order: what an ensemble shares."""
-    h = hashlib.sha256()
-    for k, v in sorted(model.state_dict().items()):
-        if not k.startswith(SIGMA):
-            h.update(k.encode())
-            h.update(v.detach().float().cpu().contiguous().numpy().tobytes())
-    return h.hexdigest()
+    """The digest of every weight but σ's (ψ, ψ', φ; ``weights_digest``): what an ensemble shares."""
+    return weights_digest(model, skip=SIGMA)
 
 
 def build_ensemble(checkpoint: str | os.PathLike, members: list[str | os.PathLike], out: str | os.PathLike) -> Path:

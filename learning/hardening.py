@@ -33,6 +33,7 @@ from learning.checkpoint import (
     load_model,
     load_weights,
     save_checkpoint,
+    weights_digest,
     write_json,
 )
 from learning.config import field_defaults, to_dict
@@ -193,6 +194,8 @@ def _harden(cfg: HardenConfig, executor: Executor | None) -> dict:
     # an already hardened checkpoint hardens on: its rounds stay on record, and a run of the
     # checkpoint it came from is not resumed with it
     settings["previous_hardening"] = base.config.get("hardening")
+    # two checkpoints of one stage, step and data (task-driven.pt and task-driven-sharp.pt) differ here
+    settings["checkpoint_digest"] = weights_digest(model)
     start, history, pool = 0, [], _Pairs(*(torch.empty(0, d, device=device)
                                            for d in (TASK_LATENT, model.cfg.tool_encoder.latent)),
                                          torch.empty(0, dtype=torch.long, device=device))
@@ -235,13 +238,17 @@ def _resume(path: Path, cfg: HardenConfig, settings: dict, base: Checkpoint, sig
     """(rounds done, history, labelled pool) of a stopped run, its σ and optimiser loaded; refused
     when the run had other settings or another checkpoint."""
     state = load_checkpoint(path, device)
-    old = field_defaults(HardenConfig) | state.config  # fields added since the run started: their defaults
-    differ = {k: old.get(k) for k, v in settings.items() if k not in MOVABLE and old.get(k) != v}
-    differ |= {f"checkpoint {k}": getattr(state, k) for k in ("stage", "step", "data_fingerprint")
+    # fields added since the run started take their defaults; a run from before the digest was
+    # recorded is matched by the checkpoint's stage, step and data alone
+    old = field_defaults(HardenConfig) | {"checkpoint_digest": settings["checkpoint_digest"]} | state.config
+    differ = {k: (old.get(k), v) for k, v in settings.items() if k not in MOVABLE and old.get(k) != v}
+    differ |= {f"checkpoint {k}": (getattr(state, k), getattr(base, k)) for k in ("stage", "step", "data_fingerprint")
                if getattr(state, k) != getattr(base, k)}
     if differ:
-        raise LearningError(f"{path}: this run was started with other settings (there {differ}); resume "
-                            f"with the same flags and checkpoint, or a new --out")
+        said = "; ".join(f"{k}: {a!r} there, {b!r} now" for k, (a, b) in differ.items())
+        raise LearningError(f"{path}: this run was started with other settings or another checkpoint ({said}); "
+                            f"resume with the same flags and checkpoint (only {', '.join(MOVABLE)} may change), "
+                            f"or give a new --out")
     load_weights(sigma, {k[len("classifier."):]: v for k, v in state.model.items()}, str(path))
     opt.load_state_dict(state.optimizer)
     t = state.trainer

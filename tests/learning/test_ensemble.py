@@ -78,6 +78,8 @@ def test_ensemble_file_round_trip_and_refusals(tiny_run, tmp_path):
         load_sigmas(td, model)
     with pytest.raises(LearningError, match="differ from"):
         build_ensemble(td, [tu], tmp_path / "bad.pt")
+    half = save_checkpoint(tmp_path / "half.pt", load_checkpoint(members[0]), half=True)  # as harden ships it
+    build_ensemble(td, [half], tmp_path / "from_half.pt")  # a float16 copy of ψ, ψ', φ is the same encoder
     with pytest.raises(LearningError, match="at least one"):
         build_ensemble(td, [], tmp_path / "bad.pt")
     assert not (tmp_path / "bad.pt").exists()

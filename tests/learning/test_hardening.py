@@ -56,8 +56,8 @@ def test_harden_changes_only_sigma_and_resumes(small_dataset, tiny_run, tmp_path
             "--val-items", "10", "--latent-space", "principal", "--latent-region", "1", "--imagine-lr", "0.1"]
     assert main([*args, "--rounds", "1"]) == 0
     first = (tmp_path / "round1.pt").read_bytes()
-    state = load_checkpoint(tmp_path / "state.pt")  # as a run from before the field real_share existed
-    del state.config["real_share"]
+    state = load_checkpoint(tmp_path / "state.pt")  # as a run from before real_share and the digest existed
+    del state.config["real_share"], state.config["checkpoint_digest"]
     save_checkpoint(tmp_path / "state.pt", state)
     assert main([*args, "--rounds", "2"]) == 0  # resumes (the missing field at its default): round 1 is not run again
     assert (tmp_path / "round1.pt").read_bytes() == first
@@ -75,7 +75,7 @@ def test_harden_changes_only_sigma_and_resumes(small_dataset, tiny_run, tmp_path
     assert main([*args, "--rounds", "1"]) == 2  # fewer rounds than done would ship an older round
     assert "has finished 2 rounds" in capsys.readouterr().err
     assert main([*args[:-2], "--imagine-lr", "0.2", "--rounds", "3"]) == 2  # resuming with other settings
-    assert "'imagine_lr': 0.1" in capsys.readouterr().err
+    assert "imagine_lr: 0.1 there, 0.2 now" in capsys.readouterr().err
     moved = tmp_path.parent / f"{tmp_path.name}-moved"
     shutil.copytree(tmp_path, moved)  # a run folder moved elsewhere still resumes
     moved_args = [a if a != str(tmp_path) else str(moved) for a in args]
@@ -83,7 +83,13 @@ def test_harden_changes_only_sigma_and_resumes(small_dataset, tiny_run, tmp_path
     assert json.loads((moved / "history.json").read_text())[2] == history[2]
     other = [a if a != str(base) else str(tiny_run / "task-unaware" / "best.pt") for a in moved_args]
     assert main([*other, "--rounds", "4"]) == 2  # but not from another checkpoint
-    assert "'checkpoint stage': 'task-driven'" in capsys.readouterr().err
+    assert "checkpoint stage: 'task-driven' there, 'task-unaware' now" in capsys.readouterr().err
+    twin = load_checkpoint(base)  # the same stage, step and data, other weights
+    key = next(k for k, v in twin.model.items() if k.startswith("decoder.") and v.is_floating_point())
+    twin.model[key] = twin.model[key] + 0.01
+    save_checkpoint(tmp_path.parent / "twin.pt", twin)
+    assert main([*[a if a != str(base) else str(tmp_path.parent / "twin.pt") for a in moved_args], "--rounds", "4"]) == 2
+    assert "checkpoint_digest" in capsys.readouterr().err
     again = [a if a != str(moved) else str(tmp_path.parent / f"{tmp_path.name}-again") for a in moved_args]
     again = [a if a != str(base) else str(moved / "hardened.pt") for a in again]
     assert main([*again, "--rounds", "1"]) == 0  # a hardened checkpoint hardens on, its rounds on record
