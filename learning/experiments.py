@@ -36,6 +36,7 @@ from learning.latent import (
     task_bound_logits,
 )
 from learning.stats import Rate, paired_by_type, rates_by_type
+from learning.train_config import check_device, resolve_device
 from sim.dataset.store import atomic_path
 from sim.specs import SCENARIO_TYPES
 
@@ -113,6 +114,7 @@ class EvalConfig:
     def __post_init__(self) -> None:
         if self.workers < 1:
             raise LearningError(f"--workers must be >= 1, got {self.workers}")
+        check_device(self.device)
         if len(self.checkpoints) != 2:
             raise LearningError(f"--checkpoints needs the two variants' files, got {len(self.checkpoints)}")
         if self.n < 0 or self.strips < 0:
@@ -187,8 +189,6 @@ def export_meshes(out: Path, reader, indices: list[int], vertices: np.ndarray, f
 
 def run_eval(cfg: EvalConfig) -> dict:
     """Runs both experiments and writes Table 1, the figures and the meshes into ``cfg.out``."""
-    from learning.train_config import resolve_device
-
     device = resolve_device(cfg.device)
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)

@@ -44,6 +44,7 @@ from learning.imagination import ImagineConfig, PrincipalCoordinates
 from learning.judge import judge_workers
 from learning.latent import check_region, decode, encode_instances, fit_region, imagine_in_region, task_bound_logits
 from learning.networks import TASK_LATENT
+from learning.train_config import check_device, resolve_device
 
 log = logging.getLogger(__name__)
 STATE = "state.pt"  # resume state: the last finished round's σ, optimiser and labelled latents
@@ -108,6 +109,12 @@ class HardenConfig:
         for name in ("rounds", "workers", "items", "max_steps", "steps", "batch_size", "real_items", "val_items"):
             if getattr(self, name) < 1:
                 raise LearningError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(self, name)}")
+        if not isinstance(self.seed, int) or self.seed < 0:
+            raise LearningError(f"--seed must be an int >= 0, got {self.seed!r}")
+        check_device(self.device)
+        if not all(1 <= s <= self.max_steps for s in self.snapshots):  # step 0 is the warm start, not imagined
+            raise LearningError(f"--snapshots must be steps in 1..--max-steps ({self.max_steps}), got "
+                                f"{list(self.snapshots)}")
         if not 0 <= self.real_share < 1:
             raise LearningError(f"--real-share must be in [0, 1), got {self.real_share}")
         if not (self.lr > 0 and self.imagine_lr > 0):
@@ -166,7 +173,6 @@ def harden(cfg: HardenConfig) -> dict:
 
 
 def _harden(cfg: HardenConfig, executor: Executor | None) -> dict:
-    from learning.train_config import resolve_device
     from sim.dataset.torch_data import ToolTaskDataset
 
     device = resolve_device(cfg.device)

@@ -44,11 +44,11 @@ def check_region(latent_region: float, latent_space: str) -> None:
 def stored_imagination(ckpt: Checkpoint) -> tuple[PrincipalCoordinates | None, float]:
     """(principal coordinates, step size) that a hardened checkpoint's σ was hardened for
     (``learning.hardening``), so it imagines without the dataset; (None, the paper's 0.01) for any
-    other checkpoint."""
+    other checkpoint. Only principal coordinates are stored: a σ hardened on z_T with a clipping
+    box (``--latent-space z --latent-region v``) gets its step size here, not its box."""
     coords = PrincipalCoordinates.from_state(ckpt.extras)
-    if coords is None:
-        return None, ImagineConfig.lr
-    return coords, float(ckpt.config["hardening"]["imagine_lr"])
+    hardening = ckpt.config.get("hardening")
+    return coords, float(hardening["imagine_lr"]) if hardening else ImagineConfig.lr
 
 
 class TaskBoundSigma:

@@ -19,10 +19,15 @@ LR_SCHEDULES = ("constant", "cosine")
 STAGES = ("recon", "task-driven", "task-unaware")
 
 
-def resolve_device(device: str) -> torch.device:
-    """``auto`` -> CUDA when present, else CPU; otherwise ``cpu``, ``cuda`` or ``cuda:N``."""
+def check_device(device: str) -> None:
+    """Raises unless ``device`` is ``auto``, ``cpu``, ``cuda`` or ``cuda:N`` (``--device``)."""
     if not re.fullmatch(r"auto|cpu|cuda(:\d+)?", str(device)):
         raise LearningError(f"--device must be auto, cpu, cuda or cuda:N, got {device!r}")
+
+
+def resolve_device(device: str) -> torch.device:
+    """``auto`` -> CUDA when present, else CPU; otherwise ``cpu``, ``cuda`` or ``cuda:N``."""
+    check_device(device)
     if device == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
     if device.startswith("cuda") and not torch.cuda.is_available():
@@ -96,7 +101,7 @@ class TrainConfig:
             v = getattr(self, name)
             if not isinstance(v, int) or v < 1:
                 raise LearningError(f"TrainConfig.{name} must be a positive int, got {v!r}")
-        for name in ("num_workers", "val_items", "recon_val_items", "final_val_items"):
+        for name in ("num_workers", "val_items", "recon_val_items", "final_val_items", "seed"):
             v = getattr(self, name)
             if not isinstance(v, int) or v < 0:
                 raise LearningError(f"TrainConfig.{name} must be an int >= 0, got {v!r}")
@@ -116,8 +121,7 @@ class TrainConfig:
         if not self.select_scenarios or not all(isinstance(s, int) and 0 <= s < n for s in self.select_scenarios):
             raise LearningError(f"TrainConfig.select_scenarios must be ints in 0..{n - 1} ({', '.join(SCENARIO_TYPES)}), "
                                 f"got {self.select_scenarios!r}")
-        if not re.fullmatch(r"auto|cpu|cuda(:\d+)?", self.device):
-            raise LearningError(f"--device must be auto, cpu, cuda or cuda:N, got {self.device!r}")
+        check_device(self.device)
         object.__setattr__(self, "select_scenarios", tuple(self.select_scenarios))
 
     @staticmethod

@@ -100,3 +100,24 @@ def test_harden_changes_only_sigma_and_resumes(small_dataset, tiny_run, tmp_path
     assert main([*resumed, "--rounds", "4"]) == 2  # the plain checkpoint's run is not resumed with it
     assert "previous_hardening" in capsys.readouterr().err
 
+
+
+def test_a_checkpoint_imagines_with_the_step_size_it_was_hardened_for():
+    from learning.checkpoint import Checkpoint
+    from learning.latent import stored_imagination
+
+    def ck(config):
+        return Checkpoint(1, "task-driven", config, {}, 0, "sha256:x", "0", {})
+
+    assert stored_imagination(ck({})) == (None, 0.01)  # the paper's step size
+    # hardened on z_T (no principal coordinates stored): its step size still holds
+    assert stored_imagination(ck({"hardening": {"imagine_lr": 0.05, "latent_space": "z"}})) == (None, 0.05)
+
+
+def test_harden_config_rejects_a_bad_seed_device_or_snapshot():
+    with pytest.raises(LearningError, match="--seed"):
+        HardenConfig("x.pt", "data", "out", seed=-1)
+    with pytest.raises(LearningError, match="--device"):
+        HardenConfig("x.pt", "data", "out", device="gpu")
+    with pytest.raises(LearningError, match="--snapshots"):  # step 0 is never imagined, 5000 never reached
+        HardenConfig("x.pt", "data", "out", snapshots=(0, 5000))
