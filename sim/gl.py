@@ -15,11 +15,23 @@ import sys
 from sim.errors import RenderError
 
 BACKENDS = ("egl", "osmesa")
+#: The values MuJoCo takes (``mujoco/__init__.py``): the headless backends and GLFW's window.
+MUJOCO_GL_VALUES = (*BACKENDS, "glfw")
 _PROBE = "import mujoco; c = mujoco.GLContext(16, 16); c.make_current(); c.free()"
 _HINT = (
     "install Mesa's EGL (Debian: apt-get install libegl1 libgl1) or OSMesa "
     "(apt-get install libosmesa6), or set MUJOCO_GL to a backend that works here"
 )
+
+
+def context_error(exc: BaseException) -> RenderError:
+    """The error for a GL context or MuJoCo render context that would not start (``exc``)."""
+    if LAST_ERROR:
+        return RenderError(LAST_ERROR)
+    chosen = os.environ.get("MUJOCO_GL", "")
+    return RenderError(f"could not start OpenGL with MUJOCO_GL={chosen!r} ({type(exc).__name__}: {exc}); "
+                       + ("glfw needs a display; " if chosen == "glfw" else "")
+                       + "unset MUJOCO_GL to let toolsynth probe " + " and ".join(BACKENDS) + ", or " + _HINT)
 
 
 def probe(backend: str, timeout: float = 60.0) -> str | None:
@@ -45,12 +57,17 @@ LAST_ERROR: str | None = None
 def configure(strict: bool = True) -> str:
     """Chooses and exports the GL backend; returns its name.
 
-    Raises RenderError if none works, unless ``strict`` is False: then the reason is kept in
-    ``LAST_ERROR`` and rendering fails later with it, while commands that never render still run.
+    Raises RenderError for a ``MUJOCO_GL`` that MuJoCo does not know, and if no backend works,
+    unless ``strict`` is False: then the reason is kept in ``LAST_ERROR`` and rendering fails
+    later with it, while commands that never render still run.
     """
     global LAST_ERROR
     chosen = os.environ.get("MUJOCO_GL", "").strip().lower()
     if chosen:
+        if chosen not in MUJOCO_GL_VALUES:  # importing mujoco would fail with a traceback
+            raise RenderError(f"MUJOCO_GL={os.environ['MUJOCO_GL']!r} is not a MuJoCo GL backend; valid values are "
+                              f"{', '.join(MUJOCO_GL_VALUES)} (egl and osmesa need no display), or leave it unset "
+                              "and toolsynth picks a headless one that works")
         return chosen
     if "mujoco" in sys.modules:
         # Too late to choose: mujoco has already read the (unset) variable.

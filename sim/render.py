@@ -7,6 +7,8 @@ about 150 ms, an ``MjrContext`` for a new model about 7 ms and a 128 x 128 image
 
 from __future__ import annotations
 
+import sys
+
 import numpy as np
 import trimesh
 
@@ -23,18 +25,20 @@ def _gl_context(size: int):
     import mujoco
 
     if _GL_CONTEXT is None or size > _GL_SIZE:
+        from sim import gl
+
+        error = None
+        hook, sys.unraisablehook = sys.unraisablehook, lambda _: None  # a half-made GLContext fails in __del__ too
         try:
-            ctx = mujoco.GLContext(max(size, 512), max(size, 512))
-            ctx.make_current()
-        except Exception as exc:  # mujoco raises several types depending on the backend
-            import os
-
-            from sim import gl
-
-            raise RenderError(
-                gl.LAST_ERROR or f"could not start a headless OpenGL context with "
-                f"MUJOCO_GL={os.environ.get('MUJOCO_GL')!r}: {exc}; set MUJOCO_GL=egl or osmesa"
-            ) from exc
+            try:
+                ctx = mujoco.GLContext(max(size, 512), max(size, 512))
+                ctx.make_current()
+            except Exception as exc:  # noqa: BLE001 - mujoco raises several types depending on the backend
+                error = gl.context_error(exc)
+        finally:  # the half-made context is freed with the exception, before this
+            sys.unraisablehook = hook
+        if error is not None:
+            raise error
         _GL_CONTEXT, _GL_SIZE = ctx, max(size, 512)
     _GL_CONTEXT.make_current()
     return _GL_CONTEXT
@@ -52,7 +56,12 @@ class ModelRenderer:
         self.size = size
         self._scene = mujoco.MjvScene(model, maxgeom=max(1000, model.ngeom + 10))
         self._option = mujoco.MjvOption()
-        self._ctx = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_150)
+        try:
+            self._ctx = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_150)
+        except mujoco.FatalError as exc:  # a context that started without a working GL (glfw, no display)
+            from sim import gl
+
+            raise gl.context_error(exc) from exc
         mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._ctx)
         self._rect = mujoco.MjrRect(0, 0, size, size)
         self._camera = mujoco.MjvCamera()

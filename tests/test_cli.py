@@ -94,6 +94,12 @@ def test_every_subcommand_help_renders(command, capsys):
     assert "usage:" in out and "``" not in out  # the docstrings' markup is not shown
 
 
+def test_a_mujoco_gl_that_mujoco_does_not_know_is_an_error_not_a_traceback(monkeypatch, capsys):
+    monkeypatch.setenv("MUJOCO_GL", "foo")
+    assert main(["--version"]) == 2
+    assert "MUJOCO_GL='foo' is not a MuJoCo GL backend; valid values are egl, osmesa, glfw" in capsys.readouterr().err
+
+
 def test_doctor(capsys):
     assert main(["doctor"]) == 0
     assert "rendered" in capsys.readouterr().out

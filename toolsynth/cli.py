@@ -323,8 +323,13 @@ def _errors() -> tuple[type[BaseException], ...]:
 
 def main(argv: list[str] | None = None) -> int:
     from sim import gl
+    from sim.errors import RenderError
 
-    gl.configure(strict=False)  # before anything imports mujoco; renders fail later with the reason
+    try:
+        gl.configure(strict=False)  # before anything imports mujoco; renders fail later with the reason
+    except RenderError as exc:  # a MUJOCO_GL that mujoco's import would refuse
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     argv = list(sys.argv[1:] if argv is None else argv)
     args = build_parser().parse_args(argv)
     # force: dm_control configures the root logger on import, which would silence ours.
