@@ -27,6 +27,7 @@ def test_demo_writes_a_report(tmp_path):
     assert len(imagined) == 5 and {r["space"] for r in imagined} == {"principal coordinates"}
     assert {r["sigmas"] for r in imagined} == {3} and "task-driven-hardened-sigmas.pt" in report  # and its σ ensemble
     assert any(r["verdict"]["feasible"] for r in imagined)
+    assert "the task-driven model (task-driven-hardened.pt)" in report  # the variant the checkpoint records
     # every 2D-feasible imagined tool has its rollout video, and their last frames one sheet
     tried = [r for r in summary["sim"] if r["tool"].startswith("imagined")]
     assert len(tried) == sum(r["verdict"]["feasible"] for r in imagined)

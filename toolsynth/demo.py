@@ -64,7 +64,7 @@ class DemoConfig:
 
 
 def imagine_for_tasks(cfg: DemoConfig, tasks: list, images: list, warm: list[ToolSpec], out: Path) -> list[dict]:
-    """Imagines one tool per task from its warm-start tool with the task-driven checkpoint."""
+    """Imagines one tool per task from its warm-start tool with the checkpoint (task-driven by default)."""
     import trimesh
 
     from learning.checkpoint import load_model
@@ -82,7 +82,7 @@ def imagine_for_tasks(cfg: DemoConfig, tasks: list, images: list, warm: list[Too
                               np.stack(images), cfg.sigmas, max_steps=cfg.max_steps,
                               snapshots=video_steps(cfg.max_steps))
     res, verts, faces, template = run.result, run.final, run.faces, run.template
-    draw_evolution(model, tasks, images, res, out / "evolution.png", n=len(tasks), title="task-driven")
+    draw_evolution(model, tasks, images, res, out / "evolution.png", n=len(tasks), title=ck.stage)
     draw_trajectories(res, [t.scenario for t in tasks], out / "sigma.png", run.config.threshold,
                       title="σ during imagination")
     results = []
@@ -94,7 +94,8 @@ def imagine_for_tasks(cfg: DemoConfig, tasks: list, images: list, warm: list[Too
         video = write_evolution_video(model, task, images[k], res, out / f"evolution_{task.scenario}.mp4", k=k)
         results.append({"scenario": task.scenario, "steps": int(res.steps[k]), "sigma": float(res.prob[k]),
                         "verdict": verdict.to_dict(), "mesh": path.name, "video": video.name, "vertices": verts[k],
-                        "lr": run.config.lr, "space": run.space, "sigmas": run.sigmas})
+                        "lr": run.config.lr, "space": run.space, "sigmas": run.sigmas, "variant": ck.stage,
+                        "threshold": run.config.threshold, "reached": bool(res.reached[k])})
     return results
 
 
@@ -261,15 +262,17 @@ def report_lines(cfg: DemoConfig, tasks: list, verdicts: list, warm_names: list[
         ensemble = (f" for all {k} σ of {Path(cfg.sigmas).name}, following the least convinced"
                     if k > 1 else "")
         lines += ["## Imagined tools", "",
-                  (f"From each task's first infeasible toolkit tool, the task-driven model ({cfg.checkpoint.name}) "
-                  f"imagines a tool by activation maximisation {how}, up to {cfg.max_steps} steps, stop at "
-                  f"σ ≥ 0.997{ensemble}); the decoded mesh is judged by the 2D check on its top-down silhouette."), "",
+                  (f"From each task's first infeasible toolkit tool, the {imagined[0]['variant']} model "
+                  f"({cfg.checkpoint.name}) imagines a tool by activation maximisation {how}, up to "
+                  f"{cfg.max_steps} steps, stop at σ ≥ {imagined[0]['threshold']}{ensemble}); the decoded mesh is "
+                  "judged by the 2D check on its top-down silhouette."), "",
                   "| type | warm start | steps | σ | 2D verdict | mesh | evolution |", "|---|---|---|---|---|---|---|"]
         for name, r in zip(warm_names, imagined):
             v = r["verdict"]
-            lines.append(f"| {r['scenario']} | {name} | {r['steps']} | {r['sigma']:.3f} | "
-                         f"{'feasible' if v['feasible'] else 'infeasible: ' + v['reason']} | {r['mesh']} | "
-                         f"[{r['video']}]({r['video']}) |")
+            sigma = f"{r['sigma']:.4f}" + ("" if r["reached"] else f" (below {r['threshold']}: the step budget ran out)")
+            lines.append(f"| {r['scenario']} | {name} | {r['steps']} | {sigma} | "
+                         f"{'feasible' if v['feasible'] else 'infeasible: ' + v['reason']} | "
+                         f"[{r['mesh']}]({r['mesh']}) | [{r['video']}]({r['video']}) |")
         lines += ["", "![evolution](evolution.png)", "", "![sigma](sigma.png)", ""]
     else:
         lines += [f"No checkpoint at {cfg.checkpoint}: imagination skipped.", ""]
