@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from sim.dataset.store import write_text
 from validate.report import meta_header, sim_dict, write_rows_json
 from validate.verdict import ERROR, SimVerdict
 
@@ -173,10 +174,8 @@ def write_report(rows: list[CrossRow], out_dir: str, meta: dict | None = None, n
     os.makedirs(out_dir, exist_ok=True)
     meta = meta or {}
     write_rows_json(os.path.join(out_dir, "crosscheck.json"), {"meta": meta, **summary}, [_row_dict(r) for r in rows])
-    with open(os.path.join(out_dir, "crosscheck.md"), "w") as fh:
-        fh.write(markdown(summary, header=meta_header(meta)))
-        if notes:
-            fh.write("\n" + notes.rstrip() + "\n")
+    write_text(os.path.join(out_dir, "crosscheck.md"),
+               markdown(summary, header=meta_header(meta)) + ("\n" + notes.rstrip() + "\n" if notes else ""))
     return summary
 
 

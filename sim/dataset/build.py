@@ -188,7 +188,8 @@ def make_task(cfg: BuildConfig, lib: _Library, i: int, ccfg: CheckConfig = Check
             break
     else:
         raise DatasetError(f"task {i} ({scenario}): no tools with labels {want} in a library of {cfg.library} "
-                           f"after {MAX_TASK_ATTEMPTS} tasks; use a larger --library")
+                           f"after {MAX_TASK_ATTEMPTS} tasks; use a larger --library, after deleting {cfg.split_dir} "
+                           "(a split keeps the settings it was started with) or in another --out")
     ids, verdicts = found
     solvable = -1
     if sd.mode == "imagination":
