@@ -247,13 +247,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--version", action=_Version, help="print the code version (package version + git commit)")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    demo = sub.add_parser("demo", help="tasks of every type, tools judged by the 2D check, a report with figures")
+    demo = sub.add_parser("demo", help="one task per type: the 2D check, imagination with videos, the robot check",
+                          description=(
+        "One task of each type A-E with the shipped checkpoints, no dataset needed: a toolkit of five tools judged "
+        "by the paper's 2D check, a tool imagined from each task's first infeasible one (hardened σ by default), "
+        "and the JACO arm in MuJoCo trying the feasible tools. Writes into --out: report.md and report.json, "
+        "verdicts.png, tool_views.png, evolution.png, sigma.png, evolution_<type>.mp4, imagined_<type>.obj, "
+        "validate/ (rollout videos) and robot_check.png."))
     add_dataclass_args(demo, DemoConfig)
     demo.set_defaults(func=cmd_demo)
 
     data = sub.add_parser("data", help="build, inspect and draw datasets")
     dsub = data.add_subparsers(dest="data_command", required=True, metavar="ACTION")
-    b = dsub.add_parser("build", help="build or resume one split (atomic shards, worker processes)")
+    b = dsub.add_parser("build", help="build or resume one split (atomic shards, worker processes)", description=(
+        "Build (or resume) a dataset split into --out/<split>: tools-NNNN.h5 (the rendered tool library), "
+        "tasks-NNNN.h5 (tasks, labels, proving poses, task images), build.json (the settings) and, once every "
+        "shard is written, manifest.json. Shards are written atomically; re-run the same command to resume."))
     add_dataclass_args(b, BuildConfig, choices={"split": [*SPLITS, "all"]})
     b.add_argument("--quiet", action="store_true", help="no progress bar")
     b.set_defaults(func=cmd_data_build)
@@ -269,28 +278,49 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--per-cell", type=int, default=2, help="examples per type and label (default: 2)")
     s.set_defaults(func=cmd_data_show, out_kind="file")
 
-    tr = sub.add_parser("train", help="train psi, psi', phi and sigma with the paper's curriculum")
+    tr = sub.add_parser("train", help="train ψ, ψ', φ and σ with the paper's curriculum", description=(
+        "The paper's curriculum (appendix B): the reconstruction stage (ψ, ψ'), then the predictor stage of each "
+        "variant. Writes into --out: config.json, metrics.json, tensorboard/ and a folder per stage (recon/, "
+        "task-driven/, task-unaware/) with latest.pt (resumable), best.pt (the lowest validation task loss), "
+        "final.pt and model.pt (best.pt in half precision, for shipping). Re-run the same command to resume."))
     tr.add_argument("--data", type=Path, required=True, help="dataset directory (train and val splits)")
     tr.add_argument("--tiny", action="store_true", help="start from TrainConfig.tiny (smoke runs, tests)")
     add_dataclass_args(tr, TrainConfig, base=TrainConfig())
     tr.set_defaults(func=cmd_train)
 
-    rd = sub.add_parser("refine-decoder", help="extension: train psi' further, alone, at a sharper rasterizer sigma")
+    rd = sub.add_parser("refine-decoder", help="extension: train ψ' further, alone, at a sharper rasterizer blur",
+                        description=(
+        "An extension: train the mesh decoder ψ' of a checkpoint on alone, with the soft rasterizer's blur σ "
+        "(--sigma-px2, px², not the success predictor σ) sharper than the curriculum's. Writes into --out: "
+        "latest.pt (resumable), best.pt, refine.json and model.pt; --also writes copies of other checkpoints of "
+        "the same ψ with this ψ' put in."))
     add_dataclass_args(rd, DecoderRefineConfig)
     rd.set_defaults(func=cmd_refine_decoder)
 
-    ev = sub.add_parser("eval", help="tool selection and tool imagination: Table 1, figures, meshes")
+    ev = sub.add_parser("eval", help="tool selection and tool imagination: Table 1, figures, meshes", description=(
+        "The paper's two experiments on the test splits: tool selection and tool imagination (task-driven, "
+        "task-unaware, random walk, oracle). Writes into --out: table1.md and table1.json (per type and total, "
+        "mean ± 95% interval, and the methods compared instance by instance), evolution_<method>.png, "
+        "sigma_<method>.png and meshes/<method>/<index>_<type>.obj with a JSON sidecar (task, 2D verdict, σ)."))
     add_dataclass_args(ev, EvalConfig, choices={"methods": list(IMAGINATION_METHODS), "optimizer": list(OPTIMIZERS),
                                                 "latent_space": list(LATENT_SPACES),
                                                 "imagination_split": list(IMAGINATION_SPLITS),
                                                 "random_walk_scale": list(RANDOM_WALK_SCALES)})
     ev.set_defaults(func=cmd_eval)
 
-    hd = sub.add_parser("harden", help="extension: fine-tune σ on its own imagined tools, judged by the 2D check")
+    hd = sub.add_parser("harden", help="extension: fine-tune σ on its own imagined tools, judged by the 2D check",
+                        description=(
+        "An extension: rounds of imagining tools for infeasible training tasks, judging every decoded latent with "
+        "the 2D check, and fine-tuning σ alone on those labels and the dataset's own pairs. Writes into --out: "
+        "round<k>.pt after every round, state.pt (resumable), history.json and hardened.pt (the last round in "
+        "half precision). Re-run the same command, with more --rounds if wanted, to resume."))
     add_dataclass_args(hd, HardenConfig, choices={"latent_space": list(LATENT_SPACES)})
     hd.set_defaults(func=cmd_harden)
 
-    en = sub.add_parser("ensemble", help="extension: one file of several σ that imagination must all convince")
+    en = sub.add_parser("ensemble", help="extension: one file of several σ that imagination must all convince",
+                        description=(
+        "An extension: write the σ of --members (hardening rounds of --checkpoint) into one file for --sigmas of "
+        "eval, imagine and demo; imagination then follows the least convinced σ and stops when all reach γ."))
     add_dataclass_args(en, EnsembleConfig)
     en.set_defaults(func=cmd_ensemble, out_kind="file")
 
@@ -307,7 +337,9 @@ def build_parser() -> argparse.ArgumentParser:
     validate.build_parser(va)
     va.set_defaults(func=None)
 
-    doc = sub.add_parser("doctor", help="check the headless GL backend and library versions")
+    doc = sub.add_parser("doctor", help="check the headless GL backend and library versions", description=(
+        "Render one task image with the chosen headless GL backend (MUJOCO_GL: egl or osmesa, probed when unset) "
+        "and print the versions of the libraries that matter."))
     doc.set_defaults(func=cmd_doctor)
     return p
 
