@@ -113,6 +113,12 @@ def run_tool(task: TaskSpec, mesh: Any, pose: Pose | None = None, cfg: ValidateC
     detail = chosen.detail
     if len(attempts) > 1 and chosen.reason != SUCCESS:
         detail += "; other poses: " + ", ".join(a.reason for a in attempts[1:])
+    elif len(attempts) > 1:  # a success at a later pose says so: the pose it reports is not the one given
+        before = [a.reason for a in attempts[:-1]]
+        ranked_before = len(before) - (pose is not None)
+        which = " and ".join(([] if pose is None else ["the given pose"])
+                             + ([f"{ranked_before} ranked pose{'s' * (ranked_before > 1)}"] if ranked_before else []))
+        detail += f"; at pose {len(attempts)} tried: {which} failed ({', '.join(before)})"
     path = _record(scene, task, fp, chosen, z_min, cfg, video) if video else None
     stats["total"] = clock.total()
     return SimVerdict(chosen.reason == SUCCESS, chosen.reason, detail, chosen.pose, stats, path)

@@ -118,6 +118,18 @@ def test_target_out_of_reach_is_unreachable(cfg):
     assert verdict.reason == "unreachable", verdict.detail
 
 
+def test_a_success_at_a_later_pose_says_the_given_one_failed(cfg):
+    import dataclasses
+
+    from validate.poses import PoseSearchConfig
+
+    task = TaskSpec("A", (0.0, 0.25))
+    retry = dataclasses.replace(cfg, search=PoseSearchConfig(retry_given_pose=True))
+    verdict = run_tool(task, tool_mesh(STICK), Pose(5.0, 0.0, 0.0), retry)  # 5 m off the table
+    assert verdict.success and verdict.pose != Pose(5.0, 0.0, 0.0)
+    assert "at pose 2 tried: the given pose failed (unreachable)" in verdict.detail, verdict.detail
+
+
 def test_plan_needing_the_arm_past_the_boundary_is_boundary(cfg):
     # 2D-feasible (4 cm of tool behind y_b), but the 5 cm-radius hand cannot hold it behind the line.
     task = TaskSpec("A", (0.0, 0.10))
