@@ -57,7 +57,7 @@ class EvalConfig:
       checkpoints: the task-driven and the task-unaware checkpoint (each file names its variant).
       data: dataset root holding ``test-selection`` and ``test-imagination``.
       out: directory for table1.md, table1.json, figures and the imagined meshes.
-      n: instances per experiment, spread evenly over the types (0 = the whole split).
+      n: instances per experiment, the same number of each type (0 = the whole split).
       max_steps: imagination step budget S (paper §4: 10,000).
       lr: imagination step size η (paper §4: 0.01).
       threshold: success threshold γ (paper §4: 0.997).
@@ -119,6 +119,9 @@ class EvalConfig:
             raise LearningError(f"--checkpoints needs the two variants' files, got {len(self.checkpoints)}")
         if self.n < 0 or self.strips < 0:
             raise LearningError(f"--n and --strips must be >= 0, got {self.n}, {self.strips}")
+        if self.n % len(SCENARIO_TYPES):  # spread evenly, or the per-type rates would weigh types unevenly
+            raise LearningError(f"--n must be 0 (every instance) or a multiple of {len(SCENARIO_TYPES)} (the same "
+                                f"number of each type {', '.join(SCENARIO_TYPES)}), got {self.n}")
         check_region(self.latent_region, self.latent_space)
         try:  # checked here, before any work, and said with the flags' names
             self.imagine_config("gradient")

@@ -254,6 +254,12 @@ def test_eval_rejects_wrong_checkpoints(tiny_run, small_dataset, tmp_path, capsy
     assert main(["eval", "--checkpoints", str(bad), str(bad), "--data", str(small_dataset[0]),
                  "--out", str(tmp_path)]) == 2
     assert "bad.pt" in capsys.readouterr().err
+    for flags, said in ((["--n", "3"], "--n must be 0 (every instance) or a multiple of 5"),
+                        (["--lr", "-1"], "--lr must be positive"),
+                        (["--random-walk-scale", "matched", "--max-steps", "-1"], "--max-steps must be an int >= 0")):
+        assert main(["eval", "--checkpoints", str(bad), str(bad), "--data", str(small_dataset[0]),
+                     "--out", str(tmp_path / "x"), *flags]) == 2
+        assert said in capsys.readouterr().err  # before any checkpoint is read
 
 
 def test_imagine_with_the_shipped_hardened_checkpoint_uses_its_coordinates(tmp_path):
