@@ -4,7 +4,8 @@
         --pair runs/c:task-unaware runs/a:task-unaware --out docs/benchmarks/paired_val.json
 
 Each ``RUN:METHOD`` names a ``toolsynth eval`` output folder and one of its imagination methods;
-the verdicts are read from the mesh sidecars (``RUN/meshes/METHOD/*.json``). Each ``--pair A B``
+the verdicts are read from the mesh sidecars (``RUN/meshes/METHOD/*.json``), or from the robot
+check's ``RUN/imagined_sim.json`` where the meshes are not kept. Each ``--pair A B``
 compares A with B on the instances both ran (they must be the same set): the difference of
 their success rates, A minus B, per type and in all, with its 95% interval and McNemar's exact
 p (``learning.stats.paired_difference``). Two settings whose intervals overlap can still differ
@@ -25,14 +26,21 @@ from toolsynth.cliutil import command_line
 
 
 def outcomes(spec: str) -> tuple[dict[int, bool], dict[int, str]]:
-    """``RUN:METHOD`` -> (instance index -> passed the 2D check, instance index -> type)."""
+    """``RUN:METHOD`` -> (instance index -> passed the 2D check, instance index -> type), from the
+    mesh sidecars, or for a run whose meshes are not kept, from the rows of its robot check
+    (``RUN/imagined_sim.json``, ``toolsynth validate --imagined``), which list every imagined tool."""
     run, _, method = spec.rpartition(":")
     folder = Path(run) / "meshes" / method
     sidecars = [json.loads(f.read_text()) for f in sorted(folder.glob("*.json"))]
-    if not run or not sidecars:
-        raise LearningError(f"{spec}: expected RUN:METHOD with mesh sidecars in {folder}/*.json, found none")
-    return ({s["index"]: bool(s["verdict"]["feasible"]) for s in sidecars},
-            {s["index"]: s["task"]["scenario"] for s in sidecars})
+    if run and sidecars:
+        return ({s["index"]: bool(s["verdict"]["feasible"]) for s in sidecars},
+                {s["index"]: s["task"]["scenario"] for s in sidecars})
+    report = Path(run) / "imagined_sim.json"
+    rows = [r for r in json.loads(report.read_text())["rows"] if r["method"] == method] if report.is_file() else []
+    if not run or not rows:
+        raise LearningError(f"{spec}: expected RUN:METHOD with mesh sidecars in {folder}/*.json or {method}'s "
+                            f"rows in {report}, found neither")
+    return {r["index"]: bool(r["feasible_2d"]) for r in rows}, {r["index"]: r["type"] for r in rows}
 
 
 def main() -> None:

@@ -156,6 +156,12 @@ def test_train_eval_imagine_end_to_end(small_dataset, tiny_run, tmp_path):
     assert from_images["task_source"] == "image" and from_images["task"]["scenario"] == verdict["task"]["scenario"]
     assert (from_images["sigma"], from_images["steps"]) == (verdict["sigma"], verdict["steps"])  # the same inputs
     assert np.allclose(from_images["task"]["target"], verdict["task"]["target"], atol=1 / 128)
+    assert not (again / "tool.json").exists()  # the tool came as images: no spec to write
+    specs = tmp_path / "imagine-from-specs"  # and again from the specs the first run wrote
+    assert main(["imagine", "--checkpoint", str(td), "--task", str(im / "task.json"), "--tool", str(im / "tool.json"),
+                 "--out", str(specs), "--max-steps", "10"]) == 0
+    from_specs = json.loads((specs / "verdict.json").read_text())
+    assert (from_specs["sigma"], from_specs["steps"]) == (verdict["sigma"], verdict["steps"])
     assert main(["imagine", "--checkpoint", str(td), *images, "--out", str(again)]) == 2  # the mask is missing
     import imageio.v3 as iio
 

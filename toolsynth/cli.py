@@ -327,7 +327,8 @@ def build_parser() -> argparse.ArgumentParser:
     im = sub.add_parser("imagine", help="imagine a tool for one task from one warm-start tool", description=(
         "Imagine a tool for one task from one warm-start tool, taken from a dataset, from specs or from images. "
         "Writes into --out: evolution.png and evolution.mp4 (the tool as imagination changes it), sigma.png, "
-        "imagined.obj, warm_start.obj, verdict.json, task.json, pose.json (when the 2D check accepts the tool), "
+        "imagined.obj, warm_start.obj, verdict.json, task.json and tool.json (the warm start, unless it came as "
+        "images: --task and --tool repeat the run), pose.json (when the 2D check accepts the tool), "
         "inputs/ (the model's input images) and, with --robot and a tool the 2D check accepts, robot.json and "
         "robot.mp4 (the JACO arm's verdict and rollout)."))
     add_dataclass_args(im, ImagineArgs, choices={"method": list(METHODS), "optimizer": list(OPTIMIZERS)})

@@ -34,8 +34,10 @@ class ImagineArgs:
       out: directory for the evolution figure and video, the meshes and the verdict.
       data: a split directory (e.g. data/test-imagination) to take the task and tool from.
       index: task index in --data.
-      task: TaskSpec as JSON text or a .json file (instead of --data).
-      tool: ToolSpec as JSON text or a .json file (instead of --data).
+      task: TaskSpec as JSON text or a .json file (instead of --data), as an earlier run's task.json.
+      tool: ToolSpec as JSON text or a .json file (instead of --data), as an earlier run's tool.json:
+        e.g. {"kind": "hook", "handle_length": 0.3, "handle_width": 0.03, "thickness": 0.02,
+        "hook_length": 0.1, "hook_side": "left", "texture": 0} (metres; stick or hook, left or right).
       task_image: a top-down task image (PNG, square, a multiple of 128 px, the dataset's camera)
         instead of --task; the 2D check judges the geometry read off it.
       tool_image: one tool view (PNG, square RGB, a multiple of 128 px, the dataset's tool camera)
@@ -139,16 +141,18 @@ def dataset_size(img: np.ndarray) -> np.ndarray:
     return np.round(pool(img, IMAGE_SIZE)).astype(np.uint8)
 
 
-def load_inputs(args: ImagineArgs) -> tuple[TaskSpec, np.ndarray, np.ndarray, np.ndarray]:
-    """(task, task image (128,128,3) uint8, tool view RGB (128,128,3) uint8, silhouette (128,128) bool)."""
+def load_inputs(args: ImagineArgs) -> tuple[TaskSpec, np.ndarray, np.ndarray, np.ndarray, ToolSpec | None]:
+    """(task, task image (128,128,3) uint8, tool view RGB (128,128,3) uint8, silhouette (128,128) bool,
+    the warm-start tool's spec: None when it came as images)."""
     if args.data is not None:
         from sim.dataset.reader import SplitReader
 
         r = SplitReader(args.data)
         if not 0 <= args.index < len(r):
             raise SpecError(f"--index {args.index} out of range for {args.data} ({len(r)} tasks)")
-        rgb, sil = r.tool_views(int(r.tool_ids[args.index][0]), [args.view])
-        return r.task(args.index), r.task_image(args.index), rgb[0], sil[0]
+        tool_id = int(r.tool_ids[args.index][0])
+        rgb, sil = r.tool_views(tool_id, [args.view])
+        return r.task(args.index), r.task_image(args.index), rgb[0], sil[0], r.tool_spec(tool_id)
     if args.task_image is not None:
         from sim.task_image import task_from_image
 
@@ -169,13 +173,13 @@ def load_inputs(args: ImagineArgs) -> tuple[TaskSpec, np.ndarray, np.ndarray, np
         rgb, sil = dataset_size(view), dataset_size(mask.max(axis=-1) > 0)
         if not sil.any():
             raise SpecError(f"--tool-silhouette {args.tool_silhouette}: the mask is empty")
-        return task, image, rgb, sil
+        return task, image, rgb, sil, None
     from models.tools import tool_mesh
     from sim.render import render_tool_views
 
     tool = ToolSpec.from_dict(_json(args.tool, "--tool"))
     rgb, sil = render_tool_views(tool_mesh(tool), tool.texture)
-    return task, image, rgb[args.view], sil[args.view]
+    return task, image, rgb[args.view], sil[args.view], tool
 
 
 def write_inputs(out: Path, image: np.ndarray, rgb: np.ndarray, sil: np.ndarray) -> None:
@@ -203,7 +207,7 @@ def imagine_one(args: ImagineArgs) -> dict:
 
     model, ck = load_model(args.checkpoint, resolve_device(args.device))
     model.requires_grad_(False)
-    task, image, rgb, sil = load_inputs(args)
+    task, image, rgb, sil, tool = load_inputs(args)
     run = imagine_from_images(model, ck, rgb[None], sil[None], image[None], args.sigmas, method=args.method,
                               lr=args.lr, max_steps=args.max_steps, threshold=args.threshold, seed=args.seed,
                               optimizer=args.optimizer,
@@ -227,7 +231,9 @@ def imagine_one(args: ImagineArgs) -> dict:
                "verdict": after.to_dict(), "method": args.method, "lr": cfg.lr,
                "space": run.space, "sigmas": run.sigmas}
     write_json(out / "task.json", task.to_dict())  # for ``toolsynth validate --task``
-    for name in ("pose.json", "robot.json", "robot.mp4"):
+    if tool is not None:
+        write_json(out / "tool.json", tool.to_dict())  # the warm start, for ``--tool``: the run repeats from its files
+    for name in ("pose.json", "robot.json", "robot.mp4") + (("tool.json",) if tool is None else ()):
         (out / name).unlink(missing_ok=True)  # not an earlier run's
     write_json(out / "verdict.json", summary)  # this run's, should the robot check be stopped
     if after.pose is not None:
