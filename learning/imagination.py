@@ -14,9 +14,10 @@ scaled per dimension by the magnitude of the same gradient, η |∂L/∂z_T| ⊙
 and stops by the same rule. The paper (§4) gives "the absolute value of the ground-truth
 gradient ... as the variance" of the draw, "to match the step size of our approach"; as the
 scale of a plain gradient step η g, that matches SGD's step, not Adam's, which moves about η
-per dimension whatever |g| is (38 times η |g| at the warm starts of ``task-driven.pt``, and
-more as σ nears 1). ``random_walk_scale="matched"`` (an extension) scales each draw by the
-magnitude of the step the configured optimiser would take from the same gradients instead.
+per dimension whatever |g| is: far more than η |g| where the gradient is small, as it is when
+σ nears 1. So this walk slows down where σ is confident, and lingers there.
+``random_walk_scale="matched"`` (an extension) scales each draw by the magnitude of the step
+the configured optimiser would take from the same gradients instead.
 Each step draws ε for every instance, stopped or not, so an instance's walk does not depend on
 when the others stop.
 
