@@ -227,6 +227,8 @@ def principal_axes(z: Tensor, variance: float, who: str = "principal_axes") -> t
     share = torch.cumsum(sv ** 2, 0) / (sv ** 2).sum()
     k = int((share < variance - 1e-6).sum()) + 1  # the first axis whose cumulative share reaches it
     k = min(k, int((sd > sd[0] * 1e-6).sum()))
+    if k == 0:  # every latent the same (a collapsed encoder): no axis to step along
+        raise LearningError(f"{who}: the {len(z)} latents have no spread; a region needs latents that differ")
     return mean, vt[:k].T, sd[:k]
 
 
@@ -257,8 +259,8 @@ class LatentRegion:
 
     def __call__(self, z: Tensor) -> Tensor:
         if self.axes is None:
-            return torch.maximum(torch.minimum(z, self.high), self.low)
-        coords = torch.maximum(torch.minimum((z - self.mean) @ self.axes, self.high), self.low)
+            return torch.clamp(z, self.low, self.high)
+        coords = torch.clamp((z - self.mean) @ self.axes, self.low, self.high)
         return self.mean + coords @ self.axes.T
 
 
@@ -312,7 +314,7 @@ class PrincipalCoordinates:
         return (z - self.mean) @ self.inverse
 
     def clip(self, c: Tensor) -> Tensor:
-        return torch.maximum(torch.minimum(c, self.high), self.low)
+        return torch.clamp(c, self.low, self.high)
 
 
 def imagine_in_coordinates(logits_fn: LogitsFn, z0: Tensor, cfg: ImagineConfig,

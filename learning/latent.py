@@ -64,14 +64,17 @@ class TaskBoundSigma:
 
     def __init__(self, sigma: nn.Module, z_task: Tensor) -> None:
         net = sigma.net
+        kinds = [type(m).__name__ for m in net]
+        if kinds != ["Linear", "ELU", "Linear", "ELU", "Linear"]:
+            raise LearningError(f"σ must be appendix B's Linear-ELU-Linear-ELU-Linear MLP, got {'-'.join(kinds)}")
+        if any(m.alpha != 1 for m in net[1::2]):
+            raise LearningError(f"σ's ELUs must have alpha = 1 (the closed-form gradient assumes it), got "
+                                f"{[m.alpha for m in net[1::2]]}")
         first, d_task = net[0], z_task.shape[1]
         self.const = (z_task @ first.weight[:, :d_task].T + first.bias).detach()  # (N, H1)
         self.w_tool = first.weight[:, d_task:].detach()  # (H1, D)
         self._every = torch.arange(len(z_task), device=z_task.device)
         self.rest = net[1:]
-        kinds = [type(m) for m in net]
-        if kinds != [nn.Linear, nn.ELU, nn.Linear, nn.ELU, nn.Linear] or any(m.alpha != 1 for m in net[1::2]):
-            raise LearningError(f"σ must be appendix B's Linear-ELU-Linear-ELU-Linear MLP, got {kinds}")
         self.w2, self.b2 = net[2].weight.detach(), net[2].bias.detach()
         w3, b3 = net[4].weight.detach(), net[4].bias.detach()
         self.w3 = w3[1] - w3[0]  # success minus failure logit, (H2,)

@@ -10,7 +10,7 @@ from sim.specs import SCENARIO_TYPES
 
 
 @torch.no_grad()
-def select_tools(model: ToolSynthModel, dataset, batch_size: int = 32, device: str | torch.device = "cpu",
+def select_tools(model: ToolSynthModel, dataset, batch_size: int = 32, device: str | torch.device | None = None,
                  num_workers: int = 0, mirror: bool = False) -> dict[str, list]:
     """Runs selection over a ``test-selection`` dataset (items with 3 tools).
 
@@ -24,6 +24,7 @@ def select_tools(model: ToolSynthModel, dataset, batch_size: int = 32, device: s
     Returns:
       {"chosen": [int], "correct": [bool], "types": [str], "probs": [[p0, p1, p2]]} per task.
     """
+    device = model.faces.device if device is None else device  # default: where the model is, not moved
     model.eval().to(device)
     out: dict[str, list] = {"chosen": [], "correct": [], "types": [], "probs": []}
     for batch in DataLoader(dataset, batch_size=batch_size, num_workers=num_workers):
