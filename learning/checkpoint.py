@@ -28,6 +28,7 @@ __all__ = ["Checkpoint", "CheckpointError", "code_version", "load_checkpoint", "
 FORMAT = "toolsynth-checkpoint"
 FORMAT_VERSION = 1
 ENSEMBLE_STAGE = "sigma-ensemble"  # a file of extra σ only (``learning.ensemble``), not a whole model
+MODEL_VARIANTS = ("task-driven", "task-unaware")  # the stages of a whole trained model (paper §4)
 _REQUIRED = ("format", "format_version", "step", "stage", "config", "model_config", "seed", "data_fingerprint",
              "code_version", "model")
 
@@ -138,6 +139,15 @@ def load_weights(module: nn.Module, state: dict[str, torch.Tensor], source: str 
             f"shape mismatches {shapes[:3]}"
         )
     module.load_state_dict({k: state[k].to(dtype=own[k].dtype) for k in own})
+
+
+def load_variant(path: str | os.PathLike, map_location: str | torch.device = "cpu"):
+    """``load_model`` of a trained variant's checkpoint, frozen; refused for a reconstruction-stage
+    or ensemble file. Returns (model, checkpoint)."""
+    model, ckpt = load_model(path, map_location)
+    if ckpt.stage not in MODEL_VARIANTS:
+        raise CheckpointError(f"{path}: a {ckpt.stage!r} checkpoint; expected one of {list(MODEL_VARIANTS)}")
+    return model.requires_grad_(False), ckpt
 
 
 def weights_digest(model: nn.Module, skip: str | None = None) -> str:

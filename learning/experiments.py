@@ -21,7 +21,7 @@ import numpy as np
 from torch import Tensor, nn
 from torch.utils.data import Subset
 
-from learning.checkpoint import write_json
+from learning.checkpoint import MODEL_VARIANTS, write_json
 from learning.data import item_labels
 from learning.errors import LearningError
 from learning.imagination import ImagineConfig, ImagineResult
@@ -41,7 +41,6 @@ from sim.dataset.store import atomic_path
 from sim.specs import SCENARIO_TYPES
 
 log = logging.getLogger(__name__)
-VARIANTS = ("task-driven", "task-unaware")
 IMAGINATION_METHODS = ("task-driven", "task-unaware", "random-walk", "oracle")
 IMAGINATION_SPLITS = ("test-imagination", "val")
 #: Method pairs compared instance by instance (``learning.stats.paired_difference``): the paper's
@@ -202,18 +201,15 @@ def run_eval(cfg: EvalConfig) -> dict:
 def _load_models(cfg: EvalConfig, device) -> tuple[dict[str, nn.Module], dict[str, dict]]:
     """The task-driven and the task-unaware model of ``cfg.checkpoints``, frozen, by variant, and
     what Table 1 records of each checkpoint."""
-    from learning.checkpoint import load_model
+    from learning.checkpoint import load_variant
 
     models, meta = {}, {}
     for path in cfg.checkpoints:
-        model, ck = load_model(path, device)
-        if ck.stage not in VARIANTS:
-            raise LearningError(f"{path}: a {ck.stage!r} checkpoint; expected one of {list(VARIANTS)}")
-        model.requires_grad_(False)
+        model, ck = load_variant(path, device)
         models[ck.stage] = model
         meta[ck.stage] = {"path": str(path), "step": ck.step, "data_fingerprint": ck.data_fingerprint,
                           "code_version": ck.code_version}
-    if set(models) != set(VARIANTS):
+    if set(models) != set(MODEL_VARIANTS):
         raise LearningError(f"--checkpoints must hold one task-driven and one task-unaware model, got {list(models)}")
     return models, meta
 

@@ -30,7 +30,7 @@ from learning.checkpoint import (
     Checkpoint,
     code_version,
     load_checkpoint,
-    load_model,
+    load_variant,
     load_weights,
     save_checkpoint,
     weights_digest,
@@ -39,7 +39,7 @@ from learning.checkpoint import (
 from learning.config import field_defaults, to_dict
 from learning.data import item_groups, item_labels, stratified
 from learning.errors import LearningError
-from learning.experiments import VARIANTS, judge_all
+from learning.experiments import judge_all
 from learning.imagination import ImagineConfig, PrincipalCoordinates
 from learning.judge import judge_workers
 from learning.latent import check_region, decode, encode_instances, fit_region, imagine_in_region, task_bound_logits
@@ -178,10 +178,7 @@ def _harden(cfg: HardenConfig, executor: Executor | None) -> dict:
     device = resolve_device(cfg.device)
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
-    model, base = load_model(cfg.checkpoint, device)
-    if base.stage not in VARIANTS:
-        raise LearningError(f"{cfg.checkpoint}: a {base.stage!r} checkpoint; expected one of {list(VARIANTS)}")
-    model.requires_grad_(False)
+    model, base = load_variant(cfg.checkpoint, device)
     sigma = model.classifier
     opt = torch.optim.Adam(sigma.parameters(), lr=cfg.lr)
     train = ToolTaskDataset(Path(cfg.data) / "train", seed=cfg.seed)

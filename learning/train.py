@@ -56,10 +56,10 @@ from learning.evaluate import evaluate, image_grid
 from learning.loop import Schedule, run_steps
 from learning.losses import reconstruction_loss, task_loss
 from learning.networks import ToolSynthModel
-from learning.train_config import STAGES, VARIANTS, TrainConfig, resolve_device
+from learning.train_config import STAGES, TRAIN_VARIANTS, TrainConfig, resolve_device
 
 log = logging.getLogger(__name__)
-__all__ = ["STAGES", "VARIANTS", "TrainConfig", "adam", "cosine_lr", "decoder_loss", "resolve_device", "stage_lr",
+__all__ = ["STAGES", "TRAIN_VARIANTS", "TrainConfig", "adam", "cosine_lr", "decoder_loss", "resolve_device", "stage_lr",
            "stage_seconds", "train", "train_step"]
 
 PSI_PREFIXES = ("tool_encoder.", "decoder.")  # ψ and ψ' in a ToolSynthModel's state dict

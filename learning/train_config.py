@@ -14,7 +14,7 @@ from learning.networks import MeshDecoderConfig, ModelConfig, ToolEncoderConfig
 from learning.template import TemplateConfig
 from sim.specs import SCENARIO_TYPES
 
-VARIANTS = ("task-driven", "task-unaware", "both")
+TRAIN_VARIANTS = ("task-driven", "task-unaware", "both")  # what train trains: one variant or both
 LR_SCHEDULES = ("constant", "cosine")
 STAGES = ("recon", "task-driven", "task-unaware")
 
@@ -50,7 +50,7 @@ class TrainConfig:
     """The curriculum of ``learning.train``. Defaults follow the paper; ``tiny()`` is for tests."""
 
     out: str = field(default="runs/train", metadata=_h("run directory (checkpoints, TensorBoard, metrics.json)"))
-    variant: str = field(default="both", metadata=_h("which variants to train", VARIANTS))
+    variant: str = field(default="both", metadata=_h("which variants to train", TRAIN_VARIANTS))
     recon_steps: int = field(default=10_000, metadata=_h("reconstruction pre-training steps (paper §4: 10,000)"))
     predictor_steps: int = field(default=5_000, metadata=_h("predictor steps per variant (paper §4: 5,000)"))
     batch_size: int = field(default=16, metadata=_h("appendix B: 16"))
@@ -91,8 +91,8 @@ class TrainConfig:
     model: ModelConfig = field(default_factory=ModelConfig)
 
     def __post_init__(self) -> None:
-        if self.variant not in VARIANTS:
-            raise LearningError(f"TrainConfig.variant must be one of {list(VARIANTS)}, got {self.variant!r}")
+        if self.variant not in TRAIN_VARIANTS:
+            raise LearningError(f"TrainConfig.variant must be one of {list(TRAIN_VARIANTS)}, got {self.variant!r}")
         for name in ("recon_steps", "predictor_steps"):
             v = getattr(self, name)
             if not isinstance(v, int) or v < 0:

@@ -14,13 +14,12 @@ import json
 import sys
 from pathlib import Path
 
-from learning.checkpoint import load_checkpoint, save_checkpoint
+from learning.checkpoint import MODEL_VARIANTS, load_checkpoint, save_checkpoint
 from learning.train import stage_seconds
 from sim.dataset.store import write_text
 from sim.specs import SCENARIO_TYPES
 
 ASSETS = Path(__file__).resolve().parent.parent / "assets" / "checkpoints"
-VARIANTS = ("task-driven", "task-unaware")
 
 
 def main() -> int:
@@ -34,7 +33,7 @@ def main() -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     rows = []
     seconds = stage_seconds(args.run)
-    for v in VARIANTS:
+    for v in MODEL_VARIANTS:
         ck = load_checkpoint(args.run / v / "best.pt")
         ck.optimizer, ck.trainer = None, None
         path = save_checkpoint(args.out / f"{v}.pt", ck, half=True)
