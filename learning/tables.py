@@ -32,6 +32,7 @@ def table1_markdown(results: dict) -> str:
     rows = [k for k in SCENARIO_TYPES if k in first("imagination") or k in first("selection")] + ["total"]
     head = "| type | N sel. | N img. | " + " | ".join(c[2] for c in COLUMNS) + " |"
     lines = [head, "|" + "---|" * (len(COLUMNS) + 3)]
+    extreme = False  # a rate of 0 or 100%
     for r in rows:
         n_sel = first("selection").get(r, {}).get("n", 0)
         n_img = first("imagination").get(r, {}).get("n", 0)
@@ -39,8 +40,12 @@ def table1_markdown(results: dict) -> str:
         for exp, method, _ in COLUMNS:
             d = results[exp].get(method, {}).get(r)
             cells.append(_rate(d).percent() if d else "n/a")
+            extreme |= bool(d) and int(d["n"]) > 0 and int(d["successes"]) in (0, int(d["n"]))
         name = "**total**" if r == "total" else r
         lines.append(f"| {name} | {n_sel} | {n_img} | " + " | ".join(cells) + " |")
+    if extreme:
+        lines += ["", ("± 0.0 marks a rate of 0 or 100%, where the normal approximation has no width; it is not "
+                       "certainty (for 0 of N the 95% Wilson interval reaches 3.84 / (N + 3.84): 1.5% at N = 250).")]
     lines += [""] + [f"- {m}: σ reached γ in {100 * d['sigma_reached']:.1f}% of instances, median "
                      f"{d['median_steps']:.0f} steps{_given_reached(d)}" for m, d in results["imagination"].items()
                      if "sigma_reached" in d]
@@ -90,7 +95,10 @@ def write_table1(results: dict, path: Path) -> None:
     t = results.get("timings", {})
     imagination = (f"Imagination on {cfg.get('imagination_split', 'test-imagination')}: "
                    f"{cfg.get('optimizer', 'sgd')}, lr {cfg['lr']}, up to {cfg['max_steps']} steps, stop at σ ≥ "
-                   f"{cfg['threshold']}" + _region_phrase(cfg) + "; imagined meshes judged by the 2D check on their "
+                   f"{cfg['threshold']}" + _region_phrase(cfg)
+                   + ("; the random walk at the optimiser's step size (an extension)"
+                      if cfg.get("random_walk_scale") == "matched" else "")
+                   + "; imagined meshes judged by the 2D check on their "
                    "top-down silhouette" if cfg.get("imagination", True) else "Imagination not run")
     mirror = "; selection scores each tool on the pair and on its mirror image (an extension)"
     text = ["# Table 1: tool selection and tool imagination", "",

@@ -338,3 +338,17 @@ def test_video_steps_span_the_run_densest_at_the_start():
     assert set(ImagineConfig.snapshots) <= set(s.tolist())  # the strip's steps are among them
     assert np.sum(s <= 100) > np.sum(s > 1000)  # log spacing: the early steps, where the tool changes most
     assert {0, 10, 30} <= set(video_steps(30)) <= set(range(31)) and video_steps(0) == (0,)
+
+
+def test_table1_says_a_zero_width_interval_is_not_certainty():
+    from learning.tables import table1_markdown
+
+    def rates(k):
+        return {t: Rate(k, 250).to_dict() for t in "ABCDE"} | {"total": Rate(5 * k, 1250).to_dict()}
+
+    results = {"selection": {}, "imagination": {"random-walk": rates(0), "task-driven": rates(100)}}
+    md = table1_markdown(results)
+    assert "| A | 0 | 250 | n/a | n/a | 0.0 ± 0.0 | n/a | 40.0 ± 6.1 | n/a |" in md
+    assert "± 0.0 marks a rate of 0 or 100%" in md
+    results["imagination"]["random-walk"] = rates(1)
+    assert "± 0.0 marks" not in table1_markdown(results)
