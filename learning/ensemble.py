@@ -51,6 +51,14 @@ class EnsembleConfig:
     members: tuple[Path, ...]
     out: Path
 
+    def __post_init__(self) -> None:
+        paths = [Path(self.checkpoint).resolve(), *(Path(m).resolve() for m in self.members)]
+        if not self.members:
+            raise LearningError("--members needs at least one checkpoint besides --checkpoint")
+        if len(set(paths)) < len(paths):  # the same σ twice would only weigh it twice
+            raise LearningError(f"--checkpoint and --members must be different files, got {self.checkpoint} and "
+                                f"{[str(m) for m in self.members]}")
+
 
 def encoder_digest(model: nn.Module) -> str:
     """The digest of every weight but σ's (ψ, ψ', φ; ``weights_digest``): what an ensemble shares."""

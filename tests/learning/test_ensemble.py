@@ -92,6 +92,8 @@ def test_eval_and_imagine_use_an_ensemble(tiny_run, small_dataset, tmp_path, cap
     td, tu = tiny_run / "task-driven" / "best.pt", tiny_run / "task-unaware" / "best.pt"
     member = _member(tu, tmp_path / "m.pt", 3)
     sigmas = tmp_path / "tu-sigmas.pt"
+    assert main(["ensemble", "--checkpoint", str(tu), "--members", str(tu), "--out", str(sigmas)]) == 2  # σ twice
+    assert not sigmas.exists()
     assert main(["ensemble", "--checkpoint", str(tu), "--members", str(member), "--out", str(sigmas)]) == 0
     run = ["eval", "--checkpoints", str(td), str(tu), "--data", str(root), "--n", "5", "--max-steps", "20",
            "--strips", "0", "--imagination-split", "val", "--no-selection", "--methods", "task-unaware"]
