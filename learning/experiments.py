@@ -60,7 +60,7 @@ class EvalConfig:
       max_steps: imagination step budget S (paper §4: 10,000).
       lr: imagination step size η (paper §4: 0.01).
       threshold: success threshold γ (paper §4: 0.997).
-      device: auto (CUDA when present), cpu or cuda.
+      device: auto (CUDA when present), cpu, cuda or cuda:N.
       strips: tool-evolution strips drawn per method.
       seed: seed of the input views and the random walk.
       optimizer: ``adam`` (appendix B: all experiments use Adam) or ``sgd`` for the gradient methods.

@@ -80,7 +80,7 @@ class HardenConfig:
       real_items: training items whose real pairs are replayed (stratified over type x label).
       val_items: validation items on which σ's accuracy on real tools is reported per round.
       seed: item order and batch draws.
-      device: auto (CUDA when present), cpu or cuda.
+      device: auto (CUDA when present), cpu, cuda or cuda:N.
       workers: processes that judge the imagined latents (1 = this one); the labels are the same
         for any number.
     """

@@ -49,7 +49,7 @@ class ImagineArgs:
         (``toolsynth harden``) that stores principal coordinates, its own step size there.
       threshold: stop at σ >= threshold (paper §4: 0.997).
       method: gradient or random-walk.
-      device: auto, cpu or cuda.
+      device: auto (CUDA when present), cpu, cuda or cuda:N.
       seed: random-walk seed.
       optimizer: adam (appendix B) or sgd, for the gradient method.
       sigmas: a σ ensemble file built for the checkpoint (``toolsynth ensemble``): the gradient
