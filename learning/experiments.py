@@ -65,8 +65,8 @@ class EvalConfig:
       seed: seed of the input views and the random walk.
       optimizer: ``adam`` (appendix B: all experiments use Adam) or ``sgd`` for the gradient methods.
       random_walk_scale: the random walk's per-dimension step scale: ``gradient`` (η |∂L/∂z_T|, the
-        paper's words) or ``matched`` (an extension: the magnitude of ``optimizer``'s step from the
-        same gradients; ``learning.imagination``).
+        paper's words) or ``matched`` (an extension: the magnitude of the step the optimizer takes
+        from the same gradients; ``learning.imagination``).
       imagination_split: split whose infeasible (task, tool) items are the imagination instances:
         ``test-imagination`` for Table 1, ``val`` to study settings without touching the test set.
       methods: imagination methods to run: task-driven, task-unaware, random-walk, oracle.

@@ -84,6 +84,24 @@ def test_help_lists_every_command(capsys):
         assert cmd in out
 
 
+def test_top_level_help_loads_no_subcommand_modules():
+    import subprocess
+    import sys
+
+    code = ("import sys; from toolsynth.cli import build_parser; build_parser('').format_help(); "
+            "print(sorted(m for m in ('torch', 'mujoco', 'learning', 'sim', 'validate') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[]"
+
+
+def test_only_the_named_subcommand_gets_its_arguments():
+    parser = build_parser(only="doctor")
+    assert parser.parse_args(["doctor"]).func.__name__ == "cmd_doctor"
+    assert not hasattr(parser.parse_args(["eval"]), "func")  # eval's flags, required ones too, not loaded
+    with pytest.raises(SystemExit):
+        build_parser(only="eval").parse_args(["eval"])  # loaded: --checkpoints is required
+
+
 @pytest.mark.parametrize("command", [["demo"], ["data", "build"], ["data", "info"], ["data", "show"], ["train"],
                                      ["eval"], ["harden"], ["ensemble"], ["refine-decoder"], ["imagine"],
                                      ["validate"], ["doctor"]])

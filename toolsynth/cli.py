@@ -22,6 +22,7 @@ import argparse
 import logging
 import os
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
 # Idle OpenMP threads sleep instead of spinning: on a shared 2-core machine spinning threads made
@@ -227,38 +228,18 @@ class _Version(argparse.Action):
         parser.exit()
 
 
-def build_parser() -> argparse.ArgumentParser:
-    import validate
-    from learning.decoder_refine import DecoderRefineConfig
-    from learning.ensemble import EnsembleConfig
-    from learning.experiments import IMAGINATION_METHODS, IMAGINATION_SPLITS, EvalConfig
-    from learning.hardening import HardenConfig
-    from learning.imagination import METHODS, OPTIMIZERS, RANDOM_WALK_SCALES
-    from learning.latent import LATENT_SPACES
-    from learning.train import TrainConfig
+def _add_demo(p: argparse.ArgumentParser) -> None:
+    from toolsynth.demo import DemoConfig
+
+    add_dataclass_args(p, DemoConfig)
+    p.set_defaults(func=cmd_demo)
+
+
+def _add_data(p: argparse.ArgumentParser) -> None:
     from sim.dataset.build import BuildConfig
     from sim.dataset.splits import SPLITS
-    from toolsynth.demo import DemoConfig
-    from toolsynth.imagine import ImagineArgs
 
-    p = argparse.ArgumentParser(prog="toolsynth", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("-v", "--verbose", action="store_true", help="debug logging")
-    p.add_argument("--version", action=_Version, help="print the code version (package version + git commit)")
-    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
-
-    demo = sub.add_parser("demo", help="one task per type: the 2D check, imagination with videos, the robot check",
-                          description=(
-        "One task of each type A-E with the shipped checkpoints, no dataset needed: a toolkit of five tools judged "
-        "by the paper's 2D check, a tool imagined from each task's first infeasible one (hardened σ by default), "
-        "and the JACO arm in MuJoCo trying the feasible tools. Writes into --out: report.md and report.json, "
-        "verdicts.png, tool_views.png, evolution.png, sigma.png, evolution_<type>.mp4, imagined_<type>.obj, "
-        "validate/ (rollout videos) and robot_check.png."))
-    add_dataclass_args(demo, DemoConfig)
-    demo.set_defaults(func=cmd_demo)
-
-    data = sub.add_parser("data", help="build, inspect and draw datasets")
-    dsub = data.add_subparsers(dest="data_command", required=True, metavar="ACTION")
+    dsub = p.add_subparsers(dest="data_command", required=True, metavar="ACTION")
     b = dsub.add_parser("build", help="build or resume one split (atomic shards, worker processes)", description=(
         "Build (or resume) a dataset split into --out/<split>: tools-NNNN.h5 (the rendered tool library), "
         "tasks-NNNN.h5 (tasks, labels, proving poses, task images), build.json (the settings) and, once every "
@@ -278,70 +259,130 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--per-cell", type=int, default=2, help="examples per type and label (default: 2)")
     s.set_defaults(func=cmd_data_show, out_kind="file")
 
-    tr = sub.add_parser("train", help="train ψ, ψ', φ and σ with the paper's curriculum", description=(
+
+def _add_train(p: argparse.ArgumentParser) -> None:
+    from learning.train import TrainConfig
+
+    p.add_argument("--data", type=Path, required=True, help="dataset directory (train and val splits)")
+    p.add_argument("--tiny", action="store_true", help="start from TrainConfig.tiny (smoke runs, tests)")
+    add_dataclass_args(p, TrainConfig, base=TrainConfig())
+    p.set_defaults(func=cmd_train)
+
+
+def _add_refine_decoder(p: argparse.ArgumentParser) -> None:
+    from learning.decoder_refine import DecoderRefineConfig
+
+    add_dataclass_args(p, DecoderRefineConfig)
+    p.set_defaults(func=cmd_refine_decoder)
+
+
+def _add_eval(p: argparse.ArgumentParser) -> None:
+    from learning.experiments import IMAGINATION_METHODS, IMAGINATION_SPLITS, EvalConfig
+    from learning.imagination import OPTIMIZERS, RANDOM_WALK_SCALES
+    from learning.latent import LATENT_SPACES
+
+    add_dataclass_args(p, EvalConfig, choices={"methods": list(IMAGINATION_METHODS), "optimizer": list(OPTIMIZERS),
+                                               "latent_space": list(LATENT_SPACES),
+                                               "imagination_split": list(IMAGINATION_SPLITS),
+                                               "random_walk_scale": list(RANDOM_WALK_SCALES)})
+    p.set_defaults(func=cmd_eval)
+
+
+def _add_harden(p: argparse.ArgumentParser) -> None:
+    from learning.hardening import HardenConfig
+    from learning.latent import LATENT_SPACES
+
+    add_dataclass_args(p, HardenConfig, choices={"latent_space": list(LATENT_SPACES)})
+    p.set_defaults(func=cmd_harden)
+
+
+def _add_ensemble(p: argparse.ArgumentParser) -> None:
+    from learning.ensemble import EnsembleConfig
+
+    add_dataclass_args(p, EnsembleConfig)
+    p.set_defaults(func=cmd_ensemble, out_kind="file")
+
+
+def _add_imagine(p: argparse.ArgumentParser) -> None:
+    from learning.imagination import METHODS, OPTIMIZERS
+    from toolsynth.imagine import ImagineArgs
+
+    add_dataclass_args(p, ImagineArgs, choices={"method": list(METHODS), "optimizer": list(OPTIMIZERS)})
+    p.set_defaults(func=cmd_imagine)
+
+
+def _add_validate(p: argparse.ArgumentParser) -> None:
+    import validate
+
+    validate.build_parser(p)
+    p.set_defaults(func=None)
+
+
+def _add_doctor(p: argparse.ArgumentParser) -> None:
+    p.set_defaults(func=cmd_doctor)
+
+
+# name: (one-line help, description or None, adds the arguments: imports only that command's modules)
+_COMMANDS: dict[str, tuple[str, str | None, Callable[[argparse.ArgumentParser], None]]] = {
+    "demo": ("one task per type: the 2D check, imagination with videos, the robot check", (
+        "One task of each type A-E with the shipped checkpoints, no dataset needed: a toolkit of five tools judged "
+        "by the paper's 2D check, a tool imagined from each task's first infeasible one (hardened σ by default), "
+        "and the JACO arm in MuJoCo trying the feasible tools. Writes into --out: report.md and report.json, "
+        "verdicts.png, tool_views.png, evolution.png, sigma.png, evolution_<type>.mp4, imagined_<type>.obj, "
+        "validate/ (rollout videos) and robot_check.png."), _add_demo),
+    "data": ("build, inspect and draw datasets", None, _add_data),
+    "train": ("train ψ, ψ', φ and σ with the paper's curriculum", (
         "The paper's curriculum (appendix B): the reconstruction stage (ψ, ψ'), then the predictor stage of each "
         "variant. Writes into --out: config.json, metrics.json, tensorboard/ and a folder per stage (recon/, "
         "task-driven/, task-unaware/) with latest.pt (resumable), best.pt (the lowest validation task loss), "
-        "final.pt and model.pt (best.pt in half precision, for shipping). Re-run the same command to resume."))
-    tr.add_argument("--data", type=Path, required=True, help="dataset directory (train and val splits)")
-    tr.add_argument("--tiny", action="store_true", help="start from TrainConfig.tiny (smoke runs, tests)")
-    add_dataclass_args(tr, TrainConfig, base=TrainConfig())
-    tr.set_defaults(func=cmd_train)
-
-    rd = sub.add_parser("refine-decoder", help="extension: train ψ' further, alone, at a sharper rasterizer blur",
-                        description=(
+        "final.pt and model.pt (best.pt in half precision, for shipping). Re-run the same command to resume."),
+        _add_train),
+    "refine-decoder": ("extension: train ψ' further, alone, at a sharper rasterizer blur", (
         "An extension: train the mesh decoder ψ' of a checkpoint on alone, with the soft rasterizer's blur σ "
         "(--sigma-px2, px², not the success predictor σ) sharper than the curriculum's. Writes into --out: "
         "latest.pt (resumable), best.pt, refine.json and model.pt; --also writes copies of other checkpoints of "
-        "the same ψ with this ψ' put in."))
-    add_dataclass_args(rd, DecoderRefineConfig)
-    rd.set_defaults(func=cmd_refine_decoder)
-
-    ev = sub.add_parser("eval", help="tool selection and tool imagination: Table 1, figures, meshes", description=(
+        "the same ψ with this ψ' put in."), _add_refine_decoder),
+    "eval": ("tool selection and tool imagination: Table 1, figures, meshes", (
         "The paper's two experiments on the test splits: tool selection and tool imagination (task-driven, "
         "task-unaware, random walk, oracle). Writes into --out: table1.md and table1.json (per type and total, "
         "mean ± 95% interval, and the methods compared instance by instance), evolution_<method>.png, "
-        "sigma_<method>.png and meshes/<method>/<index>_<type>.obj with a JSON sidecar (task, 2D verdict, σ)."))
-    add_dataclass_args(ev, EvalConfig, choices={"methods": list(IMAGINATION_METHODS), "optimizer": list(OPTIMIZERS),
-                                                "latent_space": list(LATENT_SPACES),
-                                                "imagination_split": list(IMAGINATION_SPLITS),
-                                                "random_walk_scale": list(RANDOM_WALK_SCALES)})
-    ev.set_defaults(func=cmd_eval)
-
-    hd = sub.add_parser("harden", help="extension: fine-tune σ on its own imagined tools, judged by the 2D check",
-                        description=(
+        "sigma_<method>.png and meshes/<method>/<index>_<type>.obj with a JSON sidecar (task, 2D verdict, σ)."),
+        _add_eval),
+    "harden": ("extension: fine-tune σ on its own imagined tools, judged by the 2D check", (
         "An extension: rounds of imagining tools for infeasible training tasks, judging every decoded latent with "
         "the 2D check, and fine-tuning σ alone on those labels and the dataset's own pairs. Writes into --out: "
         "round<k>.pt after every round, state.pt (resumable), history.json and hardened.pt (the last round in "
-        "half precision). Re-run the same command, with more --rounds if wanted, to resume."))
-    add_dataclass_args(hd, HardenConfig, choices={"latent_space": list(LATENT_SPACES)})
-    hd.set_defaults(func=cmd_harden)
-
-    en = sub.add_parser("ensemble", help="extension: one file of several σ that imagination must all convince",
-                        description=(
+        "half precision). Re-run the same command, with more --rounds if wanted, to resume."), _add_harden),
+    "ensemble": ("extension: one file of several σ that imagination must all convince", (
         "An extension: write the σ of --members (hardening rounds of --checkpoint) into one file for --sigmas of "
-        "eval, imagine and demo; imagination then follows the least convinced σ and stops when all reach γ."))
-    add_dataclass_args(en, EnsembleConfig)
-    en.set_defaults(func=cmd_ensemble, out_kind="file")
-
-    im = sub.add_parser("imagine", help="imagine a tool for one task from one warm-start tool", description=(
+        "eval, imagine and demo; imagination then follows the least convinced σ and stops when all reach γ."),
+        _add_ensemble),
+    "imagine": ("imagine a tool for one task from one warm-start tool", (
         "Imagine a tool for one task from one warm-start tool, taken from a dataset, from specs or from images. "
         "Writes into --out: evolution.png and evolution.mp4 (the tool as imagination changes it), sigma.png, "
         "imagined.obj, warm_start.obj, verdict.json, task.json and tool.json (the warm start, unless it came as "
         "images: --task and --tool repeat the run), pose.json (when the 2D check accepts the tool), "
         "inputs/ (the model's input images) and, with --robot and a tool the 2D check accepts, robot.json and "
-        "robot.mp4 (the JACO arm's verdict and rollout)."))
-    add_dataclass_args(im, ImagineArgs, choices={"method": list(METHODS), "optimizer": list(OPTIMIZERS)})
-    im.set_defaults(func=cmd_imagine)
-
-    va = sub.add_parser("validate", help="try tools with the JACO arm in MuJoCo (coacd hulls, mink IK)")
-    validate.build_parser(va)
-    va.set_defaults(func=None)
-
-    doc = sub.add_parser("doctor", help="check the headless GL backend and library versions", description=(
+        "robot.mp4 (the JACO arm's verdict and rollout)."), _add_imagine),
+    "validate": ("try tools with the JACO arm in MuJoCo (coacd hulls, mink IK)", None, _add_validate),
+    "doctor": ("check the headless GL backend and library versions", (
         "Render one task image with the chosen headless GL backend (MUJOCO_GL: egl or osmesa, probed when unset) "
-        "and print the versions of the libraries that matter."))
-    doc.set_defaults(func=cmd_doctor)
+        "and print the versions of the libraries that matter."), _add_doctor),
+}
+
+
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """The console script's parser; ``only`` names the one subcommand whose arguments (and modules) are
+    loaded, "" none (``toolsynth --help``), None every one."""
+    p = argparse.ArgumentParser(prog="toolsynth", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+    p.add_argument("--version", action=_Version, help="print the code version (package version + git commit)")
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for name, (help_line, description, add_arguments) in _COMMANDS.items():
+        sp = sub.add_parser(name, help=help_line, description=description)
+        if only is None or only == name:
+            add_arguments(sp)
     return p
 
 
@@ -364,7 +405,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     argv = list(sys.argv[1:] if argv is None else argv)
-    args = build_parser().parse_args(argv)
+    # The top-level options take no values, so the first other word names the subcommand.
+    args = build_parser(only=next((a for a in argv if not a.startswith("-")), "")).parse_args(argv)
     # force: dm_control configures the root logger on import, which would silence ours.
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO, format="%(asctime)s %(levelname)s "
                         "%(message)s", force=True)
