@@ -70,7 +70,7 @@ def anatomy(run: Path, method: str, reader: SplitReader, model, sigmas) -> dict:
     per_type: dict[str, Counter] = defaultdict(Counter)
     prefer: dict[str, list] = defaultdict(list)
     layouts: dict[str, Counter] = defaultdict(Counter)
-    for side in tqdm(sorted((run / "meshes" / method).glob("*.json")), desc=method, disable=None):
+    for side in tqdm(sorted((run / "meshes" / method).glob("[0-9]*.json")), desc=method, disable=None):
         rec = json.loads(side.read_text())
         t = rec["task"]["scenario"]
         per_type[t]["n"] += 1

@@ -31,7 +31,7 @@ def outcomes(spec: str) -> tuple[dict[int, bool], dict[int, str]]:
     (``RUN/imagined_sim.json``, ``toolsynth validate --imagined``), which list every imagined tool."""
     run, _, method = spec.rpartition(":")
     folder = Path(run) / "meshes" / method
-    sidecars = [json.loads(f.read_text()) for f in sorted(folder.glob("*.json"))]
+    sidecars = [json.loads(f.read_text()) for f in sorted(folder.glob("[0-9]*.json"))]
     if run and sidecars:
         return ({s["index"]: bool(s["verdict"]["feasible"]) for s in sidecars},
                 {s["index"]: s["task"]["scenario"] for s in sidecars})

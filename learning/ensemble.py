@@ -51,14 +51,6 @@ class EnsembleConfig:
     members: tuple[Path, ...]
     out: Path
 
-    def __post_init__(self) -> None:
-        paths = [Path(self.checkpoint).resolve(), *(Path(m).resolve() for m in self.members)]
-        if not self.members:
-            raise LearningError("--members needs at least one checkpoint besides --checkpoint")
-        if len(set(paths)) < len(paths):  # the same σ twice would only weigh it twice
-            raise LearningError(f"--checkpoint and --members must be different files, got {self.checkpoint} and "
-                                f"{[str(m) for m in self.members]}")
-
 
 def encoder_digest(model: nn.Module) -> str:
     """The digest of every weight but σ's (ψ, ψ', φ; ``weights_digest``): what an ensemble shares."""
@@ -69,12 +61,15 @@ def build_ensemble(checkpoint: str | os.PathLike, members: list[str | os.PathLik
     """Writes the σ of ``members`` as an ensemble file for ``checkpoint``, whose own σ comes first.
 
     Raises:
-      LearningError: no members, or a member whose ψ, ψ' or φ differ from the checkpoint's.
+      LearningError: no members, a member whose ψ, ψ' or φ differ from the checkpoint's, or a σ
+        given twice (the ensemble follows its least convinced σ, so a second copy adds nothing and
+        only makes the file claim one σ more than it holds).
     """
     if not members:
         raise LearningError("an ensemble needs at least one --members checkpoint besides --checkpoint")
     base, ck = load_model(checkpoint)
     digest = encoder_digest(base)
+    seen = {weights_digest(base.classifier): checkpoint}
     weights, hardening = {}, []
     for i, path in enumerate(members, start=1):
         model, member = load_model(path)
@@ -82,6 +77,10 @@ def build_ensemble(checkpoint: str | os.PathLike, members: list[str | os.PathLik
         if encoder_digest(model) != digest:
             raise LearningError(f"{path}: its ψ, ψ' or φ differ from {checkpoint}'s; ensemble members must be σ "
                                 f"hardened from that checkpoint (toolsynth harden), which leaves the rest unchanged")
+        if (sigma := weights_digest(model.classifier)) in seen:
+            raise LearningError(f"{path}: its σ is the one of {seen[sigma]}; every σ of an ensemble must differ "
+                                "(--checkpoint's σ comes first, each of --members adds one)")
+        seen[sigma] = path
         weights |= {f"member{i}.{k[len(SIGMA):]}": v for k, v in model.state_dict().items() if k.startswith(SIGMA)}
     config = {"ensemble": {"checkpoint": str(checkpoint), "members": [str(m) for m in members], "digest": digest,
                            "stage": ck.stage, "step": ck.step, "member_hardening": hardening}}

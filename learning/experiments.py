@@ -21,7 +21,7 @@ import numpy as np
 from torch import Tensor, nn
 from torch.utils.data import Subset
 
-from learning.checkpoint import MODEL_VARIANTS, write_json
+from learning.checkpoint import MODEL_VARIANTS, code_version, write_json
 from learning.data import item_labels
 from learning.errors import LearningError
 from learning.imagination import ImagineConfig, ImagineResult
@@ -274,7 +274,7 @@ def _run_eval(cfg: EvalConfig, device, out: Path, executor: Executor | None) -> 
     for variant, (path, _) in sigmas.items():
         meta[variant]["sigmas"] = str(path)
     results: dict = {"config": json.loads(json.dumps(asdict(cfg), default=str)),  # plain types only
-                     "checkpoints": meta, "selection": {}, "imagination": {}}
+                     "code_version": code_version(), "checkpoints": meta, "selection": {}, "imagination": {}}
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
     sel_idx = _selection(cfg, models, device, results["selection"], timings) if cfg.selection else []

@@ -143,7 +143,7 @@ def draw_evolution(model, tasks: list, images: list, res, path: Path, n: int = 1
             p_s = float(res.trajectory[min(s, res.trajectory.shape[0] - 1), k])
             mark = "✓" if verdict.feasible else "✗"
             label = f"final (step {int(res.steps[k])})" if s == last else f"step {s}"
-            ax.set_title(f"{label} σ={p_s:.2f} {mark}", fontsize=6)
+            ax.set_title(f"{label} σ={p_s:.3f} {mark}", fontsize=6)
         axes[r, 0].set_ylabel(names[k] if names else task.scenario, fontsize=7)
     fig.suptitle(f"tool evolution: {title}", fontsize=9)
     fig.tight_layout(rect=(0, 0, 1, 0.98))  # room for the suptitle

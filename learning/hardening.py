@@ -47,6 +47,7 @@ from learning.networks import TASK_LATENT
 from learning.train_config import check_device, resolve_device
 
 log = logging.getLogger(__name__)
+DEFAULT_SNAPSHOTS = (30, 100, 300, 1000)  # imagination steps judged per instance, besides its final latent
 STATE = "state.pt"  # resume state: the last finished round's σ, optimiser and labelled latents
 # settings a resumed run may change: more rounds, the worker count, and where the files lie (a run
 # folder, dataset or checkpoint may be moved or renamed; the checkpoint is matched by its identity)
@@ -71,7 +72,8 @@ class HardenConfig:
       imagine_lr: imagination step size (paper §4: 0.01 on z_T).
       latent_region, latent_space: where imagination steps, as ``toolsynth eval``'s options of the
         same names (mine with the settings the hardened σ will be evaluated with).
-      snapshots: steps whose latents are judged, with each instance's final latent.
+      snapshots: steps whose latents are judged, with each instance's final latent (the default
+        schedule stops at ``max_steps``; steps given must lie in 1..max_steps).
       steps: σ fine-tuning steps per round.
       batch_size: fine-tuning batch (paper appendix B trains with 16; larger here since only σ's
         small MLP runs, on precomputed embeddings).
@@ -94,7 +96,7 @@ class HardenConfig:
     imagine_lr: float = 0.01
     latent_region: float = 0.0
     latent_space: str = "z"
-    snapshots: tuple[int, ...] = (30, 100, 300, 1000)
+    snapshots: tuple[int, ...] = DEFAULT_SNAPSHOTS
     steps: int = 1000
     batch_size: int = 64
     lr: float = 1e-4
@@ -112,6 +114,8 @@ class HardenConfig:
         if not isinstance(self.seed, int) or self.seed < 0:
             raise LearningError(f"--seed must be an int >= 0, got {self.seed!r}")
         check_device(self.device)
+        if self.snapshots == DEFAULT_SNAPSHOTS:  # the default schedule, cut at a smaller budget
+            object.__setattr__(self, "snapshots", tuple(s for s in DEFAULT_SNAPSHOTS if s <= self.max_steps))
         if not all(1 <= s <= self.max_steps for s in self.snapshots):  # step 0 is the warm start, not imagined
             raise LearningError(f"--snapshots must be steps in 1..--max-steps ({self.max_steps}), got "
                                 f"{list(self.snapshots)}")

@@ -12,8 +12,9 @@ Adam's normalised steps reach it.
 The random-walk baseline takes the same number of steps, each an isotropic Gaussian draw
 scaled per dimension by the magnitude of the same gradient, η |∂L/∂z_T| ⊙ ε with ε ~ N(0, I),
 and stops by the same rule. The paper (§4) gives "the absolute value of the ground-truth
-gradient ... as the variance" of the draw, "to match the step size of our approach"; as the
-scale of a plain gradient step η g, that matches SGD's step, not Adam's, which moves about η
+gradient ... as the variance" of the draw, "to match the step size of our approach". We read
+"variance" as the per-dimension scale (the standard deviation), since only then is a draw as
+large as a gradient step η g: η |g|. That matches SGD's step, not Adam's, which moves about η
 per dimension whatever |g| is: far more than η |g| where the gradient is small, as it is when
 σ nears 1. So this walk slows down where σ is confident, and lingers there.
 ``random_walk_scale="matched"`` (an extension) scales each draw by the magnitude of the step
@@ -171,8 +172,6 @@ def imagine(logits_fn: LogitsFn, z0: Tensor, cfg: ImagineConfig = ImagineConfig(
     # step's large temporaries leave, and fragment the heap by about one batch of z per step
     history = torch.zeros(cfg.max_steps + 1, B, dtype=z.dtype)
     snapshots: dict[int, Tensor] = {}
-    if cfg.method not in ("gradient", "random-walk"):  # a method of METHODS without its step rule here
-        raise LearningError(f"imagine: no step rule for method {cfg.method!r}")
     walk = cfg.method == "random-walk"
     gen = torch.Generator(device=z.device).manual_seed(cfg.seed) if walk else None
     adam = _Adam(z) if cfg.optimizer == "adam" and (not walk or cfg.random_walk_scale == "matched") else None

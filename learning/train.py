@@ -323,7 +323,7 @@ def _check_run_dir(cfg: TrainConfig, out: Path) -> None:
     A run that stopped before its first checkpoint (a refused ``--init``, say) leaves nothing to
     resume, so its config is replaced."""
     path = out / "config.json"
-    started = any(any((out / stage).glob("*.pt")) for stage in STAGES)
+    started = any(any((out / stage).glob("[!.]*.pt")) for stage in STAGES)
     if cfg.resume and path.is_file() and started:
         try:  # fields added since the run started take their defaults
             old = to_dict(from_dict(TrainConfig, json.loads(path.read_text())))

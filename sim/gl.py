@@ -15,8 +15,13 @@ import sys
 from sim.errors import RenderError
 
 BACKENDS = ("egl", "osmesa")
-#: The values MuJoCo takes (``mujoco/__init__.py``): the headless backends and GLFW's window.
-MUJOCO_GL_VALUES = (*BACKENDS, "glfw")
+#: Values that turn rendering off (``dm_control/_render/constants.py``, NO_RENDERER; MuJoCo takes them too).
+RENDERING_OFF = ("off", "disable", "disabled", "false", "0")
+#: GLFW's window, and the other names both libraries give it.
+GLFW = ("glfw", "on", "enable", "enabled", "true", "1")
+#: The values both MuJoCo (``mujoco/rendering/classic/gl_context.py``) and dm_control
+#: (``dm_control/_render/constants.py``, which compares them as written) take on Linux.
+MUJOCO_GL_VALUES = (*BACKENDS, *GLFW, *RENDERING_OFF)
 _PROBE = "import mujoco; c = mujoco.GLContext(16, 16); c.make_current(); c.free()"
 _HINT = (
     "install Mesa's EGL (Debian: apt-get install libegl1 libgl1) or OSMesa "
@@ -29,8 +34,11 @@ def context_error(exc: BaseException) -> RenderError:
     if LAST_ERROR:
         return RenderError(LAST_ERROR)
     chosen = os.environ.get("MUJOCO_GL", "")
+    if chosen in RENDERING_OFF:
+        return RenderError(f"MUJOCO_GL={chosen!r} turns rendering off, and this command renders; unset MUJOCO_GL "
+                           "to let toolsynth probe " + " and ".join(BACKENDS) + ", or set it to one of them")
     return RenderError(f"could not start OpenGL with MUJOCO_GL={chosen!r} ({type(exc).__name__}: {exc}); "
-                       + ("glfw needs a display; " if chosen == "glfw" else "")
+                       + ("glfw needs a display; " if chosen in GLFW else "")
                        + "unset MUJOCO_GL to let toolsynth probe " + " and ".join(BACKENDS) + ", or " + _HINT)
 
 
@@ -62,12 +70,13 @@ def configure(strict: bool = True) -> str:
     later with it, while commands that never render still run.
     """
     global LAST_ERROR
-    chosen = os.environ.get("MUJOCO_GL", "").strip().lower()
+    chosen = os.environ.get("MUJOCO_GL", "")
     if chosen:
-        if chosen not in MUJOCO_GL_VALUES:  # importing mujoco would fail with a traceback
-            raise RenderError(f"MUJOCO_GL={os.environ['MUJOCO_GL']!r} is not a MuJoCo GL backend; valid values are "
-                              f"{', '.join(MUJOCO_GL_VALUES)} (egl and osmesa need no display), or leave it unset "
-                              "and toolsynth picks a headless one that works")
+        if chosen not in MUJOCO_GL_VALUES:  # importing mujoco or dm_control would fail with a traceback
+            raise RenderError(f"MUJOCO_GL={chosen!r} is not a value MuJoCo and dm_control both take; valid values "
+                              f"are {', '.join(MUJOCO_GL_VALUES)} (egl and osmesa need no display; "
+                              f"{', '.join(RENDERING_OFF)}: no rendering), or leave it unset and toolsynth picks "
+                              "a headless one that works")
         return chosen
     if "mujoco" in sys.modules:
         # Too late to choose: mujoco has already read the (unset) variable.

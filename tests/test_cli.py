@@ -3,6 +3,9 @@
 import argparse
 import dataclasses
 import json
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -11,6 +14,7 @@ import pytest
 from toolsynth.cli import build_parser, main
 from toolsynth.cliutil import add_dataclass_args, command_line, dataclass_from_args
 from toolsynth.demo import CHECKPOINTS
+from toolsynth.version import code_version
 
 
 def test_demo_writes_a_report(tmp_path):
@@ -85,13 +89,10 @@ def test_help_lists_every_command(capsys):
 
 
 def test_top_level_help_loads_no_subcommand_modules():
-    import subprocess
-    import sys
-
-    code = ("import sys; from toolsynth.cli import build_parser; build_parser('').format_help(); "
-            "print(sorted(m for m in ('torch', 'mujoco', 'learning', 'sim', 'validate') if m in sys.modules))")
+    code = ("import sys\nfrom toolsynth.cli import main\ntry:\n    main(['--help'])\nexcept SystemExit:\n    pass\n"
+            "print(sorted(m for m in ('torch', 'mujoco', 'dm_control', 'learning', 'validate') if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
-    assert out.strip() == "[]"
+    assert "COMMAND" in out and out.strip().splitlines()[-1] == "[]"
 
 
 def test_only_the_named_subcommand_gets_its_arguments():
@@ -113,10 +114,20 @@ def test_every_subcommand_help_renders(command, capsys):
     assert "usage:" in out and "``" not in out  # the docstrings' markup is not shown
 
 
-def test_a_mujoco_gl_that_mujoco_does_not_know_is_an_error_not_a_traceback(monkeypatch, capsys):
-    monkeypatch.setenv("MUJOCO_GL", "foo")
+@pytest.mark.parametrize("value", ["foo", "EGL"])  # dm_control compares the value as written
+def test_a_mujoco_gl_that_mujoco_does_not_know_is_an_error_not_a_traceback(value, monkeypatch, capsys):
+    monkeypatch.setenv("MUJOCO_GL", value)
     assert main(["--version"]) == 2
-    assert "MUJOCO_GL='foo' is not a MuJoCo GL backend; valid values are egl, osmesa, glfw" in capsys.readouterr().err
+    assert f"MUJOCO_GL={value!r} is not a value MuJoCo and dm_control both take; valid values are egl, osmesa, glfw" \
+        in capsys.readouterr().err
+
+
+def test_rendering_turned_off_runs_commands_that_do_not_render_and_says_why_the_others_fail():
+    env = {**os.environ, "MUJOCO_GL": "disable"}
+    run = [sys.executable, "-m", "toolsynth.cli"]
+    assert subprocess.run([*run, "--version"], check=False, env=env, capture_output=True).returncode == 0
+    doctor = subprocess.run([*run, "doctor"], check=False, env=env, capture_output=True, text=True)
+    assert doctor.returncode == 2 and "MUJOCO_GL='disable' turns rendering off" in doctor.stderr
 
 
 def test_doctor(capsys):
@@ -124,7 +135,7 @@ def test_doctor(capsys):
     assert "rendered" in capsys.readouterr().out
 
 
-def test_train_eval_imagine_end_to_end(small_dataset, tiny_run, tmp_path):
+def test_train_eval_imagine_end_to_end(small_dataset, tiny_run, tmp_path, capsys):
     root = small_dataset[0]
     td, tu = tiny_run / "task-driven" / "best.pt", tiny_run / "task-unaware" / "best.pt"
     assert td.exists() and tu.exists()
@@ -138,6 +149,7 @@ def test_train_eval_imagine_end_to_end(small_dataset, tiny_run, tmp_path):
         assert table["selection"][variant]["total"]["n"] == 5
     assert table["imagination"]["oracle"]["total"]["mean"] == 1.0  # every imagination task is solvable
     assert 0 < table["peak_memory_gb"] < 8
+    assert table["code_version"] == code_version()  # the code that made the table, beside its settings
     assert "Img. task-driven" in (out / "table1.md").read_text()
     sidecars = [json.loads(p.read_text()) for p in (out / "meshes" / "task-driven").glob("*.json")]
     assert len(sidecars) == 5 and all(0 <= s["sigma"] <= 1 and 0 <= s["steps"] <= 20 for s in sidecars)
@@ -191,6 +203,11 @@ def test_train_eval_imagine_end_to_end(small_dataset, tiny_run, tmp_path):
                  "--out", str(big_mask)]) == 2  # --out is a file: refused before any work
     both = ["--data", str(root / "val"), *images[:2]]  # a dataset task and a task image at once
     assert main(["imagine", "--checkpoint", str(td), *both, "--out", str(again)]) == 2
+    recon = tiny_run / "recon" / "final.pt"  # ψ and ψ' trained, σ not: nothing to imagine against
+    capsys.readouterr()
+    assert main(["imagine", "--checkpoint", str(recon), "--task", str(im / "task.json"), "--tool", str(im / "tool.json"),
+                 "--out", str(tmp_path / "from-recon")]) == 2
+    assert "a 'recon' checkpoint; expected one of ['task-driven', 'task-unaware']" in capsys.readouterr().err
 
 
 def test_eval_on_val_with_a_latent_region(small_dataset, tiny_run, tmp_path):
@@ -422,7 +439,7 @@ def test_command_line_quotes_what_a_shell_would_lose():
 def test_help_keeps_a_default_explained_after_a_semicolon(capsys):
     with pytest.raises(SystemExit):
         build_parser().parse_args(["imagine", "--help"])
-    assert "its own step size there" in " ".join(capsys.readouterr().out.split())
+    assert "the step size it was hardened with" in " ".join(capsys.readouterr().out.split())
 
 
 def test_train_opens_the_splits_at_the_model_view_size_and_seed(small_dataset, tmp_path):

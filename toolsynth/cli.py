@@ -304,10 +304,11 @@ def _add_ensemble(p: argparse.ArgumentParser) -> None:
 
 
 def _add_imagine(p: argparse.ArgumentParser) -> None:
-    from learning.imagination import METHODS, OPTIMIZERS
+    from learning.imagination import METHODS, OPTIMIZERS, RANDOM_WALK_SCALES
     from toolsynth.imagine import ImagineArgs
 
-    add_dataclass_args(p, ImagineArgs, choices={"method": list(METHODS), "optimizer": list(OPTIMIZERS)})
+    add_dataclass_args(p, ImagineArgs, choices={"method": list(METHODS), "optimizer": list(OPTIMIZERS),
+                                                "random_walk_scale": list(RANDOM_WALK_SCALES)})
     p.set_defaults(func=cmd_imagine)
 
 
@@ -330,12 +331,15 @@ _COMMANDS: dict[str, tuple[str, str | None, Callable[[argparse.ArgumentParser], 
         "and the JACO arm in MuJoCo trying the feasible tools. Writes into --out: report.md and report.json, "
         "verdicts.png, tool_views.png, evolution.png, sigma.png, evolution_<type>.mp4, imagined_<type>.obj, "
         "validate/ (rollout videos) and robot_check.png."), _add_demo),
-    "data": ("build, inspect and draw datasets", None, _add_data),
+    "data": ("build, inspect and draw datasets", (
+        "Datasets: build (or resume) a split, print its counts and fingerprint, or draw a contact sheet of its "
+        "examples; each ACTION has its own --help."), _add_data),
     "train": ("train ψ, ψ', φ and σ with the paper's curriculum", (
         "The paper's curriculum (appendix B): the reconstruction stage (ψ, ψ'), then the predictor stage of each "
         "variant. Writes into --out: config.json, metrics.json, tensorboard/ and a folder per stage (recon/, "
-        "task-driven/, task-unaware/) with latest.pt (resumable), best.pt (the lowest validation task loss), "
-        "final.pt and model.pt (best.pt in half precision, for shipping). Re-run the same command to resume."),
+        "task-driven/, task-unaware/) with latest.pt (resumable) and final.pt, and in each variant's folder best.pt "
+        "(the lowest validation task loss) and model.pt (best.pt in half precision, for shipping). Re-run the same "
+        "command to resume."),
         _add_train),
     "refine-decoder": ("extension: train ψ' further, alone, at a sharper rasterizer blur", (
         "An extension: train the mesh decoder ψ' of a checkpoint on alone, with the soft rasterizer's blur σ "
@@ -366,7 +370,8 @@ _COMMANDS: dict[str, tuple[str, str | None, Callable[[argparse.ArgumentParser], 
         "robot.mp4 (the JACO arm's verdict and rollout)."), _add_imagine),
     "validate": ("try tools with the JACO arm in MuJoCo (coacd hulls, mink IK)", None, _add_validate),
     "doctor": ("check the headless GL backend and library versions", (
-        "Render one task image with the chosen headless GL backend (MUJOCO_GL: egl or osmesa, probed when unset) "
+        "Render one task image with the GL backend MUJOCO_GL names (egl, osmesa or glfw; when unset, egl and then "
+        "osmesa are probed) "
         "and print the versions of the libraries that matter."), _add_doctor),
 }
 

@@ -67,7 +67,7 @@ def imagine_for_tasks(cfg: DemoConfig, tasks: list, images: list, warm: list[Too
     """Imagines one tool per task from its warm-start tool with the checkpoint (task-driven by default)."""
     import trimesh
 
-    from learning.checkpoint import load_model
+    from learning.checkpoint import load_variant
     from learning.figures import draw_evolution, draw_trajectories, video_steps
     from learning.judge import judge_mesh
     from learning.latent import imagine_from_images
@@ -75,8 +75,7 @@ def imagine_for_tasks(cfg: DemoConfig, tasks: list, images: list, warm: list[Too
     from sim.render import render_tool_views
     from toolsynth.evolution import write_evolution_video
 
-    model, ck = load_model(cfg.checkpoint)
-    model.requires_grad_(False)
+    model, ck = load_variant(cfg.checkpoint)
     views = [render_tool_views(tool_mesh(tool), tool.texture) for tool in warm]
     run = imagine_from_images(model, ck, np.stack([r[0] for r, _ in views]), np.stack([s[0] for _, s in views]),
                               np.stack(images), cfg.sigmas, max_steps=cfg.max_steps,

@@ -45,12 +45,14 @@ class ImagineArgs:
       tool_silhouette: the tool view's mask (PNG, same size, nonzero = tool).
       view: which of the 12 tool views is the input view.
       max_steps: imagination step budget (paper §4: 10,000).
-      lr: step size; default: the paper's 0.01 on z_T, or, for a hardened checkpoint
-        (``toolsynth harden``) that stores principal coordinates, its own step size there.
+      lr: step size; default: the paper's 0.01, or, for a hardened checkpoint (``toolsynth
+        harden``), the step size it was hardened with (in the principal coordinates it stores, if any).
       threshold: stop at σ >= threshold (paper §4: 0.997).
       method: gradient or random-walk.
       device: auto (CUDA when present), cpu, cuda or cuda:N.
       seed: random-walk seed.
+      random_walk_scale: the random walk's per-dimension step scale: gradient (η |∂L/∂z_T|, the
+        paper's words) or matched (an extension: the magnitude of the optimizer's step).
       optimizer: adam (appendix B) or sgd, for the gradient method.
       sigmas: a σ ensemble file built for the checkpoint (``toolsynth ensemble``): the gradient
         method then follows the least convinced of its σ and stops when all reach the threshold.
@@ -76,6 +78,7 @@ class ImagineArgs:
     method: str = "gradient"
     device: str = "auto"
     seed: int = 0
+    random_walk_scale: str = "gradient"
     optimizer: str = "adam"
     sigmas: Path | None = None
     robot: bool = False
@@ -198,19 +201,18 @@ def imagine_one(args: ImagineArgs) -> dict:
     with the robot's verdict under ``robot`` when it was tried)."""
     import trimesh
 
-    from learning.checkpoint import load_model, write_json
+    from learning.checkpoint import load_variant, write_json
     from learning.figures import draw_evolution, draw_trajectories, video_steps
     from learning.judge import judge_mesh
     from learning.latent import imagine_from_images
     from learning.train_config import resolve_device
     from toolsynth.evolution import write_evolution_video
 
-    model, ck = load_model(args.checkpoint, resolve_device(args.device))
-    model.requires_grad_(False)
+    model, ck = load_variant(args.checkpoint, resolve_device(args.device))
     task, image, rgb, sil, tool = load_inputs(args)
     run = imagine_from_images(model, ck, rgb[None], sil[None], image[None], args.sigmas, method=args.method,
                               lr=args.lr, max_steps=args.max_steps, threshold=args.threshold, seed=args.seed,
-                              optimizer=args.optimizer,
+                              optimizer=args.optimizer, random_walk_scale=args.random_walk_scale,
                               snapshots=video_steps(args.max_steps))
     res, cfg, faces, template = run.result, run.config, run.faces, run.template
     start, final = run.start[0], run.final[0]

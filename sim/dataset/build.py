@@ -278,7 +278,7 @@ def _prepare_dir(cfg: BuildConfig) -> None:
             raise DatasetError(f"{d} holds a build with different settings ({diff}); use another --out or delete {d}")
     else:
         store.write_json(ident, cfg.identity(), sort_keys=True)
-    for tmp in d.glob("*.tmp"):
+    for tmp in [*d.glob("*.tmp"), *d.glob(".*.tmp*")]:  # temporaries left by a kill (older builds: *.tmp)
         tmp.unlink()
 
 

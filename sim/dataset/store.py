@@ -49,29 +49,23 @@ def content_digest(arrays: dict[str, np.ndarray], strings: dict[str, list[str]])
 
 def write_shard(path: Path, arrays: dict[str, np.ndarray], strings: dict[str, list[str]],
                 attrs: dict[str, Any], chunks: dict[str, tuple[int, ...]] | None = None) -> str:
-    """Writes one shard atomically and returns its content digest."""
+    """Writes one shard atomically (``atomic_path``) and returns its content digest."""
     digest = content_digest(arrays, strings)
-    tmp = path.with_name(path.name + ".tmp")
     chunks = chunks or {}
-    try:
-        with h5py.File(tmp, "w") as f:
-            for name, a in arrays.items():
-                big = a.nbytes > 1 << 16
-                f.create_dataset(name, data=a, chunks=chunks.get(name, True) if big else None,
-                                 compression="gzip" if big else None, compression_opts=4 if big else None,
-                                 shuffle=big)
-            for name, s in strings.items():
-                f.create_dataset(name, data=np.array(s, dtype=object), dtype=_STR)
-            for k, v in attrs.items():
-                f.attrs[k] = v
-            f.attrs["format_version"] = FORMAT_VERSION
-            f.attrs["digest"] = digest
-            f.attrs["rows"] = len(next(iter(arrays.values()))) if arrays else 0
-            f.attrs["complete"] = True
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
+    with atomic_path(path) as tmp, h5py.File(tmp, "w") as f:
+        for name, a in arrays.items():
+            big = a.nbytes > 1 << 16
+            f.create_dataset(name, data=a, chunks=chunks.get(name, True) if big else None,
+                             compression="gzip" if big else None, compression_opts=4 if big else None,
+                             shuffle=big)
+        for name, s in strings.items():
+            f.create_dataset(name, data=np.array(s, dtype=object), dtype=_STR)
+        for k, v in attrs.items():
+            f.attrs[k] = v
+        f.attrs["format_version"] = FORMAT_VERSION
+        f.attrs["digest"] = digest
+        f.attrs["rows"] = len(next(iter(arrays.values()))) if arrays else 0
+        f.attrs["complete"] = True
     return digest
 
 
@@ -145,7 +139,8 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     checkpoint); when the block ends without an error the file is flushed to disk and renamed onto
     ``path``, so a crash leaves the old file or the new one, never a part; otherwise it is deleted.
     The temporary name keeps ``path``'s suffix, from which writers such as ``savefig``, imageio and
-    trimesh take the format."""
+    trimesh take the format, and starts with a dot: readers glob outputs as ``[!.]*.pt`` or by
+    their numbered names, so a temporary left by a kill is never read as one."""
     path = Path(path)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp{path.suffix}")
     try:
@@ -163,7 +158,7 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
 def write_text(path: str | os.PathLike, text: str) -> None:
     """Writes ``text`` to ``path`` atomically (``atomic_path``)."""
     with atomic_path(path) as tmp:
-        tmp.write_text(text)
+        tmp.write_text(text, encoding="utf-8")
 
 
 def write_json(path: str | os.PathLike, obj: Any, sort_keys: bool = False) -> None:

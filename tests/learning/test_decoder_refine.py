@@ -65,7 +65,7 @@ def test_refine_changes_only_the_decoder_and_copies_it(small_dataset, tiny_run, 
     assert main([*harden, "--checkpoint", str(base), "--rounds", "1"]) == 0
     capsys.readouterr()  # the 2D check judges decoded meshes: a refined ψ' is another hardening run
     assert main([*harden, "--checkpoint", str(out / "model.pt"), "--rounds", "2"]) == 2
-    assert "'decoder_refine': None" in capsys.readouterr().err
+    assert "decoder_refine: None there" in capsys.readouterr().err
     unaware = tmp_path / "unaware.pt"  # ψ frozen at recon there, trained on in task-driven
     shutil.copy(tiny_run / "task-unaware" / "model.pt", unaware)
     assert main(_args(base, small_dataset[0], tmp_path / "other", "--also", str(unaware))) == 2

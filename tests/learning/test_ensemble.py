@@ -82,6 +82,10 @@ def test_ensemble_file_round_trip_and_refusals(tiny_run, tmp_path):
     build_ensemble(td, [half], tmp_path / "from_half.pt")  # a float16 copy of ψ, ψ', φ is the same encoder
     with pytest.raises(LearningError, match="at least one"):
         build_ensemble(td, [], tmp_path / "bad.pt")
+    copy = save_checkpoint(tmp_path / "copy.pt", load_checkpoint(td), half=True)  # the base's σ, another file
+    for twice in ([copy], [members[0], half]):
+        with pytest.raises(LearningError, match=f"its σ is the one of {twice[0] if len(twice) > 1 else td}"):
+            build_ensemble(td, twice, tmp_path / "bad.pt")
     assert not (tmp_path / "bad.pt").exists()
 
 
@@ -92,8 +96,9 @@ def test_eval_and_imagine_use_an_ensemble(tiny_run, small_dataset, tmp_path, cap
     td, tu = tiny_run / "task-driven" / "best.pt", tiny_run / "task-unaware" / "best.pt"
     member = _member(tu, tmp_path / "m.pt", 3)
     sigmas = tmp_path / "tu-sigmas.pt"
+    capsys.readouterr()
     assert main(["ensemble", "--checkpoint", str(tu), "--members", str(tu), "--out", str(sigmas)]) == 2  # σ twice
-    assert not sigmas.exists()
+    assert f"{tu}: its σ is the one of {tu}" in capsys.readouterr().err and not sigmas.exists()
     assert main(["ensemble", "--checkpoint", str(tu), "--members", str(member), "--out", str(sigmas)]) == 0
     run = ["eval", "--checkpoints", str(td), str(tu), "--data", str(root), "--n", "5", "--max-steps", "20",
            "--strips", "0", "--imagination-split", "val", "--no-selection", "--methods", "task-unaware"]

@@ -121,3 +121,4 @@ def test_harden_config_rejects_a_bad_seed_device_or_snapshot():
         HardenConfig("x.pt", "data", "out", device="gpu")
     with pytest.raises(LearningError, match="--snapshots"):  # step 0 is never imagined, 5000 never reached
         HardenConfig("x.pt", "data", "out", snapshots=(0, 5000))
+    assert HardenConfig("x.pt", "data", "out", max_steps=500).snapshots == (30, 100, 300)  # the default schedule, cut

@@ -92,15 +92,16 @@ def test_build_killed_midway_resumes_without_duplicates(built, tmp_path):
     assert not (split / "manifest.json").exists(), "a killed build must not look finished"
     with pytest.raises(DatasetError, match="manifest"):
         SplitReader(split)
-    done = list(split.glob("*.h5"))
+    done = list(split.glob("[!.]*.h5"))  # not a temporary the kill left
     assert 0 < len(done) < 6
     # A half-written shard left behind as .tmp, and a truncated shard, are both rebuilt.
     (split / "tasks-0001.h5.tmp").write_bytes(b"half a file")
+    (split / ".manifest.json.4242.tmp.json").write_text('{"half": ')  # an atomic_path temporary
     victim = min(done)
     victim.write_bytes(victim.read_bytes()[:1000])
     m = build(small("train", out), progress=False)
     assert m["fingerprint"] == built[1]["train"]["fingerprint"]
-    assert not list(split.glob("*.tmp"))
+    assert not list(split.glob("*.tmp")) and not list(split.glob(".*"))
     r = SplitReader(split)
     assert sorted(int(i) for i in np.concatenate([r._open(s["file"])["index"][()] for s in r.manifest["shards"]
                                                   if s["kind"] == "tasks"])) == list(range(8))
