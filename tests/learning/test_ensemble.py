@@ -83,8 +83,8 @@ def test_ensemble_file_round_trip_and_refusals(tiny_run, tmp_path):
     with pytest.raises(LearningError, match="at least one"):
         build_ensemble(td, [], tmp_path / "bad.pt")
     copy = save_checkpoint(tmp_path / "copy.pt", load_checkpoint(td), half=True)  # the base's σ, another file
-    for twice in ([copy], [members[0], half]):
-        with pytest.raises(LearningError, match=f"its σ is the one of {twice[0] if len(twice) > 1 else td}"):
+    for twice, first in (([copy], td), ([members[0], half], members[0])):
+        with pytest.raises(LearningError, match=f"its σ is the one of {first}"):
             build_ensemble(td, twice, tmp_path / "bad.pt")
     assert not (tmp_path / "bad.pt").exists()
 
