@@ -43,7 +43,8 @@ class Checkpoint:
 
     Attributes:
       step: global training step the weights are from (reconstruction steps count first).
-      stage: ``recon``, ``task-driven`` or ``task-unaware``.
+      stage: ``recon``, ``task-driven`` or ``task-unaware`` (a model), or ``ENSEMBLE_STAGE`` (a file
+        of σ only, ``learning.ensemble``).
       config: the ``TrainConfig`` as a dict; model_config: the ``ModelConfig`` as a dict.
       seed: the training seed; data_fingerprint: the training set's fingerprint.
       code_version: ``git describe`` of the source tree, else the package version.
@@ -67,12 +68,16 @@ class Checkpoint:
     extras: dict[str, torch.Tensor] = field(default_factory=dict)
 
 
+def shipped(t: torch.Tensor) -> torch.Tensor:
+    """A weight as a half-precision checkpoint stores it: floating ones rounded to float16."""
+    return t.half() if t.is_floating_point() else t
+
+
 def save_checkpoint(path: str | os.PathLike, ckpt: Checkpoint, half: bool = False) -> Path:
     """Atomically writes ``ckpt`` to ``path``; ``half`` stores floating weights as float16."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    model = {k: (v.detach().half() if half and v.is_floating_point() else v.detach()).cpu().contiguous()
-             for k, v in ckpt.model.items()}
+    model = {k: (shipped(v.detach()) if half else v.detach()).cpu().contiguous() for k, v in ckpt.model.items()}
     payload = {
         "format": FORMAT, "format_version": FORMAT_VERSION, "step": int(ckpt.step), "stage": ckpt.stage,
         "config": ckpt.config, "model_config": ckpt.model_config, "seed": int(ckpt.seed),
@@ -161,7 +166,7 @@ def weights_digest(model: nn.Module, skip: str | None = None) -> str:
         if skip is None or not k.startswith(skip):
             h.update(k.encode())
             v = v.detach().cpu()
-            h.update((v.half() if v.is_floating_point() else v).float().contiguous().numpy().tobytes())
+            h.update(shipped(v).float().contiguous().numpy().tobytes())
     return h.hexdigest()
 
 

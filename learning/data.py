@@ -72,9 +72,12 @@ class EpochIndexed(Dataset):
         return self.dataset[i]
 
 
-def check_item(item: Mapping[str, Tensor], view_size: int, where: str = "dataset") -> None:
-    """Raises LearningError if a dataset item does not follow the batch contract; ``where`` names
-    the dataset in the message (e.g. ``train split``)."""
+def check_dataset(dataset: Dataset, view_size: int, where: str = "dataset") -> None:
+    """Raises LearningError if a dataset is empty or its first item does not follow the batch
+    contract; ``where`` names the dataset in the message (e.g. ``train split``)."""
+    if len(dataset) == 0:  # type: ignore[arg-type]
+        raise LearningError(f"{where} holds no items; build it with toolsynth data build")
+    item = dataset[0]
     missing = [k for k in BATCH_KEYS if k not in item]
     if missing:
         raise LearningError(f"{where} items must have keys {list(BATCH_KEYS)}; missing {missing}, got {sorted(item)}")

@@ -31,10 +31,11 @@ from learning.checkpoint import (
     load_checkpoint,
     load_model,
     save_checkpoint,
+    shipped,
     write_json,
 )
 from learning.config import field_defaults, to_dict
-from learning.data import EpochIndexed, StepBatchSampler, balanced_items, check_item, data_fingerprint, to_device
+from learning.data import EpochIndexed, StepBatchSampler, balanced_items, check_dataset, data_fingerprint, to_device
 from learning.errors import LearningError
 from learning.evaluate import evaluate
 from learning.loop import Schedule, run_steps
@@ -138,7 +139,7 @@ def refine_decoder(cfg: DecoderRefineConfig, train_set: Dataset, val_set: Datase
     if clobbered:
         raise LearningError(f"--out {out}: the refined checkpoints {clobbered} would overwrite their own inputs; "
                             f"give another --out")
-    check_item(train_set[0], model.cfg.view_size, "train split")
+    check_dataset(train_set, model.cfg.view_size, "train split")
     fingerprint = data_fingerprint(train_set)
     if fingerprint != base.data_fingerprint:
         raise LearningError(f"{cfg.checkpoint} was trained on data {base.data_fingerprint}; {cfg.data}/train is "
@@ -227,16 +228,11 @@ def _same_encoder(base: Checkpoint, path: Path) -> Checkpoint:
         raise LearningError(f"--also {path}: its ψ' was refined already; give the checkpoint it came from")
     psi = [k for k in base.model if k.startswith("tool_encoder.")]
     same = other.model_config == base.model_config and all(
-        k in other.model and torch.equal(_half(other.model[k]).cpu(), _half(base.model[k]).cpu()) for k in psi)
+        k in other.model and torch.equal(shipped(other.model[k]).cpu(), shipped(base.model[k]).cpu()) for k in psi)
     if not same:
         raise LearningError(f"--also {path}: its ψ differs from that of the refined checkpoint, so the refined ψ' "
                             f"would decode other latents; give checkpoints of the same variant")
     return other
-
-
-def _half(t: torch.Tensor) -> torch.Tensor:
-    """Weights as a float16 file stores them, so a checkpoint and its shipped copy compare equal."""
-    return t.half() if t.is_floating_point() else t
 
 
 def _losses(model, batch: dict[str, torch.Tensor], cfg: DecoderRefineConfig) -> dict[str, torch.Tensor]:

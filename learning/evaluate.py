@@ -33,7 +33,7 @@ def hard_iou(pred: Tensor, target: Tensor, threshold: float = 0.5) -> Tensor:
 
 @torch.no_grad()
 def evaluate(model: ToolSynthModel, batches: Iterable[Mapping[str, Tensor]], device: torch.device,
-             task: bool = True, select_scenarios: tuple[int, ...] = (0, 1, 2, 3),
+             task: bool = True, select_scenarios: tuple[str, ...] = ("A", "B", "C", "D"),
              n_images: int = 8) -> tuple[dict[str, float], dict[str, Tensor]]:
     """Runs the model on validation batches (in eval mode; restores the previous mode).
 
@@ -87,7 +87,7 @@ def evaluate(model: ToolSynthModel, batches: Iterable[Mapping[str, Tensor]], dev
         model.train(was_training)
     metrics = {k: v / max(n_total, 1) for k, v in sums.items()}
     if task:
-        sel = torch.tensor(select_scenarios, dtype=torch.long)
+        sel = torch.tensor([SCENARIO_TYPES.index(t) for t in select_scenarios], dtype=torch.long)
         n_sel = float(per_type_n[sel].sum())
         metrics["task_loss"] = float(per_type_loss[sel].sum()) / n_sel if n_sel else float("nan")
         metrics["acc"] = float(per_type_correct[sel].sum()) / n_sel if n_sel else float("nan")

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import json
 import logging
-import re
 import time
 from concurrent.futures import Executor
 from dataclasses import asdict, dataclass
@@ -24,7 +23,7 @@ from torch.utils.data import Subset
 from learning.checkpoint import MODEL_VARIANTS, code_version, write_json
 from learning.data import item_labels
 from learning.errors import LearningError
-from learning.imagination import ImagineConfig, ImagineResult
+from learning.imagination import ImagineConfig, ImagineResult, as_flags
 from learning.judge import judge_meshes, judge_workers, parallel_map
 from learning.latent import (
     Region,
@@ -55,7 +54,7 @@ class EvalConfig:
     Attributes:
       checkpoints: the task-driven and the task-unaware checkpoint (each file names its variant).
       data: dataset root holding ``test-selection`` and ``test-imagination``.
-      out: directory for table1.md, table1.json, figures and the imagined meshes.
+      out: directory for table1.md, table1.json, table1.png, figures and the imagined meshes.
       n: instances per experiment, the same number of each type (0 = the whole split).
       max_steps: imagination step budget S (paper §4: 10,000).
       lr: imagination step size η (paper §4: 0.01).
@@ -125,8 +124,7 @@ class EvalConfig:
         try:  # checked here, before any work, and said with the flags' names
             self.imagine_config("gradient")
         except LearningError as exc:
-            raise LearningError(re.sub(r"ImagineConfig\.(\w+)", lambda m: "--" + m[1].replace("_", "-"),
-                                       str(exc))) from None
+            raise as_flags(exc) from None
         if self.imagination_split not in IMAGINATION_SPLITS:
             raise LearningError(f"--imagination-split must be one of {list(IMAGINATION_SPLITS)}, "
                                 f"got {self.imagination_split!r}")
@@ -142,8 +140,7 @@ class EvalConfig:
     def imagine_config(self, method: str) -> ImagineConfig:
         """The imagination settings of a method's run (``gradient`` or ``random-walk``)."""
         return ImagineConfig(method, self.lr, self.max_steps, self.threshold, seed=self.seed,
-                             optimizer=self.optimizer, random_walk_scale=self.random_walk_scale,
-                             snapshots=tuple(s for s in ImagineConfig().snapshots if s <= self.max_steps))
+                             optimizer=self.optimizer, random_walk_scale=self.random_walk_scale)
 
 
 def balanced_subset(scenarios: np.ndarray, n: int) -> list[int]:
@@ -175,10 +172,14 @@ def judge_all(reader, indices: list[int], vertices: np.ndarray, faces: np.ndarra
 
 def export_meshes(out: Path, reader, indices: list[int], vertices: np.ndarray, faces: np.ndarray, verdicts,
                   res: ImagineResult) -> None:
-    """OBJ per imagined tool with a JSON sidecar holding its task, verdict, final σ and steps."""
+    """OBJ per imagined tool with a JSON sidecar holding its task, verdict, final σ and steps (no OBJ
+    for a non-finite mesh). An earlier run's files in ``out`` are removed first, so the folder holds
+    this run's tools only (``toolsynth validate --imagined`` reads every sidecar)."""
     import trimesh
 
     out.mkdir(parents=True, exist_ok=True)
+    for old in [*out.glob("[0-9]*_[A-Z].obj"), *out.glob("[0-9]*_[A-Z].json")]:
+        old.unlink()
     for k, (i, v, (verdict, _)) in enumerate(zip(indices, vertices, verdicts)):
         stem = out / f"{i:04d}_{SCENARIO_TYPES[int(reader.scenario[i])]}"
         if np.isfinite(v).all():
@@ -265,7 +266,7 @@ def _draw_method(cfg: EvalConfig, method: str, model, img, idx: list[int], types
 
 
 def _run_eval(cfg: EvalConfig, device, out: Path, executor: Executor | None) -> dict:
-    from learning.tables import write_table1
+    from learning.tables import draw_table1, write_table1
     from sim.dataset.reader import SplitReader
     from sim.dataset.torch_data import ToolTaskDataset
 
@@ -279,10 +280,10 @@ def _run_eval(cfg: EvalConfig, device, out: Path, executor: Executor | None) -> 
     t0 = time.perf_counter()
     sel_idx = _selection(cfg, models, device, results["selection"], timings) if cfg.selection else []
 
-    img = SplitReader(Path(cfg.data) / cfg.imagination_split)
-    idx = imagination_instances(img, cfg.n) if cfg.imagination else []
+    img = SplitReader(Path(cfg.data) / cfg.imagination_split) if cfg.imagination else None
+    idx = imagination_instances(img, cfg.n) if img is not None else []
     types = [SCENARIO_TYPES[int(img.scenario[i])] for i in idx]
-    img_ds = Subset(ToolTaskDataset(img, seed=cfg.seed), idx)
+    img_ds = Subset(ToolTaskDataset(img, seed=cfg.seed), idx) if img is not None else None
     outcomes: dict[str, list[bool]] = {}
     encoded: dict[str, tuple[Tensor, Tensor, Region]] = {}
     for method, variant, kind in (("task-driven", "task-driven", "gradient"),
@@ -330,6 +331,7 @@ def _run_eval(cfg: EvalConfig, device, out: Path, executor: Executor | None) -> 
     write_json(out / "table1.json", results)
     (out / "partial.json").unlink(missing_ok=True)
     write_table1(results, out / "table1.md")
+    draw_table1(results, out / "table1.png")
     return results
 
 
@@ -346,14 +348,14 @@ def ensembles_for(models: dict[str, nn.Module], paths: tuple[Path, ...]) -> dict
             try:
                 found = load_sigmas(path, model)
             except CheckpointError as exc:
-                errors.append(str(exc))
+                errors.append(f"{variant}: {exc}")
                 continue
             if variant in out:
                 raise LearningError(f"--sigmas: two files for the {variant} checkpoint (the second is {path})")
             out[variant] = (path, found)
             break
         else:
-            raise LearningError(f"--sigmas {path} fits neither checkpoint: {errors[0]}")
+            raise LearningError(f"--sigmas {path} fits neither checkpoint ({'; '.join(errors)})")
     return out
 
 

@@ -7,24 +7,15 @@ from pathlib import Path
 import numpy as np
 import shapely
 
-from sim.dataset.store import atomic_path
+from sim.dataset.store import pyplot, save_figure
 
 TYPE_COLOURS = {"A": "tab:blue", "B": "tab:orange", "C": "tab:green", "D": "tab:red", "E": "tab:purple"}
-
-
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
 
 
 def draw_trajectories(res, types: list[str], path: Path, threshold: float, title: str = "") -> Path:
     """σ's success probability against the step, one line per instance, coloured by type, and the
     threshold the imagination stopped at."""
-    plt = _plt()
+    plt = pyplot()
     traj = res.trajectory.numpy()  # (T, B)
     fig, ax = plt.subplots(figsize=(6, 3.5))
     steps = np.arange(traj.shape[0]) + 1
@@ -44,10 +35,7 @@ def draw_trajectories(res, types: list[str], path: Path, threshold: float, title
     ax.legend(fontsize=7, loc="lower right")
     ax.set_title(title, fontsize=9)
     fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    return Path(path)
+    return save_figure(fig, path, dpi=110)
 
 
 def _fallback_pose(task, poly):
@@ -56,7 +44,8 @@ def _fallback_pose(task, poly):
 
     coords = shapely.get_coordinates(poly)
     top = coords[np.argmax(coords[:, 1])]
-    return Pose(task.target[0] - top[0], task.target[1] - top[1], 0.0, (float(top[0]), float(top[1])))
+    x, y = float(top[0]), float(top[1])
+    return Pose(task.target[0] - x, task.target[1] - y, 0.0, (x, y))
 
 
 def placed_tool(model, task, z, obstacles=None) -> tuple:
@@ -106,18 +95,18 @@ def _draw_tool(ax, model, task, z, obstacles) -> object:
 
 
 def draw_evolution(model, tasks: list, images: list, res, path: Path, n: int = 10, title: str = "",
-                   names: list[str] | None = None, steps: list[int] | None = None) -> Path:
+                   names: list[str] | None = None) -> Path:
     """Rows: instances (spread over types); columns: decoded top-down silhouettes at recorded steps,
     over the task image, at the proving pose when feasible; overlap with obstacles in red.
 
     ``tasks``, ``images`` and ``names`` hold the TaskSpec, task image and row label of every
-    instance of ``res``; ``steps``: the recorded steps drawn (default ``ImagineConfig.snapshots``),
-    the final one always."""
+    instance of ``res``. The columns are the recorded steps of ``ImagineConfig.snapshots`` and the
+    final one (a video records many more, ``toolsynth.evolution``)."""
     from learning.imagination import ImagineConfig
     from sim.dataset.sheet import show_task_image
     from sim.feasibility import obstacle_union
 
-    plt = _plt()
+    plt = pyplot()
     by_type: dict[str, list[int]] = {}
     for k, t in enumerate(tasks):
         by_type.setdefault(t.scenario, []).append(k)
@@ -127,8 +116,9 @@ def draw_evolution(model, tasks: list, images: list, res, path: Path, n: int = 1
             if by_type[t] and len(picks) < n:
                 picks.append(by_type[t].pop(0))
     last = max(res.snapshots)
-    steps = sorted({s for s in (steps or ImagineConfig.snapshots) if s in res.snapshots} | {last})
-    if not picks:
+    steps = sorted({s for s in ImagineConfig.snapshots if s in res.snapshots} | {last})
+    if not picks:  # nothing to draw: no earlier run's strip left standing for this one
+        Path(path).unlink(missing_ok=True)
         return Path(path)
     fig, axes = plt.subplots(len(picks), len(steps), figsize=(1.6 * len(steps), 1.7 * len(picks)), squeeze=False)
     for r, k in enumerate(picks):
@@ -147,10 +137,7 @@ def draw_evolution(model, tasks: list, images: list, res, path: Path, n: int = 1
         axes[r, 0].set_ylabel(names[k] if names else task.scenario, fontsize=7)
     fig.suptitle(f"tool evolution: {title}", fontsize=9)
     fig.tight_layout(rect=(0, 0, 1, 0.98))  # room for the suptitle
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=100)
-    plt.close(fig)
-    return Path(path)
+    return save_figure(fig, path, dpi=100)
 
 
 def video_steps(max_steps: int, n: int = 60) -> tuple[int, ...]:

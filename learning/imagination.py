@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import logging
 import math
+import re
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -65,7 +66,8 @@ class ImagineConfig:
       lr: step size η (paper §4: 0.01).
       max_steps: step budget S (paper §4: 10,000).
       threshold: stop once σ's success probability reaches γ (paper §4: 0.997).
-      snapshots: steps at which z_T is recorded for evolution figures (plus the final step).
+      snapshots: steps at which z_T is recorded for evolution figures (plus the final step); steps
+        past ``max_steps`` are never reached.
       seed: seed of the random walk's draws.
       random_walk_scale: the random walk's per-dimension step scale: ``gradient``, η |∂L/∂z_T|
         (paper §4, as the module docstring reads it), or ``matched``, the magnitude of the step
@@ -97,6 +99,12 @@ class ImagineConfig:
             raise LearningError(f"ImagineConfig.seed must be an int >= 0, got {self.seed!r}")
         if not 0 < self.threshold <= 1:
             raise LearningError(f"ImagineConfig.threshold must be in (0, 1], got {self.threshold}")
+
+
+def as_flags(exc: LearningError) -> LearningError:
+    """``exc`` with the ``ImagineConfig.field`` names in its message said as the command-line flags
+    (``--field``) that set them, for commands that check their imagination settings up front."""
+    return LearningError(re.sub(r"ImagineConfig\.(\w+)", lambda m: "--" + m[1].replace("_", "-"), str(exc)))
 
 
 @dataclass

@@ -185,8 +185,7 @@ def imagine_from_images(model, ck, rgb: np.ndarray, sil: np.ndarray, task_images
     ``rgb`` (B, H, W, 3) uint8 views, ``sil`` (B, H, W) their silhouettes, ``task_images`` (B, 128,
     128, 3) uint8. A hardened checkpoint (``ck``) steps the principal coordinates and the step size
     it was hardened with (``stored_imagination``); ``sigmas`` names a σ ensemble
-    file (``toolsynth ensemble``); ``settings`` override ``ImagineConfig`` fields (snapshots past
-    ``max_steps`` are dropped).
+    file (``toolsynth ensemble``); ``settings`` override ``ImagineConfig`` fields.
     """
     from learning.ensemble import load_sigmas
     from sim.dataset.torch_data import task_tensor, tool_tensors
@@ -200,9 +199,7 @@ def imagine_from_images(model, ck, rgb: np.ndarray, sil: np.ndarray, task_images
         z0 = model.encode_tool(rgb_t.to(device), sil_t.to(device))
         zg = model.encode_task(task_tensor(task_images).to(device))
     settings = {"lr": lr} | {k: v for k, v in settings.items() if v is not None}
-    max_steps = settings.get("max_steps", ImagineConfig.max_steps)
-    snapshots = settings.pop("snapshots", ImagineConfig.snapshots)
-    cfg = ImagineConfig(snapshots=tuple(s for s in snapshots if s <= max_steps), **settings)
+    cfg = ImagineConfig(**settings)
     members = load_sigmas(sigmas, model) if sigmas is not None else None
     res = imagine_in_region(task_bound_logits(model, zg, members), z0, cfg, region)
     return ImaginedFromImages(res, cfg, decode(model, z0), decode(model, res.z.to(device)), model.faces.cpu().numpy(),

@@ -385,7 +385,8 @@ class ToolSynthModel(nn.Module):
 
 
 def parameter_counts(model: ToolSynthModel) -> dict[str, int]:
-    """Trainable parameters per network and in total."""
+    """Parameters per network and in total, frozen ones included (task-unaware freezes ψ and ψ'
+    after reconstruction)."""
     parts = {"psi": model.tool_encoder, "psi_prime": model.decoder, "phi": model.task_encoder,
              "sigma": model.classifier}
     counts = {k: sum(p.numel() for p in m.parameters()) for k, m in parts.items()}

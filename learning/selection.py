@@ -11,7 +11,7 @@ from sim.specs import SCENARIO_TYPES
 
 @torch.no_grad()
 def select_tools(model: ToolSynthModel, dataset, batch_size: int = 32, device: str | torch.device | None = None,
-                 num_workers: int = 0, mirror: bool = False) -> dict[str, list]:
+                 mirror: bool = False) -> dict[str, list]:
     """Runs selection over a ``test-selection`` dataset (items with 3 tools).
 
     The input view of each tool is the first of its two dataset views (a seeded random view).
@@ -27,7 +27,7 @@ def select_tools(model: ToolSynthModel, dataset, batch_size: int = 32, device: s
     device = model.faces.device if device is None else device  # default: where the model is, not moved
     model.eval().to(device)
     out: dict[str, list] = {"chosen": [], "correct": [], "types": [], "probs": []}
-    for batch in DataLoader(dataset, batch_size=batch_size, num_workers=num_workers):
+    for batch in DataLoader(dataset, batch_size=batch_size):
         rgb = batch["view_rgb"][:, :, 0].to(device)  # (B, 3 tools, 3, S, S)
         sil = batch["view_sil"][:, :, 0].to(device)
         B = rgb.shape[0]

@@ -67,11 +67,6 @@ def rates_by_type(success: Sequence[bool], types: Sequence[str]) -> dict[str, Ra
     return out
 
 
-def separated(a: Rate, b: Rate) -> bool:
-    """True if the intervals of ``a`` and ``b`` do not overlap and ``a`` is below ``b``."""
-    return a.mean + a.ci95 < b.mean - b.ci95
-
-
 @dataclass(frozen=True)
 class PairedDifference:
     """Rate of ``a`` minus rate of ``b`` on the same ``n`` instances: ``a_only`` instances where

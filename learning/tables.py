@@ -1,11 +1,13 @@
-"""Table 1 as Markdown, in the paper's layout, next to the paper's own numbers."""
+"""Table 1 as Markdown, in the paper's layout, next to the paper's own numbers, and as a figure."""
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
+from learning.errors import LearningError
 from learning.stats import PairedDifference, Rate
-from sim.dataset.store import write_text
+from sim.dataset.store import pyplot, save_figure, write_text
 from sim.specs import SCENARIO_TYPES
 
 #: Table 1 of the paper (percent), for comparison.
@@ -111,3 +113,69 @@ def write_table1(results: dict, path: Path) -> None:
                                         for k, v in results["checkpoints"].items()),
             f"Evaluation wall time {t.get('total_s', float('nan')):.0f} s.", ""]
     write_text(path, "\n".join(text))
+
+
+@dataclass(frozen=True)
+class Bar:
+    """One bar of the Table 1 figure: a method's rate on one type (or the total), in percent."""
+
+    experiment: str
+    method: str
+    row: str
+    percent: float
+    ci95: float
+    paper: float | None
+
+
+def table1_bars(results: dict) -> list[Bar]:
+    """The bars of ``draw_table1``, in ``COLUMNS`` order, for the methods ``results`` holds: each
+    type's rate and 95% interval, and the paper's rate where the paper has one."""
+    bars = []
+    for exp, method, _ in COLUMNS:
+        rates = results.get(exp, {}).get(method)
+        if not rates:
+            continue
+        for row in (*SCENARIO_TYPES, "total"):
+            if row in rates and rates[row]["n"]:
+                bars.append(Bar(exp, method, row, 100 * rates[row]["mean"], 100 * rates[row]["ci95"],
+                                PAPER[exp].get(method, {}).get(row)))
+    return bars
+
+
+#: a colour per method, the same in both panels
+METHOD_COLOURS = {"task-unaware": "tab:orange", "task-driven": "tab:blue", "random-walk": "tab:grey",
+                  "oracle": "tab:green"}
+
+
+def draw_table1(results: dict, path: Path) -> Path:
+    """Table 1 as a figure: per experiment, a group of bars per type and the total, one bar per
+    method with its 95% interval, and the paper's rate as a black tick on the bar."""
+    bars = table1_bars(results)
+    panels = [exp for exp in ("selection", "imagination") if any(b.experiment == exp for b in bars)]
+    if not panels:
+        raise LearningError("draw_table1: the results hold no selection or imagination rates")
+    plt = pyplot()
+    fig, axes = plt.subplots(len(panels), 1, figsize=(7.5, 2.8 * len(panels)), squeeze=False)
+    for ax, exp in zip(axes[:, 0], panels):
+        mine = [b for b in bars if b.experiment == exp]
+        methods = list(dict.fromkeys(b.method for b in mine))
+        rows = list(dict.fromkeys(b.row for b in mine))
+        width, ticked = 0.8 / len(methods), False
+        for k, method in enumerate(methods):
+            at = {b.row: b for b in mine if b.method == method}
+            xs = [rows.index(r) + (k - (len(methods) - 1) / 2) * width for r in at]
+            ax.bar(xs, [b.percent for b in at.values()], width, yerr=[b.ci95 for b in at.values()],
+                   color=METHOD_COLOURS.get(method, "k"), capsize=2, error_kw={"linewidth": 0.8}, label=method)
+            paper = [(x, b.paper) for x, b in zip(xs, at.values()) if b.paper is not None]
+            if paper:
+                xs_p, ys_p = zip(*paper)
+                ax.hlines(ys_p, [x - width / 2 for x in xs_p], [x + width / 2 for x in xs_p], color="k",
+                          linewidth=1.6, label="_paper" if ticked else "paper")
+                ticked = True
+        ax.set_xticks(range(len(rows)), rows)
+        ax.set_ylim(0, 105)
+        ax.set_ylabel(f"{exp} success (%)")
+        ax.legend(fontsize=7, ncol=len(methods) + 1, loc="lower left", bbox_to_anchor=(0, 1.0), frameon=False)
+    fig.suptitle("Table 1: bars measured here (95% interval), black ticks the paper", fontsize=9)
+    fig.tight_layout()
+    return save_figure(fig, path, dpi=110)

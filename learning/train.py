@@ -47,7 +47,7 @@ from learning.data import (
     EpochIndexed,
     StepBatchSampler,
     balanced_items,
-    check_item,
+    check_dataset,
     data_fingerprint,
     to_device,
 )
@@ -149,12 +149,12 @@ class _Run:
                  callback: Callable[[str, int], None] | None) -> None:
         self.cfg, self.train_set, self.val_set, self.callback = cfg, train_set, val_set, callback
         self.out = Path(cfg.out)
+        check_dataset(train_set, cfg.model.view_size, "train split")
+        check_dataset(val_set, cfg.model.view_size, "val split")
         self.device = resolve_device(cfg.device)
         self.fingerprint = data_fingerprint(train_set)
         self.code = code_version()
         self.writer = None
-        check_item(train_set[0], cfg.model.view_size, "train split")
-        check_item(val_set[0], cfg.model.view_size, "val split")
 
     def _writer(self):
         if self.cfg.tensorboard and self.writer is None:
@@ -326,7 +326,7 @@ def _check_run_dir(cfg: TrainConfig, out: Path) -> None:
     started = any(any((out / stage).glob("[!.]*.pt")) for stage in STAGES)
     if cfg.resume and path.is_file() and started:
         try:  # fields added since the run started take their defaults
-            old = to_dict(from_dict(TrainConfig, json.loads(path.read_text())))
+            old = to_dict(from_dict(TrainConfig, TrainConfig.upgrade(json.loads(path.read_text()))))
         except (LearningError, ValueError, TypeError) as exc:
             raise LearningError(f"{path} is not a config this code can resume ({exc}); use another --out") from exc
         diff = [k for k in _differing(old, to_dict(cfg)) if k not in _RESUMABLE_CHANGES]
@@ -362,12 +362,14 @@ def train(cfg: TrainConfig, train_set: Dataset, val_set: Dataset,
 
     Returns:
       metrics per variant (``best_step``, ``iou_heldout``, ``task_loss``, ``acc``, ``acc_A`` ..
-      ``acc_E``, seconds) plus ``recon`` validation metrics, ``data_fingerprint``, ``code_version``;
-      also written to ``<out>/metrics.json``.
+      ``acc_E``; ``train_seconds``, the stage's training time over all its resumes, and
+      ``stage_seconds``, this call's) plus ``data_fingerprint``, ``code_version``, ``device``,
+      ``seconds``, and the ``recon`` validation metrics and ``recon_seconds`` (or, with ``init``, its
+      path and step); also written to ``<out>/metrics.json``.
     """
     out = Path(cfg.out)
+    run = _Run(cfg, train_set, val_set, callback)  # checks the data before anything is written
     _check_run_dir(cfg, out)
-    run = _Run(cfg, train_set, val_set, callback)
     log.info("training %s on %s: %d train / %d val items, data %s", cfg.variant, run.device, len(train_set),  # type: ignore[arg-type]
              len(val_set), run.fingerprint)  # type: ignore[arg-type]
     try:

@@ -73,7 +73,7 @@ class TrainConfig:
     num_workers: int = field(default=0, metadata=_h("DataLoader worker processes"))
     val_every: int = field(default=500, metadata=_h("predictor steps between validations (checkpoint selection)"))
     val_items: int = field(default=1_000, metadata=_h(
-        "validation items (evenly spread, so balanced over types) per predictor validation, 0 = all; the paper does "
+        "validation items (stratified over type x label) per predictor validation, 0 = all; the paper does "
         "not say how often it validated; 1,000 of the 2,500 keeps selection to ~5% of the run; the chosen "
         "checkpoint is then evaluated on all"))
     recon_val_every: int = field(default=2_000, metadata=_h("reconstruction steps between validations"))
@@ -81,9 +81,10 @@ class TrainConfig:
     final_val_items: int = field(default=0, metadata=_h("validation items for the final evaluation of each selected "
                                                         "checkpoint (0 = all)"))
     val_batch_size: int = field(default=64, metadata=_h("batch size of validation passes"))
-    select_scenarios: tuple[int, ...] = field(
-        default=(0, 1, 2, 3), metadata=_h("scenario types (0..4 = A..E) whose validation task loss selects checkpoints; "
-                                          "E is held out from training (DESIGN §4), so not used by default"))
+    select_scenarios: tuple[str, ...] = field(
+        default=("A", "B", "C", "D"), metadata=_h("scenario types whose validation task loss selects checkpoints; E is "
+                                                 "held out from training (DESIGN §4), so not used by default",
+                                                 SCENARIO_TYPES))
     checkpoint_every: int = field(default=250, metadata=_h("steps between resumable checkpoints (latest.pt)"))
     log_every: int = field(default=50, metadata=_h("steps between log lines"))
     tensorboard: bool = field(default=True, metadata=_h("write TensorBoard scalars and image grids to --out"))
@@ -117,12 +118,22 @@ class TrainConfig:
             raise LearningError(f"TrainConfig.lr must be positive, got {self.lr!r}")
         if self.lambda_laplacian < 0 or self.lambda_flatten < 0:
             raise LearningError(f"TrainConfig lambdas must be >= 0, got {self.lambda_laplacian!r}, {self.lambda_flatten!r}")
-        n = len(SCENARIO_TYPES)
-        if not self.select_scenarios or not all(isinstance(s, int) and 0 <= s < n for s in self.select_scenarios):
-            raise LearningError(f"TrainConfig.select_scenarios must be ints in 0..{n - 1} ({', '.join(SCENARIO_TYPES)}), "
-                                f"got {self.select_scenarios!r}")
+        sel = self.select_scenarios
+        if (isinstance(sel, str) or not sel or not all(s in SCENARIO_TYPES for s in sel)
+                or len(set(sel)) != len(sel)):
+            raise LearningError(f"TrainConfig.select_scenarios must be distinct scenario types out of "
+                                f"{list(SCENARIO_TYPES)}, got {sel!r}")
         check_device(self.device)
         object.__setattr__(self, "select_scenarios", tuple(self.select_scenarios))
+
+    @staticmethod
+    def upgrade(d: dict) -> dict:
+        """A config dict as written before ``select_scenarios`` took letters (it held the types'
+        indices), in today's form; other dicts unchanged."""
+        sel = d.get("select_scenarios")
+        if isinstance(sel, list) and all(isinstance(s, int) and 0 <= s < len(SCENARIO_TYPES) for s in sel):
+            return {**d, "select_scenarios": [SCENARIO_TYPES[s] for s in sel]}
+        return d
 
     @staticmethod
     def tiny(out: str, view_size: int = 64, **changes: object) -> TrainConfig:

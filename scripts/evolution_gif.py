@@ -24,10 +24,11 @@ from sim.specs import SCENARIO_TYPES
 
 def read_frames(path: Path, scale: float) -> list[np.ndarray]:
     frames = []
-    for frame in imageio.get_reader(path):
-        h, w = frame.shape[:2]
-        small = Image.fromarray(frame).resize((round(w * scale), round(h * scale)), Image.LANCZOS)
-        frames.append(np.asarray(small))
+    with imageio.get_reader(path) as reader:  # closes its ffmpeg process
+        for frame in reader:
+            h, w = frame.shape[:2]
+            small = Image.fromarray(frame).resize((round(w * scale), round(h * scale)), Image.LANCZOS)
+            frames.append(np.asarray(small))
     if not frames:
         raise SystemExit(f"{path}: no frames")
     return frames

@@ -31,10 +31,10 @@ def main() -> int:
     args = p.parse_args()
     metrics = json.loads((args.run / "metrics.json").read_text())
     args.out.mkdir(parents=True, exist_ok=True)
-    rows = []
     seconds = stage_seconds(args.run)
-    for v in MODEL_VARIANTS:
-        ck = load_checkpoint(args.run / v / "best.pt")
+    checkpoints = {v: load_checkpoint(args.run / v / "best.pt") for v in MODEL_VARIANTS}  # all read before any write
+    rows = []
+    for v, ck in checkpoints.items():
         ck.optimizer, ck.trainer = None, None
         path = save_checkpoint(args.out / f"{v}.pt", ck, half=True)
         m = {k: float("nan") if x is None else x for k, x in metrics.get(v, {}).items()}  # null: no items

@@ -16,10 +16,11 @@ Departures from the paper, each for a stated reason:
   robot needs something to hold. The JACO hand of dm_control's jaco_hand.xml is about 5 cm in
   radius around its grasp point and may not cross the line itself, so a tool that grazes the
   line could be held by no robot; 6.5 cm is what the simulated hand needs (``validate``).
-- Among the feasible poses the proving pose maximises the sum of its obstacle clearance (up to
-  ``clearance_cap``) and its extra length behind the line (up to ``behind_cap``), each as a
-  fraction of its cap; ties go to the smallest rotation. The simulator starts from that pose,
-  so it should have slack both around the obstacles and for the hand.
+- The proving pose maximises the sum of its obstacle clearance (up to ``clearance_cap``) and its
+  extra length behind the line (up to ``behind_cap``), each as a fraction of its cap, among the
+  feasible poses of the first chunk of ``chunk`` candidates (ordered by |θ|, most upright first)
+  that holds any; ties go to the smallest rotation. The simulator starts from that pose, so it
+  should have slack both around the obstacles and for the hand.
 """
 
 from __future__ import annotations
@@ -95,7 +96,13 @@ def contact_points(polygon: BaseGeometry, n: int = 100, inset: float = 0.001) ->
     return np.concatenate([vpts, grid])
 
 
-def _rot(theta: np.ndarray) -> np.ndarray:
+def pose_angles(cfg: CheckConfig) -> np.ndarray:
+    """The tool angles θ [rad] the check tries: ``n_angles`` evenly over [-max_angle, max_angle] (0 alone for one)."""
+    return np.linspace(-cfg.max_angle, cfg.max_angle, cfg.n_angles) if cfg.n_angles > 1 else np.zeros(1)
+
+
+def rotations(theta: np.ndarray) -> np.ndarray:
+    """(..., 2, 2) rotation matrices R(θ) of the angles ``theta`` (..., ) [rad]."""
     c, s = np.cos(theta), np.sin(theta)
     return np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)  # (..., 2, 2)
 
@@ -114,8 +121,8 @@ def check(task: TaskSpec, polygon: BaseGeometry, cfg: CheckConfig = CheckConfig(
     if polygon is None or polygon.is_empty or not polygon.is_valid or polygon.area <= 0:
         return Verdict(False, REASON_EMPTY)
     pts = contact_points(polygon, cfg.n_points, cfg.inset)
-    thetas = np.linspace(-cfg.max_angle, cfg.max_angle, cfg.n_angles) if cfg.n_angles > 1 else np.zeros(1)
-    rots = _rot(thetas)  # (A, 2, 2)
+    thetas = pose_angles(cfg)
+    rots = rotations(thetas)  # (A, 2, 2)
     coords = shapely.get_coordinates(polygon)  # every vertex of every ring
     target = np.asarray(task.target, dtype=float)
     # World min-y of every pose without building polygons: min over vertices of (R (v - p)).y + t.y
@@ -140,7 +147,7 @@ def check(task: TaskSpec, polygon: BaseGeometry, cfg: CheckConfig = CheckConfig(
     shapely.prepare(obstacles)
     for start in range(0, len(a_idx), cfg.chunk):
         sl = slice(start, start + cfg.chunk)
-        geoms = _place(polygon, rots[a_idx[sl]], offsets[sl])
+        geoms = placed_copies(polygon, rots[a_idx[sl]], offsets[sl])
         free = ~shapely.intersects(obstacles, geoms)
         if free.any():
             idx = np.nonzero(free)[0]
@@ -158,7 +165,7 @@ def _pose(thetas, pts, offsets, a_idx, p_idx, k: int) -> Pose:
                 (float(pts[p_idx[k], 0]), float(pts[p_idx[k], 1])))
 
 
-def _place(polygon: BaseGeometry, rots: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+def placed_copies(polygon: BaseGeometry, rots: np.ndarray, offsets: np.ndarray) -> np.ndarray:
     """(N,) copies of ``polygon`` moved by rotation (N,2,2) then translation (N,2), vectorised."""
     n = len(rots)
     geoms = np.full(n, polygon, dtype=object)
@@ -173,7 +180,7 @@ def _place(polygon: BaseGeometry, rots: np.ndarray, offsets: np.ndarray) -> np.n
 
 def place(polygon: BaseGeometry, pose: Pose) -> BaseGeometry:
     """The tool polygon moved to ``pose`` in the world frame."""
-    return _place(polygon, _rot(np.array([pose.theta])), np.array([[pose.x, pose.y]]))[0]
+    return placed_copies(polygon, rotations(np.array([pose.theta])), np.array([[pose.x, pose.y]]))[0]
 
 
 def pose_violations(task: TaskSpec, polygon: BaseGeometry, pose: Pose, cfg: CheckConfig = CheckConfig()) -> list[str]:

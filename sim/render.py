@@ -16,22 +16,26 @@ from models.cameras import IMAGE_SIZE
 from sim.errors import RenderError
 
 _GL_CONTEXT = None
-_GL_SIZE = 0
+#: the context's own surface [px]. Images render into each model's offscreen framebuffer
+#: (``offwidth`` x ``offheight``), which this does not bound: a 1,024 px render through it is the
+#: same, pixel for pixel, as through a 1,024 px context (Mesa EGL). So the one context is never
+#: replaced, which would free the ``MjrContext`` of every live renderer with it.
+_GL_SURFACE = 512
 
 
-def _gl_context(size: int):
-    """The process's GL context, created on first use (large enough for ``size``)."""
-    global _GL_CONTEXT, _GL_SIZE
+def _gl_context():
+    """The process's GL context, created on first use and made current."""
+    global _GL_CONTEXT
     import mujoco
 
-    if _GL_CONTEXT is None or size > _GL_SIZE:
+    if _GL_CONTEXT is None:
         from sim import gl
 
         error = None
         hook, sys.unraisablehook = sys.unraisablehook, lambda _: None  # a half-made GLContext fails in __del__ too
         try:
             try:
-                ctx = mujoco.GLContext(max(size, 512), max(size, 512))
+                ctx = mujoco.GLContext(_GL_SURFACE, _GL_SURFACE)
                 ctx.make_current()
             except Exception as exc:  # noqa: BLE001 - mujoco raises several types depending on the backend
                 error = gl.context_error(exc)
@@ -39,7 +43,7 @@ def _gl_context(size: int):
             sys.unraisablehook = hook
         if error is not None:
             raise error
-        _GL_CONTEXT, _GL_SIZE = ctx, max(size, 512)
+        _GL_CONTEXT = ctx
     _GL_CONTEXT.make_current()
     return _GL_CONTEXT
 
@@ -50,7 +54,7 @@ class ModelRenderer:
     def __init__(self, model, size: int = IMAGE_SIZE) -> None:
         import mujoco
 
-        _gl_context(size)
+        _gl_context()
         self.model = model
         self.data = mujoco.MjData(model)
         self.size = size
@@ -90,7 +94,7 @@ class ModelRenderer:
         flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = False
         flags[mujoco.mjtRndFlag.mjRND_SEGMENT] = segment
         flags[mujoco.mjtRndFlag.mjRND_IDCOLOR] = segment
-        _gl_context(self.size)
+        _gl_context()
         # Every MjrContext has its own offscreen framebuffer: bind ours, another renderer may have
         # bound (or freed) its own since our last frame.
         mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._ctx)
@@ -121,7 +125,7 @@ class ModelRenderer:
 
     def close(self) -> None:
         if self._ctx is not None:
-            _gl_context(self.size)
+            _gl_context()
             self._ctx.free()
             self._ctx = None
 
@@ -267,7 +271,7 @@ class MeshViews:
         m.mesh_vert[self._adr:self._adr + self._nv] = v
         m.geom_pos[self._geom] = 0.0
         m.geom_quat[self._geom] = (1.0, 0.0, 0.0, 0.0)
-        _gl_context(self._r.size)
+        _gl_context()
         mujoco.mjr_uploadMesh(m, self._r._ctx, self._mesh)
         self._r.forward()
         return self._r.geom_mask("tool_top", [self._geom])

@@ -168,13 +168,22 @@ class Pose:
     theta: float
     contact: tuple[float, float] = (0.0, 0.0)
 
+    def __post_init__(self) -> None:
+        for name in ("x", "y", "theta"):
+            _finite("Pose", name, getattr(self, name))
+        if not isinstance(self.contact, (tuple, list)) or len(self.contact) != 2:
+            raise SpecError(f"Pose.contact must be two numbers (a tool-frame point [m]), got {self.contact!r}")
+        for v in self.contact:
+            _finite("Pose", "contact", v)
+
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> Pose:
         d = dict(d)
-        d["contact"] = tuple(d.get("contact", (0.0, 0.0)))
+        if isinstance(d.get("contact"), list):
+            d["contact"] = tuple(d["contact"])
         return _from_dict(cls, d)
 
 

@@ -150,7 +150,7 @@ def test_train_eval_imagine_end_to_end(small_dataset, tiny_run, tmp_path, capsys
     assert table["imagination"]["oracle"]["total"]["mean"] == 1.0  # every imagination task is solvable
     assert 0 < table["peak_memory_gb"] < 8
     assert table["code_version"] == code_version()  # the code that made the table, beside its settings
-    assert "Img. task-driven" in (out / "table1.md").read_text()
+    assert "Img. task-driven" in (out / "table1.md").read_text() and (out / "table1.png").stat().st_size > 0
     sidecars = [json.loads(p.read_text()) for p in (out / "meshes" / "task-driven").glob("*.json")]
     assert len(sidecars) == 5 and all(0 <= s["sigma"] <= 1 and 0 <= s["steps"] <= 20 for s in sidecars)
     given = table["imagination"]["task-driven"]["success_given_reached"]
@@ -217,11 +217,14 @@ def test_eval_on_val_with_a_latent_region(small_dataset, tiny_run, tmp_path):
     root = small_dataset[0]
     td, tu = tiny_run / "task-driven" / "best.pt", tiny_run / "task-unaware" / "best.pt"
     out = tmp_path / "eval-val"
+    stale = out / "meshes" / "task-driven" / "9999_E.json"  # an earlier run's tool: not this run's
+    stale.parent.mkdir(parents=True)
+    stale.write_text("{}")
     assert main(["eval", "--checkpoints", str(td), str(tu), "--data", str(root), "--out", str(out), "--n", "5",
                  "--max-steps", "20", "--strips", "0", "--imagination-split", "val", "--no-selection",
                  "--methods", "task-driven", "--latent-region", "0.9", "--optimizer", "sgd"]) == 0
     table = json.loads((out / "table1.json").read_text())
-    assert set(table["imagination"]) == {"task-driven"} and table["selection"] == {}
+    assert set(table["imagination"]) == {"task-driven"} and table["selection"] == {} and not stale.exists()
     assert 1 <= table["imagination"]["task-driven"]["latent_region_dims"] <= 32
     val = SplitReader(root / "val")
     for sidecar in (out / "meshes" / "task-driven").glob("*.json"):
@@ -257,8 +260,10 @@ def test_selection_on_mirror_images(small_dataset, tiny_run, tmp_path):
 
     root = small_dataset[0]
     td, tu = tiny_run / "task-driven" / "best.pt", tiny_run / "task-unaware" / "best.pt"
-    out = tmp_path / "sel"
-    assert main(["eval", "--checkpoints", str(td), str(tu), "--data", str(root), "--out", str(out),
+    out, only = tmp_path / "sel", tmp_path / "selection-only"  # selection needs no imagination split
+    only.mkdir()
+    (only / "test-selection").symlink_to(root / "test-selection")
+    assert main(["eval", "--checkpoints", str(td), str(tu), "--data", str(only), "--out", str(out),
                  "--no-imagination", "--selection-mirror"]) == 0
     table = json.loads((out / "table1.json").read_text())
     assert table["imagination"] == {} and table["selection"]["task-driven"]["total"]["n"] == 15
@@ -468,6 +473,11 @@ def test_bad_values_are_named_before_any_work(small_dataset, tmp_path, capsys):
     assert main(["imagine", "--checkpoint", str(CHECKPOINTS / "task-driven.pt"), "--data",
                  str(small_dataset[0] / "test-imagination"), "--device", "gpu", "--out", str(tmp_path / "i")]) == 2
     assert "--device must be auto, cpu, cuda or cuda:N, got 'gpu'" in capsys.readouterr().err
+    for flags, said in ((["--threshold", "2"], "--threshold must be in (0, 1], got 2.0"),
+                        (["--lr", "0"], "--lr must be positive and finite, got 0.0")):  # before the missing file
+        assert main(["imagine", "--checkpoint", str(tmp_path / "typo.pt"), "--data",
+                     str(small_dataset[0] / "test-imagination"), *flags, "--out", str(tmp_path / "i")]) == 2
+        assert said in capsys.readouterr().err
     assert main(["data", "show", str(small_dataset[0] / "val"), "--out", str(tmp_path / "s.png"),
                  "--per-cell", "0"]) == 2
     assert "--per-cell must be >= 1" in capsys.readouterr().err

@@ -167,7 +167,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
     cfg = dataclass_from_args(EvalConfig, args)
     results = run_eval(cfg)
     print((Path(cfg.out) / "table1.md").read_text())
-    print(f"evaluation took {results['timings']['total_s']:.0f} s; wrote {cfg.out}/table1.md and table1.json")
+    print(f"evaluation took {results['timings']['total_s']:.0f} s; wrote {cfg.out}/table1.md, table1.json and table1.png")
     return 0
 
 
@@ -349,7 +349,8 @@ _COMMANDS: dict[str, tuple[str, str | None, Callable[[argparse.ArgumentParser], 
     "eval": ("tool selection and tool imagination: Table 1, figures, meshes", (
         "The paper's two experiments on the test splits: tool selection and tool imagination (task-driven, "
         "task-unaware, random walk, oracle). Writes into --out: table1.md and table1.json (per type and total, "
-        "mean ± 95% interval, and the methods compared instance by instance), evolution_<method>.png, "
+        "mean ± 95% interval, and the methods compared instance by instance), table1.png (those rates as bars "
+        "beside the paper's), evolution_<method>.png, "
         "sigma_<method>.png and meshes/<method>/<index>_<type>.obj with a JSON sidecar (task, 2D verdict, σ)."),
         _add_eval),
     "harden": ("extension: fine-tune σ on its own imagined tools, judged by the 2D check", (

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sim.dataset.store import atomic_path, write_text
+from sim.dataset.store import atomic_path, pyplot, save_figure, write_text
 from sim.errors import DatasetError, SpecError
 from sim.specs import SCENARIO_TYPES, ToolSpec
 
@@ -203,15 +203,11 @@ def run_demo(cfg: DemoConfig) -> Path:
 def draw_figures(tasks: list, images: list, verdicts: list, out: Path) -> None:
     """``verdicts.png`` (every toolkit tool on every task, at its proving pose when feasible) and
     ``tool_views.png`` (the left hook in the 12 tool views and from the top)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     from models.tools import tool_mesh
     from sim.dataset.sheet import draw_task
     from sim.render import render_tool_views
 
+    plt = pyplot()
     fig, axes = plt.subplots(len(tasks), len(DEMO_TOOLS), figsize=(2.0 * len(DEMO_TOOLS), 2.0 * len(tasks)))
     for r, (task, img) in enumerate(zip(tasks, images)):
         for c, (name, tool) in enumerate(DEMO_TOOLS):
@@ -221,9 +217,7 @@ def draw_figures(tasks: list, images: list, verdicts: list, out: Path) -> None:
             if not v.feasible:
                 axes[r, c].set_xlabel(v.reason[:40], fontsize=5)
     fig.tight_layout()
-    with atomic_path(out / "verdicts.png") as tmp:
-        fig.savefig(tmp, dpi=100)
-    plt.close(fig)
+    save_figure(fig, out / "verdicts.png", dpi=100)
 
     rgb, _ = render_tool_views(tool_mesh(DEMO_TOOLS[3][1]), DEMO_TOOLS[3][1].texture)
     fig, axes = plt.subplots(1, len(rgb), figsize=(1.1 * len(rgb), 1.3))
@@ -232,9 +226,7 @@ def draw_figures(tasks: list, images: list, verdicts: list, out: Path) -> None:
         ax.set_title("top" if k == len(rgb) - 1 else f"view {k}", fontsize=6)
         ax.axis("off")
     fig.tight_layout()
-    with atomic_path(out / "tool_views.png") as tmp:
-        fig.savefig(tmp, dpi=100)
-    plt.close(fig)
+    save_figure(fig, out / "tool_views.png", dpi=100)
 
 
 def report_lines(cfg: DemoConfig, tasks: list, verdicts: list, warm_names: list[str], imagined: list[dict],

@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from learning.errors import LearningError
 from models.cameras import N_TOOL_VIEWS as N_VIEWS
 from sim.dataset.store import atomic_path
 from sim.errors import SpecError
@@ -101,8 +102,13 @@ class ImagineArgs:
             raise SpecError(f"--sigmas steers the gradient method only, not --method {self.method}")
         if not 0 <= self.view < N_VIEWS:
             raise SpecError(f"--view must be in [0, {N_VIEWS}), got {self.view}")
-        if self.max_steps < 0:
-            raise SpecError(f"--max-steps must be >= 0, got {self.max_steps}")
+        from learning.imagination import ImagineConfig, as_flags
+
+        try:  # checked before the model is loaded, and said with the flags' names
+            ImagineConfig(self.method, ImagineConfig.lr if self.lr is None else self.lr, self.max_steps, self.threshold, seed=self.seed,
+                          optimizer=self.optimizer, random_walk_scale=self.random_walk_scale)
+        except LearningError as exc:
+            raise as_flags(exc) from None
 
 
 def _json(text: str, what: str) -> dict:

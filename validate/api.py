@@ -124,6 +124,26 @@ def run_tool(task: TaskSpec, mesh: Any, pose: Pose | None = None, cfg: ValidateC
     return SimVerdict(chosen.reason == SUCCESS, chosen.reason, detail, chosen.pose, stats, path)
 
 
+def example_video(key: str, task: TaskSpec, mesh: Any, pose: Pose | None, cfg: ValidateConfig, path: str,
+                  footprint: Polygon | None = None, frames: bool = False) -> str | None:
+    """Runs a tool again with a recorder for a report's video (the physics is deterministic, so the
+    verdict is the report's) and, with ``frames``, writes its first and last frames as PNGs. Returns
+    the video's path, or None with a note on stderr when anything fails: a video is a by-product,
+    never worth losing a finished report over."""
+    import sys
+
+    from validate.video import first_last_png
+
+    try:
+        v = run_tool(task, mesh, pose, cfg, video=path, footprint=footprint)
+        if frames and v.video:
+            first_last_png(v.video)
+    except Exception as exc:  # noqa: BLE001 - see above
+        print(f"toolsynth validate: no video for {key}: {exc}", file=sys.stderr)
+        return None
+    return v.video
+
+
 def _attempt(scene: Scene, task: TaskSpec, fp: Polygon, pose: Pose, z_min: float, hull, cfg: ValidateConfig,
              clock: _Clock) -> _Attempt:
     grasp = choose_grasp(fp, pose, task.boundary_y, z_min, cfg.scene.arm.base_xy, cfg.scene.arm.finger_close,

@@ -22,10 +22,8 @@ ARM_PREFIX = "jaco_arm/"
 HAND_PREFIX = ARM_PREFIX + "jaco_hand/"
 #: The six arm joints (dm_control ``kinova/jaco_arm.py``).
 ARM_JOINTS: tuple[str, ...] = tuple(f"{ARM_PREFIX}joint_{i}" for i in range(1, 7))
-#: Hand body and its grip site (dm_control ``third_party/kinova/jaco_hand.xml``); the grip site's
-#: z axis is the approach direction (out of the palm), the fingers close along its x axis.
+#: Hand body (dm_control ``third_party/kinova/jaco_hand.xml``).
 HAND_BODY = HAND_PREFIX + "hand"
-GRIP_SITE = HAND_PREFIX + "gripsite"
 #: Finger joint range [rad] (``jaco_hand.xml``: range="0.15 1.35").
 FINGER_RANGE = (0.15, 1.35)
 #: Peak joint speeds [rad/s] from Kinova's actuator datasheet, as in dm_control ``jaco_arm.py``:

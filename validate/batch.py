@@ -13,6 +13,7 @@ from __future__ import annotations
 import multiprocessing
 import os
 import traceback
+from collections import Counter
 from collections.abc import Callable, Iterable
 from concurrent.futures import Executor, Future, ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
@@ -79,14 +80,15 @@ def run_batch(items: Iterable[BatchItem], workers: int = 1, cfg: ValidateConfig 
       workers: worker processes; 1 runs in this process (no crash isolation).
       cfg: the validation config shared by all items.
       video_dir: write one MP4 per item there.
-      progress: called with each result as it arrives (e.g. to advance a progress bar).
+      progress: called once with each result as it is collected (e.g. to advance a progress bar).
       executor: use this executor instead of a process pool of ``workers``.
     """
     cfg = cfg or ValidateConfig()
     items = list(items)
     keys = [it.key for it in items]
     if len(set(keys)) != len(keys):
-        raise ConfigError("BatchItem keys must be unique")
+        twice = sorted(k for k, n in Counter(keys).items() if n > 1)
+        raise ConfigError(f"BatchItem keys must be unique; given more than once: {twice[:5]}")
     if workers < 1:
         raise ConfigError(f"workers must be >= 1, got {workers}")
     results: dict[str, BatchResult] = {}

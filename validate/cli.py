@@ -49,7 +49,7 @@ class ValidateArgs:
                 "and its tool"})
     pose: str | None = field(default=None, metadata={
         "help": "[single] Pose as a JSON file or inline JSON (e.g. the 2D check's proving pose); omitted: the "
-                "dataset's proving pose for SPLIT_DIR:INDEX, else a search"})
+                "dataset's proving pose for SPLIT_DIR:INDEX with the dataset's tool (no --mesh), else a search"})
     video: str | None = field(default=None, metadata={"help": "[single] write the rollout video (MP4) here"})
     data: str | None = field(default=None, metadata={"help": "[batch] dataset root (or a split folder)"})
     split: str | None = field(default=None, metadata={"help": "[batch] split name under --data, e.g. val"})
@@ -110,11 +110,6 @@ class ValidateArgs:
                               "task, --data DIR --split SPLIT for a batch, or --imagined DIR for an evaluation's "
                               "imagined tools")
         return "single"
-
-    @property
-    def batch(self) -> bool:
-        """True for the batch form (see ``form``)."""
-        return self.form == "batch"
 
     def methods_tuple(self) -> tuple[str, ...] | None:
         """``--methods``, its values also split at commas (None when not given); raises ``ConfigError``

@@ -19,13 +19,12 @@ from dataclasses import asdict, dataclass
 
 from sim.dataset.store import write_json
 from sim.specs import SCENARIO_TYPES
-from validate.api import ValidateConfig, run_tool
+from validate.api import ValidateConfig, example_video
 from validate.batch import BatchResult, run_batch
 from validate.crosscheck import CrossRow, category, write_report
 from validate.dataset import Pair, open_split, select_pairs, split_dir
 from validate.errors import ConfigError
 from validate.verdict import ERROR, SimVerdict
-from validate.video import first_last_png
 
 
 @dataclass(frozen=True)
@@ -161,16 +160,9 @@ def _save_cases(rows: list[CrossRow], pairs: dict[str, Pair], cfg: ValidateConfi
 
 
 def _render(p: Pair, cfg: ValidateConfig, path: str, frames: bool = False) -> str | None:
-    """Re-runs the pair with a recorder (the physics is deterministic); optionally saves first/last frame PNGs."""
+    """The pair's video (``example_video``)."""
     item = p.item()
-    try:
-        v = run_tool(item.task, item.mesh, item.pose, cfg, video=path, footprint=item.footprint)
-    except Exception as exc:  # noqa: BLE001 - a video is a by-product: never lose the report over it
-        print(f"toolsynth validate: no video for {p.key}: {exc}", file=sys.stderr)
-        return None
-    if frames and v.video:
-        first_last_png(v.video)
-    return v.video
+    return example_video(p.key, item.task, item.mesh, item.pose, cfg, path, item.footprint, frames)
 
 
 def _write_case(folder: str, p: Pair, sim: SimVerdict) -> None:

@@ -15,14 +15,13 @@ from pathlib import Path
 
 import numpy as np
 
+from sim.dataset.store import MANIFEST
 from sim.specs import SCENARIO_TYPES, Pose, TaskSpec, ToolSpec
 from validate.batch import BatchItem
 from validate.errors import ConfigError
 
 #: ``--task`` naming a dataset task: ``SPLIT_DIR:INDEX`` or ``SPLIT_DIR:INDEX:SLOT``.
 TASK_REF = re.compile(r"^(?P<dir>[^{}]+?):(?P<index>-?\d+)(?::(?P<slot>-?\d+))?$")
-#: The manifest a finished split directory holds (``sim.dataset.store.MANIFEST``).
-MANIFEST = "manifest.json"
 
 
 @dataclass(frozen=True)

@@ -73,7 +73,8 @@ class IKConfig:
         if self.max_iterations < 4:
             raise ConfigError(f"IKConfig.max_iterations must be >= 4, got {self.max_iterations}")
         if self.damping < 0 or self.posture_cost < 0 or self.min_distance < 0:
-            raise ConfigError("IKConfig.damping, posture_cost and min_distance must be >= 0")
+            raise ConfigError(f"IKConfig.damping, posture_cost and min_distance must be >= 0, got {self.damping}, "
+                              f"{self.posture_cost}, {self.min_distance}")
 
 
 class ToolIK:
@@ -127,6 +128,7 @@ class ToolIK:
                 step = mink.solve_ik(conf, [self.frame, self.posture], 1.0, "daqp", damping=cfg.damping,
                                      limits=limits)
             except mink.NoSolutionFound:
+                max_iterations = it  # stopped here: the iterations reported are those run
                 break
             largest = float(np.abs(step).max())
             if largest > cfg.max_step:

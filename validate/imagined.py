@@ -22,7 +22,6 @@ import dataclasses
 import json
 import os
 import re
-import sys
 import time
 from collections import Counter
 from collections.abc import Sequence
@@ -32,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from sim.specs import Pose, TaskSpec
-from validate.api import ValidateConfig, run_tool
+from validate.api import ValidateConfig, example_video
 from validate.batch import BatchItem, BatchResult, run_batch
 from validate.errors import ConfigError
 from validate.imagined_report import write_imagined_report
@@ -328,16 +327,9 @@ def _videos(rows: list[ImaginedRow], cfg: ValidateConfig, run: ImaginedRun) -> l
     for r in picked:
         e = r.entry
         path = os.path.join(media, f"{e.method}_{Path(e.mesh).stem}.mp4")
-        try:
-            v = run_tool(e.task, e.mesh, e.pose, cfg, video=path, footprint=mesh_footprint(e.mesh))
-        except Exception as exc:  # noqa: BLE001 - a video is a by-product: never lose the report over it
-            print(f"toolsynth validate: no video for {e.key}: {exc}", file=sys.stderr)
-            continue
-        if v.video:
-            from validate.video import first_last_png
-
-            first_last_png(v.video)
-            videos[e.key] = os.path.relpath(v.video, run.out)
+        video = example_video(e.key, e.task, e.mesh, e.pose, cfg, path, mesh_footprint(e.mesh), frames=True)
+        if video:
+            videos[e.key] = os.path.relpath(video, run.out)
     out = []
     for r in rows:
         if r.entry.key in videos:

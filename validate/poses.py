@@ -66,15 +66,14 @@ def ranked_poses(task: TaskSpec, footprint: Polygon, need_behind: float, n: int,
 
     ``need_behind`` is the tool length [m] the hand needs behind the boundary.
     """
-    from sim.feasibility import CheckConfig, contact_points, obstacle_union
+    from sim.feasibility import CheckConfig, contact_points, obstacle_union, placed_copies, pose_angles, rotations
 
     check = CheckConfig()
     pts = contact_points(footprint, check.n_points, check.inset)
     if len(pts) == 0:
         return []
-    thetas = np.linspace(-check.max_angle, check.max_angle, check.n_angles)
-    c, s = np.cos(thetas), np.sin(thetas)
-    rots = np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)  # (A, 2, 2)
+    thetas = pose_angles(check)
+    rots = rotations(thetas)  # (A, 2, 2)
     target = np.asarray(task.target, dtype=float)
     a_idx, p_idx = np.meshgrid(np.arange(len(thetas)), np.arange(len(pts)), indexing="ij")
     a_idx, p_idx = a_idx.ravel(), p_idx.ravel()
@@ -86,13 +85,7 @@ def ranked_poses(task: TaskSpec, footprint: Polygon, need_behind: float, n: int,
     clearance = np.full(len(a_idx), check.clearance_cap)
     if task.obstacles:
         obstacles = obstacle_union(task)
-        n_coords = len(coords)
-
-        def move(xy: np.ndarray) -> np.ndarray:
-            xy = xy.reshape(len(a_idx), n_coords, 2)
-            return (np.einsum("nij,nvj->nvi", rots[a_idx], xy) + offsets[:, None, :]).reshape(-1, 2)
-
-        placed = shapely.transform(np.full(len(a_idx), footprint, dtype=object), move)
+        placed = placed_copies(footprint, rots[a_idx], offsets)
         overlap = shapely.area(shapely.intersection(placed, obstacles))
         clearance = np.minimum(shapely.distance(placed, obstacles), check.clearance_cap)
     base = (np.abs(thetas[a_idx]), -clearance, -np.minimum(behind, need_behind), behind < need_behind)
@@ -117,4 +110,6 @@ def _interleave(a: np.ndarray, b: np.ndarray):
 
 
 def _distinct(a: Pose, b: Pose, spacing: float) -> bool:
-    return (math.dist(a.contact, b.contact) >= spacing or abs(a.theta - b.theta) >= math.radians(10.0))
+    """Poses another attempt is worth: a different contact point or angle (never the same pose twice,
+    even at ``spacing`` 0)."""
+    return a != b and (math.dist(a.contact, b.contact) >= spacing or abs(a.theta - b.theta) >= math.radians(10.0))

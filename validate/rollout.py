@@ -131,7 +131,7 @@ def rollout(scene: Scene, plan: Plan, cfg: RolloutConfig = RolloutConfig(), on_s
     end = float(plan.times[-1]) + cfg.hold_time
     steps = int(np.ceil(end / model.opt.timestep))
     tool, cap = scene.geoms["tool"], scene.geoms["button"]
-    deepest, worst_track = 0.0, 0.0
+    deepest, pressed, worst_track = 0.0, 0.0, 0.0  # pressed: the deepest while the tool touches the cap
     reason, detail = None, ""
     for step in range(steps):
         q = data.qpos[scene.arm_qpos]
@@ -155,14 +155,15 @@ def rollout(scene: Scene, plan: Plan, cfg: RolloutConfig = RolloutConfig(), on_s
                 touching_cap |= (g1 in cap and g2 in tool) or (g2 in cap and g1 in tool)
             depth = -float(data.qpos[scene.button_qpos])
             deepest = max(deepest, depth)
+            pressed = max(pressed, depth) if touching_cap else pressed
             if reason is None and touching_cap and depth >= cfg.press_threshold and cfg.stop_on_press:
                 reason, detail = SUCCESS, f"button pressed {depth * 1000:.1f} mm at t = {data.time:.3f} s"
         if on_step is not None:
             on_step(data, reason)
         if reason is not None:
             return RolloutResult(reason, detail, deepest, float(data.time), step + 1, worst_track)
-    if deepest >= cfg.press_threshold:
-        return RolloutResult(SUCCESS, f"button pressed {deepest * 1000:.1f} mm", deepest, float(data.time), steps,
+    if pressed >= cfg.press_threshold:
+        return RolloutResult(SUCCESS, f"button pressed {pressed * 1000:.1f} mm", deepest, float(data.time), steps,
                              worst_track)
     return RolloutResult(NOT_PRESSED, f"button moved {deepest * 1000:.1f} mm, below the "
                          f"{cfg.press_threshold * 1000:.1f} mm threshold", deepest, float(data.time), steps, worst_track)

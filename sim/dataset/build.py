@@ -300,6 +300,8 @@ def build(cfg: BuildConfig, progress: bool = True) -> dict:
     t0 = time.perf_counter()
     images = 0
     if pending:
+        # a finished split being repaired is unfinished until its manifest is written again
+        (d / store.MANIFEST).unlink(missing_ok=True)
         total = sum(u.stop - u.start for u in pending)
         bar = tqdm(total=total, desc=f"{cfg.split}: tools+tasks", unit="item", disable=not progress)
         work = [(cfg, u) for u in pending]

@@ -1,13 +1,15 @@
 """Reading a finished dataset split: tasks, labels, poses, task images and tool library renders.
 
-Small per-task fields are loaded once; images are read lazily from the HDF5 shards, which are
-opened on first use in each process (so a reader can be handed to DataLoader workers).
+Small per-task fields are loaded once; images are read lazily from the HDF5 shards. A process
+opens the shards it reads itself: handles a worker inherits (a fork) or receives (a pickle) from
+its parent are dropped, so a reader can be handed to DataLoader workers.
 """
 
 from __future__ import annotations
 
 import itertools
 import json
+import os
 from collections import Counter
 from pathlib import Path
 
@@ -15,10 +17,11 @@ import h5py
 import numpy as np
 
 from sim.dataset import store
+from sim.dataset.splits import SPLITS
 from sim.errors import DatasetError
 from sim.specs import SCENARIO_TYPES, TaskSpec, ToolSpec, Verdict
 
-SPLIT_NAMES = ("train", "val", "test-selection", "test-imagination")
+SPLIT_NAMES = tuple(SPLITS)
 
 
 def find_splits(path: Path) -> list[Path]:
@@ -42,6 +45,7 @@ class SplitReader:
         self.dir = Path(split_dir)
         self.manifest = store.read_manifest(self.dir)
         self._handles: dict[str, h5py.File] = {}
+        self._pid = os.getpid()  # the process that opened ``_handles``
         tasks = [s for s in self.manifest["shards"] if s["kind"] == "tasks"]
         tools = [s for s in self.manifest["shards"] if s["kind"] == "tools"]
         fields: dict[str, list] = {}
@@ -75,6 +79,8 @@ class SplitReader:
             self._tool_json += specs
 
     def _open(self, name: str) -> h5py.File:
+        if self._pid != os.getpid():  # a forked worker: its parent's handles are not its own
+            self._handles, self._pid = {}, os.getpid()
         f = self._handles.get(name)
         if f is None:
             path = self.dir / name
@@ -88,7 +94,7 @@ class SplitReader:
 
     def __getstate__(self) -> dict:
         state = dict(self.__dict__)
-        state["_handles"] = {}  # h5py handles do not cross processes
+        state["_handles"] = {}  # h5py handles do not cross processes (``_open`` reopens)
         return state
 
     def __len__(self) -> int:
@@ -152,6 +158,7 @@ class SplitReader:
         return store.fingerprint(self.split, digests)
 
     def close(self) -> None:
-        for f in self._handles.values():
-            f.close()
+        if self._pid == os.getpid():  # a forked worker leaves its parent's handles open
+            for f in self._handles.values():
+                f.close()
         self._handles.clear()

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from models.cameras import task_camera
-from sim.dataset.store import atomic_path
+from sim.dataset.store import pyplot, save_figure
 from sim.errors import DatasetError
 from sim.specs import SCENARIO_TYPES, TaskSpec, ToolSpec, Verdict
 
@@ -53,12 +53,9 @@ def contact_sheet(reader, out: Path, per_cell: int = 2, dpi: int = 110) -> Path:
     """For each type: ``per_cell`` feasible and infeasible examples (task + pose, and the tool's top view)."""
     if per_cell < 1:
         raise DatasetError(f"--per-cell must be >= 1, got {per_cell}")
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
     from matplotlib.backend_bases import FigureCanvasBase
 
+    plt = pyplot()
     formats = FigureCanvasBase.get_supported_filetypes()
     if Path(out).suffix.lstrip(".").lower() not in formats:
         raise DatasetError(f"--out {out}: unsupported image format {Path(out).suffix!r}; use one of "
@@ -97,7 +94,4 @@ def contact_sheet(reader, out: Path, per_cell: int = 2, dpi: int = 110) -> Path:
     fig.tight_layout()
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    with atomic_path(out) as tmp:
-        fig.savefig(tmp, dpi=dpi)
-    plt.close(fig)
-    return out
+    return save_figure(fig, out, dpi)

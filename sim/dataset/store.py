@@ -161,6 +161,28 @@ def write_text(path: str | os.PathLike, text: str) -> None:
         tmp.write_text(text, encoding="utf-8")
 
 
+def pyplot():
+    """``matplotlib.pyplot`` on the Agg backend: figures for files, no display needed."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def save_figure(fig, path: str | os.PathLike, dpi: int) -> Path:
+    """Writes a matplotlib figure through ``atomic_path`` and closes it, whether or not it was written."""
+    import matplotlib.pyplot as plt
+
+    try:
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, dpi=dpi)
+    finally:
+        plt.close(fig)
+    return Path(path)
+
+
 def write_json(path: str | os.PathLike, obj: Any, sort_keys: bool = False) -> None:
     """Writes ``obj`` as indented strict JSON (``json_safe``) to ``path`` atomically (``write_text``)."""
     write_text(path, json.dumps(json_safe(obj), indent=2, sort_keys=sort_keys, allow_nan=False) + "\n")

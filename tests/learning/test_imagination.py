@@ -18,7 +18,7 @@ from learning.imagination import (
 )
 from learning.judge import judge_mesh, judge_meshes, judge_workers, mesh_defect, parallel_map
 from learning.oracle import oracle
-from learning.stats import Rate, paired_by_type, paired_difference, rates_by_type, separated, wald_halfwidth
+from learning.stats import Rate, paired_by_type, paired_difference, rates_by_type, wald_halfwidth
 from models.tools import tool_mesh
 from sim.specs import Box, TaskSpec, ToolSpec
 
@@ -246,11 +246,9 @@ def test_wald_interval_matches_the_paper():
     assert Rate(0, 10).ci95 == 0.0
 
 
-def test_rates_by_type_and_separation():
+def test_rates_by_type():
     rates = rates_by_type([True, False, True, True], ["A", "A", "B", "B"])
     assert rates["A"].mean == 0.5 and rates["B"].mean == 1.0 and rates["total"].n == 4
-    assert separated(Rate(10, 250), Rate(200, 250))
-    assert not separated(Rate(120, 250), Rate(125, 250))
 
 
 def test_paired_difference_matches_mcnemar_and_the_paired_normal_interval():
@@ -352,3 +350,24 @@ def test_table1_says_a_zero_width_interval_is_not_certainty():
     assert "± 0.0 marks a rate of 0 or 100%" in md
     results["imagination"]["random-walk"] = rates(1)
     assert "± 0.0 marks" not in table1_markdown(results)
+
+
+def test_table1_figure_draws_each_rate_beside_the_papers(tmp_path):
+    from PIL import Image
+
+    from learning.tables import PAPER, draw_table1, table1_bars
+
+    rates = {t: Rate(50, 250).to_dict() for t in "ABCD"} | {"E": Rate(0, 0).to_dict(), "total": Rate(200, 1000).to_dict()}
+    results = {"selection": {"task-driven": rates}, "imagination": {"oracle": rates, "task-unaware": rates}}
+    bars = table1_bars(results)
+    # COLUMNS order (task-unaware before oracle), types then the total, a type without instances left out
+    assert [(b.method, b.row) for b in bars] == [(m, r) for m in ("task-driven", "task-unaware", "oracle")
+                                                 for r in ("A", "B", "C", "D", "total")]
+    assert all(b.percent == pytest.approx(20.0) and b.ci95 == pytest.approx(100 * Rate(50, 250).ci95)
+               for b in bars if b.row != "total")
+    assert bars[0].paper == PAPER["selection"]["task-driven"]["A"] and bars[5].paper == 55.6
+    assert all(b.paper is None for b in bars if b.method == "oracle")  # the paper has no oracle row
+    path = draw_table1(results, tmp_path / "table1.png")
+    assert Image.open(path).size[0] > 400 and [p.name for p in tmp_path.iterdir()] == ["table1.png"]
+    with pytest.raises(LearningError, match="no selection or imagination rates"):
+        draw_table1({"selection": {}, "imagination": {}}, tmp_path / "empty.png")

@@ -165,9 +165,12 @@ def test_default_model_fits_the_checkpoint_budget(model):
 
 
 def test_configs_round_trip_through_dicts():
-    cfg = TrainConfig(variant="task-unaware", select_scenarios=(0, 2), model=ModelConfig.paper())
+    cfg = TrainConfig(variant="task-unaware", select_scenarios=("A", "C"), model=ModelConfig.paper())
     assert from_dict(TrainConfig, to_dict(cfg)) == cfg
     with pytest.raises(LearningError, match="valid fields"):
         from_dict(TrainConfig, {"varaint": "both"})
     with pytest.raises(LearningError, match="variant must be one of"):
         TrainConfig(variant="all")
+    for wrong in ((0, 1), "AB", ("A", "A", "B")):  # indices, a string, a type twice
+        with pytest.raises(LearningError, match=r"select_scenarios must be distinct scenario types out of \['A'"):
+            TrainConfig(select_scenarios=wrong)

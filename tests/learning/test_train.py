@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 import torch
 import torch.nn.functional as F
-from torch.utils.data import Dataset, default_collate
+from torch.utils.data import Dataset, Subset, default_collate
 
 from learning.checkpoint import Checkpoint, CheckpointError, load_checkpoint, load_model, load_weights, save_checkpoint
 from learning.config import to_dict
@@ -163,15 +163,28 @@ def test_resume_after_a_kill_continues_where_it_stopped(tmp_path, data):
     with pytest.raises(Kill):
         train(killed, train_set, val_set, callback=kill)
     assert load_checkpoint(tmp_path / "killed" / "task-driven" / "latest.pt").step == 15
+    recorded = tmp_path / "killed" / "config.json"  # as written before select_scenarios took letters
+    recorded.write_text(json.dumps({**json.loads(recorded.read_text()), "select_scenarios": [0, 1, 2, 3]}))
     seen: list[tuple[str, int]] = []
     train(killed, train_set, val_set, callback=lambda s, k: seen.append((s, k)))
     assert seen[0] == ("task-driven", 16)  # recon was finished and is skipped; steps 16.. re-run
+    with pytest.raises(LearningError, match=r"another config \(fields \['select_scenarios'\]"):
+        train(dataclasses.replace(killed, select_scenarios=("A", "B")), train_set, val_set)
     for name in ("final.pt", "best.pt"):
         a, b = _weights(tmp_path / "straight" / "task-driven" / name), _weights(tmp_path / "killed" / "task-driven" / name)
         assert load_checkpoint(tmp_path / "killed" / "task-driven" / name).step == \
             load_checkpoint(tmp_path / "straight" / "task-driven" / name).step
         for k in a:
             assert torch.equal(a[k], b[k]), (name, k)
+
+
+def test_an_empty_or_misshapen_split_is_refused_before_training(tmp_path, data):
+    train_set, val_set = data
+    with pytest.raises(LearningError, match="train split holds no items"):
+        train(TrainConfig.tiny(str(tmp_path / "a"), view_size=VIEW), Subset(train_set, []), val_set)
+    with pytest.raises(LearningError, match=rf"train split item 'view_rgb' must have shape \(2, 3, {2 * VIEW}, "):
+        train(TrainConfig.tiny(str(tmp_path / "b"), view_size=2 * VIEW), train_set, val_set)
+    assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()  # nothing written
 
 
 def test_tiny_preset_trains_both_variants_end_to_end(tmp_path, data):

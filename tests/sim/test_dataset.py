@@ -107,6 +107,24 @@ def test_build_killed_midway_resumes_without_duplicates(built, tmp_path):
                                                   if s["kind"] == "tasks"])) == list(range(8))
 
 
+def test_a_repair_of_a_finished_split_that_stops_leaves_it_unfinished(built, tmp_path, monkeypatch):
+    import shutil
+
+    import sim.dataset.build as build_module
+
+    shutil.copytree(built[0] / "train", tmp_path / "train")
+    (tmp_path / "train" / "tasks-0001.h5").unlink()
+
+    def killed(_work):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(build_module, "_run_unit_star", killed)
+    with pytest.raises(KeyboardInterrupt):
+        build(small("train", tmp_path), progress=False)
+    with pytest.raises(DatasetError, match="manifest"):  # not taken for the finished split it was
+        SplitReader(tmp_path / "train")
+
+
 def test_corrupt_shard_is_named(built, tmp_path, capsys):
     import shutil
 
@@ -201,6 +219,28 @@ def test_torch_dataset_items(built):
 
     batch = next(iter(torch.utils.data.DataLoader(ds, batch_size=4, num_workers=1)))
     assert batch["view_rgb"].shape == (4, 2, 3, 64, 64)
+
+
+_FORKED: SplitReader | None = None  # the reader a forked child inherits
+
+
+def _read_in_child() -> tuple[bool, np.ndarray]:
+    inherited = list(_FORKED._handles.values())  # held, so no new handle can take one's id
+    image = _FORKED.task_image(1)
+    return not {id(f) for f in inherited} & {id(f) for f in _FORKED._handles.values()}, image
+
+
+def test_a_forked_worker_reads_through_shards_it_opened_itself(built):
+    """h5py handles must not be shared across a fork (DataLoader workers on Linux fork)."""
+    import multiprocessing
+
+    global _FORKED
+    _FORKED = SplitReader(built[0] / "train")
+    _FORKED.task_image(0)  # the parent holds open handles
+    with multiprocessing.get_context("fork").Pool(1) as pool:
+        own, image = pool.apply(_read_in_child)
+    assert own and np.array_equal(image, _FORKED.task_image(1))
+    _FORKED.close()
 
 
 def test_contact_sheet(built, tmp_path):

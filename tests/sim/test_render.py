@@ -70,6 +70,12 @@ def test_renderers_in_one_process_do_not_share_framebuffers():
     r.render(TaskSpec("B", (0.1, 0.4), (Box.from_bounds(-0.3, 0.2, 0.0, 0.3),)))
     render_tool_views(tool_mesh(ToolSpec("stick", 0.3, 0.02, 0.02)), 0)
     assert (r.render(plain) == first).all()
+    # an image larger than the GL context's own surface: drawn at full size, the live renderer unharmed
+    hook = tool_mesh(ToolSpec("hook", 0.4, 0.03, 0.02, 0.12, "left"))
+    big = render_topdown_silhouette(hook, 1024)
+    small = render_topdown_silhouette(hook, 256)
+    assert big.shape == (1024, 1024) and abs(big.sum() / 16 - small.sum()) < 0.1 * small.sum()  # edge pixels
+    assert (r.render(plain) == first).all()
     r.close()
 
 

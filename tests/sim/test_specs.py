@@ -1,6 +1,7 @@
 """Specs validate their fields and round-trip through JSON."""
 
 import json
+import re
 
 import numpy as np
 import pytest
@@ -63,6 +64,18 @@ def test_round_trip():
     assert ToolSpec.from_dict(json.loads(dumps(tool))) == tool
     v = Verdict(True, "feasible", Pose(0.1, 0.2, 0.3, (0.0, 0.1)), {"poses": 3.0})
     assert Verdict.from_dict(json.loads(dumps(v))) == v
+
+
+def test_a_bad_pose_names_its_field():
+    good = {"x": 0.1, "y": -0.2, "theta": 0.3, "contact": [0.0, 0.25]}
+    assert Pose.from_dict(good) == Pose(0.1, -0.2, 0.3, (0.0, 0.25)) and Pose.from_dict(good).contact == (0.0, 0.25)
+    for change, said in (({"x": "left"}, "Pose.x must be a finite number, got 'left'"),
+                         ({"theta": float("nan")}, "Pose.theta must be a finite number"),
+                         ({"contact": [1.0, 2.0, 3.0]}, "Pose.contact must be two numbers"),
+                         ({"contact": 3}, "Pose.contact must be two numbers"),
+                         ({"contact": [0.0, float("inf")]}, "Pose.contact must be a finite number")):
+        with pytest.raises(SpecError, match=re.escape(said)):
+            Pose.from_dict({**good, **change})
 
 
 def test_samplers_stay_in_the_workspace():

@@ -245,6 +245,20 @@ def test_crosscheck_confusion_matrix(tmp_path):
     assert json.loads((tmp_path / "crosscheck.json").read_text())["rows"][0]["sim"]["reason"] == "success"
 
 
+def test_min_behind_sweep_relabels_pairs_with_the_2d_check_at_each_value():
+    from validate.crosscheck import min_behind_sweep
+
+    task = TaskSpec("A", (0.0, 0.35))  # the target 0.35 m behind the line y = 0
+    extra = {"task": task.to_dict()}
+    long, short = ToolSpec("stick", 0.5, 0.03, 0.02), ToolSpec("stick", 0.4, 0.03, 0.02)
+    rows = [CrossRow("long", "A", True, SimVerdict(True, "success"), extra={**extra, "tool": long.to_dict()}),
+            CrossRow("short", "A", True, SimVerdict(True, "success"), extra={**extra, "tool": short.to_dict()}),
+            CrossRow("error", "A", True, SimVerdict(False, "error"), extra={**extra, "tool": long.to_dict()})]
+    # 0.15 / 0.05 m behind the line: both feasible at 0.03 m, only the long one at 0.1, neither at 0.2
+    sweep = min_behind_sweep(rows, (0.03, 0.1, 0.2))
+    assert [sweep[v]["all"] for v in (0.03, 0.1, 0.2)] == [1.0, 0.5, 0.0] and sweep[0.1]["A"] == 0.5
+
+
 def test_results_are_written_as_strict_json(tmp_path):
     import json
 
