@@ -30,13 +30,15 @@ def test_demo_writes_a_report(tmp_path):
     imagined = summary["imagined"]  # the shipped hardened σ imagines in its stored principal coordinates
     assert len(imagined) == 5 and {r["space"] for r in imagined} == {"principal coordinates"}
     assert {r["sigmas"] for r in imagined} == {3} and "task-driven-hardened-sigmas.pt" in report  # and its σ ensemble
-    assert any(r["verdict"]["feasible"] for r in imagined)
+    # the README's claim, allowing one instance for float rounding on another CPU
+    assert sum(r["verdict"]["feasible"] for r in imagined) >= 4
     assert "the task-driven model (task-driven-hardened.pt)" in report  # the variant the checkpoint records
     # every 2D-feasible imagined tool has its rollout video, and their last frames one sheet
     tried = [r for r in summary["sim"] if r["tool"].startswith("imagined")]
     assert len(tried) == sum(r["verdict"]["feasible"] for r in imagined)
     for r in tried:
         assert (tmp_path / "demo" / r["video"]).stat().st_size > 5_000 and f"[video]({r['video']})" in report
+    assert sum(r["success"] for r in tried) >= len(tried) - 1  # the arm presses the button with them
     from PIL import Image
 
     sheet = Image.open(tmp_path / "demo" / "robot_check.png")
@@ -170,6 +172,12 @@ def test_train_eval_imagine_end_to_end(small_dataset, tiny_run, tmp_path, capsys
         assert d["total"]["a_only"] == sum(a[i] and not b[i] for i in a) and d["total"]["n"] == 5
         assert d["total"]["b_only"] == sum(b[i] and not a[i] for i in a)
     assert "task-driven − task-unaware" in (out / "table1.md").read_text()
+    # the robot check reads what eval exported, as eval wrote it
+    sim = tmp_path / "sim"
+    assert main(["validate", "--imagined", str(out), "--methods", "task-driven", "--per-type", "1", "--out", str(sim),
+                 "--cache-dir", str(tmp_path / "coacd")]) == 0
+    rows = json.loads((sim / "imagined_sim.json").read_text())["rows"]
+    assert {r["index"]: r["feasible_2d"] for r in rows} == outcome["task-driven"]
     im = tmp_path / "imagine"
     assert main(["imagine", "--checkpoint", str(td), "--data", str(root / "test-imagination"), "--index", "1",
                  "--out", str(im), "--max-steps", "10"]) == 0
@@ -286,8 +294,17 @@ def test_selection_on_mirror_images(small_dataset, tiny_run, tmp_path):
     sel = ToolTaskDataset(root / "test-selection")
     plain, flipped = select_tools(model, sel, mirror=True), select_tools(model, Flipped(sel), mirror=True)
     assert torch.allclose(torch.tensor(plain["probs"]), torch.tensor(flipped["probs"]), atol=1e-6)
-    once = torch.tensor(select_tools(model, sel)["probs"])
+    chosen = select_tools(model, sel)
+    once = torch.tensor(chosen["probs"])
     assert not torch.allclose(once, torch.tensor(select_tools(model, Flipped(sel))["probs"]), atol=1e-6)
+    # the pick is σ's most likely tool, right when the dataset labels it feasible
+    assert chosen["chosen"] == once.argmax(1).tolist()
+    assert chosen["correct"] == [bool(sel[i]["label"][c]) for i, c in enumerate(chosen["chosen"])]
+    item = sel[0]  # σ's success probability of each of task 0's tools, from its input views
+    with torch.no_grad():
+        direct = model.success_probability(model.encode_task(item["task_image"][None].expand(3, -1, -1, -1)),
+                                           model.encode_tool(item["view_rgb"][:, 0], item["view_sil"][:, 0]))
+    assert torch.allclose(direct, once[0], atol=1e-5)
 
 
 def test_eval_rejects_wrong_checkpoints(tiny_run, small_dataset, tmp_path, capsys):

@@ -56,6 +56,8 @@ def test_refine_changes_only_the_decoder_and_copies_it(small_dataset, tiny_run, 
         changed = {k.split(".")[0] for k in old if not torch.equal(old[k].half(), refined[k])}
         assert changed <= {"decoder"}, name
     assert all(torch.equal(new.model[k], copy.model[k]) for k in new.model if k.startswith("decoder."))
+    trained = load_checkpoint(out / "latest.pt").model  # step 6: the decoder was trained
+    assert any(not torch.equal(ck.model[k].float(), trained[k].float()) for k in ck.model if k.startswith("decoder."))
     if result["best_step"]:  # a trained step won: its decoder is in the files
         assert any(not torch.equal(ck.model[k], new.model[k]) for k in ck.model if k.startswith("decoder."))
     assert main(_args(out / "model.pt", small_dataset[0], tmp_path / "again")) == 2  # refined already

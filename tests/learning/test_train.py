@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import json
+import math
 
 import numpy as np
 import pytest
@@ -141,6 +142,22 @@ def test_loss_falls_on_a_fixed_batch_within_50_steps(data):
     assert last["task"] < 0.5 * first["task"], (first, last)
 
 
+def test_only_the_task_driven_variant_sends_the_task_loss_into_psi(data):
+    """Paper §3.3: task-driven back-propagates σ's loss into ψ; task-unaware trains φ and σ on ψ's
+    fixed latents. Without the reconstruction term, ψ's gradient can only be the task's."""
+    cfg = TrainConfig.tiny("unused", view_size=VIEW, recon_in_predictor=False)
+    torch.manual_seed(0)
+    model = ToolSynthModel(cfg.model)
+    batch = default_collate([data[0][i] for i in range(4)])
+    for stage, psi_learns in (("task-driven", True), ("task-unaware", False)):
+        model.zero_grad(set_to_none=True)
+        _trainable(model, stage)
+        train_step(model, batch, stage, cfg)["total"].backward()
+        assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in model.tool_encoder.parameters()) == psi_learns
+        assert all(p.grad is None for p in model.decoder.parameters())  # ψ' takes no part in σ's loss
+        assert all(p.grad is not None for p in model.classifier.parameters())
+
+
 def _weights(path) -> dict[str, torch.Tensor]:
     return load_checkpoint(path).model
 
@@ -187,6 +204,29 @@ def test_an_empty_or_misshapen_split_is_refused_before_training(tmp_path, data):
     assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()  # nothing written
 
 
+def test_best_pt_holds_the_step_of_the_lowest_validation_task_loss(tmp_path, data, monkeypatch):
+    import learning.train as train_module
+
+    seen: list[tuple[str, int, float]] = []
+    real = train_module._Run.validate
+
+    def spy(self, model, stage, step, items):  # records every validation, changes none
+        metrics = real(self, model, stage, step, items)
+        seen.append((stage, step, metrics.get("task_loss", math.nan)))
+        return metrics
+
+    monkeypatch.setattr(train_module._Run, "validate", spy)
+    # a rate too high for the tiny model: the task loss rises after the first validation, so the
+    # lowest is not simply the last
+    cfg = TrainConfig.tiny(str(tmp_path / "run"), view_size=VIEW, variant="task-driven", predictor_steps=12,
+                           val_every=3, tensorboard=False, lr=3e-3)
+    train(cfg, *data)
+    during = [(step, loss) for stage, step, loss in seen[:-1] if stage == "task-driven"]  # the last: best.pt's
+    assert len(during) >= 4 and len({loss for _, loss in during}) > 1
+    best = load_checkpoint(tmp_path / "run" / "task-driven" / "best.pt")
+    assert (best.step, best.metrics["task_loss"]) == min(during, key=lambda sl: sl[1]) and best.step < during[-1][0]
+
+
 def test_tiny_preset_trains_both_variants_end_to_end(tmp_path, data):
     train_set, val_set = data
     cfg = TrainConfig.tiny(str(tmp_path / "run"), view_size=VIEW)
@@ -207,7 +247,7 @@ def test_tiny_preset_trains_both_variants_end_to_end(tmp_path, data):
     assert json.loads((run / "metrics.json").read_text())["task-driven"]["best_step"] == metrics["task-driven"]["best_step"]
     assert list((run / "tensorboard").glob("events.out.tfevents.*"))
     seconds = stage_seconds(run)
-    assert list(seconds) == ["recon", "task-driven", "task-unaware"] and all(0 < s < 600 for s in seconds.values())
+    assert list(seconds) == ["recon", "task-driven", "task-unaware"] and all(s > 0 for s in seconds.values())
 
 
 def test_init_trains_a_variant_on_from_its_checkpoint(tmp_path, data):

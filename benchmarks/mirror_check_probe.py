@@ -1,0 +1,83 @@
+"""Is the 2D check mirror-symmetric? Each pair judged again in the world mirrored left to right, as JSON.
+
+    python benchmarks/mirror_check_probe.py --data data --splits val test-selection \
+        --out docs/benchmarks/mirror_check.json
+
+The world is symmetric in x: a task mirrored about x = 0 (target and boxes) with the tool
+mirrored too (a hook's side swapped) is the same problem, with the same answer, which
+``--selection-mirror`` and ``benchmarks/mirror_probe.py`` rely on. The 2D check
+(``sim.feasibility``) tries a tool at a finite set of contact points (inset vertices in ring
+order, then a grid from the polygon's lower-left corner), and that set is not the mirror image
+of the mirrored tool's, so a pair whose answer hangs on a few millimetres can come out the other
+way. This counts how often, per split and type.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+import time
+from collections import Counter
+from pathlib import Path
+
+from learning.checkpoint import write_json
+from models.tools import footprint
+from sim.dataset.reader import SplitReader
+from sim.feasibility import check
+from sim.specs import SCENARIO_TYPES, Box, TaskSpec, ToolSpec
+from toolsynth.cliutil import command_line
+
+SWAP = {"left": "right", "right": "left"}
+
+
+def mirrored_task(task: TaskSpec) -> TaskSpec:
+    boxes = tuple(Box.from_bounds(-b.bounds[2], b.bounds[1], -b.bounds[0], b.bounds[3], b.height)
+                  for b in task.obstacles)
+    return dataclasses.replace(task, target=(-task.target[0], task.target[1]), obstacles=boxes)
+
+
+def mirrored_tool(tool: ToolSpec) -> ToolSpec:
+    return dataclasses.replace(tool, hook_side=SWAP[tool.hook_side]) if tool.kind == "hook" else tool
+
+
+def probe(reader: SplitReader) -> dict[str, dict[str, int | float]]:
+    counts: Counter = Counter()
+    for i in range(len(reader)):
+        task = reader.task(i)
+        flipped = mirrored_task(task)
+        for j, label in zip(reader.tool_ids[i], reader.labels[i]):
+            if j < 0:
+                continue
+            tool = reader.tool_spec(int(j))
+            counts[task.scenario, "pairs"] += 1
+            if check(flipped, footprint(mirrored_tool(tool))).feasible != bool(label):
+                counts[task.scenario, "flips"] += 1
+                counts[task.scenario, "flips_of_feasible"] += int(bool(label))
+    out = {}
+    for t in (*SCENARIO_TYPES, "all"):
+        keys = SCENARIO_TYPES if t == "all" else (t,)
+        n, k = sum(counts[s, "pairs"] for s in keys), sum(counts[s, "flips"] for s in keys)
+        if n:
+            out[t] = {"pairs": n, "flips": k, "feasible_turned_infeasible": sum(counts[s, "flips_of_feasible"]
+                                                                              for s in keys),
+                      "share": round(k / n, 4)}
+    return out
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--data", type=Path, default=Path("data"))
+    p.add_argument("--splits", nargs="+", default=["val", "test-selection"])
+    p.add_argument("--out", type=Path, default=Path("docs/benchmarks/mirror_check.json"))
+    args = p.parse_args()
+    t0 = time.perf_counter()
+    result = {"command": command_line(), "splits": {s: probe(SplitReader(args.data / s)) for s in args.splits}}
+    result["seconds"] = round(time.perf_counter() - t0, 1)
+    write_json(args.out, result)
+    print(result)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
