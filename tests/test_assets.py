@@ -56,3 +56,21 @@ def test_sharp_long_checkpoints_meet_both_targets_of_the_model(variant):
     assert sharp.step < long.step <= sharp.step + long.config["predictor_steps"]
     # the card's claims, measured on all val items at the end of the run: A-D accuracy and held-out IoU
     assert long.metrics["acc"] >= 0.95 and long.metrics["iou_heldout"] >= 0.85
+
+
+@pytest.mark.parametrize("name, iou", [("task-driven.pt", 0.7), ("task-unaware.pt", 0.7),
+                                       ("task-driven-sharp-long.pt", 0.8), ("task-unaware-sharp-long.pt", 0.8)])
+def test_shipped_models_reconstruct_and_judge_freshly_built_val_items(small_dataset, name, iou):
+    """Recomputed here, not read from the file: held-out IoU and task accuracy on the small val
+    split the suite builds (10 items of the same samplers; the card's numbers come from all 2,500)."""
+    import torch
+    from torch.utils.data import DataLoader
+
+    from learning.evaluate import evaluate
+    from sim.dataset.torch_data import ToolTaskDataset
+
+    model, _ = load_model(CHECKPOINTS / name)
+    val = ToolTaskDataset(small_dataset[0] / "val", tool_size=model.cfg.view_size)
+    metrics, _ = evaluate(model, DataLoader(val, batch_size=len(val)), torch.device("cpu"),
+                          select_scenarios=("A", "B", "C", "D", "E"))
+    assert metrics["iou_heldout"] >= iou and metrics["acc"] >= 0.7, metrics
