@@ -14,19 +14,17 @@ way. This counts how often, per split and type.
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import sys
-import time
 from collections import Counter
 from pathlib import Path
 
-from learning.checkpoint import write_json
+from side_lines_probe import probe_splits
+
 from models.tools import footprint
 from sim.dataset.reader import SplitReader
 from sim.feasibility import check
 from sim.specs import SCENARIO_TYPES, Box, TaskSpec, ToolSpec
-from toolsynth.cliutil import command_line
 
 SWAP = {"left": "right", "right": "left"}
 
@@ -65,19 +63,6 @@ def probe(reader: SplitReader) -> dict[str, dict[str, int | float]]:
     return out
 
 
-def main() -> int:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--data", type=Path, default=Path("data"))
-    p.add_argument("--splits", nargs="+", default=["val", "test-selection"])
-    p.add_argument("--out", type=Path, default=Path("docs/benchmarks/mirror_check.json"))
-    args = p.parse_args()
-    t0 = time.perf_counter()
-    result = {"command": command_line(), "splits": {s: probe(SplitReader(args.data / s)) for s in args.splits}}
-    result["seconds"] = round(time.perf_counter() - t0, 1)
-    write_json(args.out, result)
-    print(result)
-    return 0
-
-
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(probe_splits(probe, __doc__.split("\n\n")[0], ["val", "test-selection"],
+                          Path("docs/benchmarks/mirror_check.json")))

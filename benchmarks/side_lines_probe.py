@@ -17,6 +17,7 @@ import dataclasses
 import sys
 import time
 from collections import Counter
+from collections.abc import Callable
 from pathlib import Path
 
 from learning.checkpoint import write_json
@@ -59,14 +60,17 @@ def probe(reader: SplitReader) -> dict[str, dict[str, int | float]]:
     return out
 
 
-def main() -> int:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+def probe_splits(probe: Callable[[SplitReader], dict], description: str, splits: list[str], out: Path,
+                 **extra: object) -> int:
+    """The command line of a probe of a dataset's pairs (``--data``, ``--splits``, ``--out``): runs
+    ``probe`` on each split and writes its results, with ``extra`` and the command, as JSON."""
+    p = argparse.ArgumentParser(description=description)
     p.add_argument("--data", type=Path, default=Path("data"))
-    p.add_argument("--splits", nargs="+", default=["train", "val"])
-    p.add_argument("--out", type=Path, default=Path("docs/benchmarks/side_lines.json"))
+    p.add_argument("--splits", nargs="+", default=splits)
+    p.add_argument("--out", type=Path, default=out)
     args = p.parse_args()
     t0 = time.perf_counter()
-    result = {"command": command_line(), "far_m": FAR,
+    result = {"command": command_line(), **extra,
               "splits": {s: probe(SplitReader(args.data / s)) for s in args.splits}}
     result["seconds"] = round(time.perf_counter() - t0, 1)
     write_json(args.out, result)
@@ -75,4 +79,5 @@ def main() -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(probe_splits(probe, __doc__.split("\n\n")[0], ["train", "val"], Path("docs/benchmarks/side_lines.json"),
+                          far_m=FAR))
