@@ -19,7 +19,7 @@ import sys
 from collections import Counter
 from pathlib import Path
 
-from side_lines_probe import probe_splits
+from side_lines_probe import probe_splits, split_pairs
 
 from models.tools import footprint
 from sim.dataset.reader import SplitReader
@@ -41,17 +41,11 @@ def mirrored_tool(tool: ToolSpec) -> ToolSpec:
 
 def probe(reader: SplitReader) -> dict[str, dict[str, int | float]]:
     counts: Counter = Counter()
-    for i in range(len(reader)):
-        task = reader.task(i)
-        flipped = mirrored_task(task)
-        for j, label in zip(reader.tool_ids[i], reader.labels[i]):
-            if j < 0:
-                continue
-            tool = reader.tool_spec(int(j))
-            counts[task.scenario, "pairs"] += 1
-            if check(flipped, footprint(mirrored_tool(tool))).feasible != bool(label):
-                counts[task.scenario, "flips"] += 1
-                counts[task.scenario, "flips_of_feasible"] += int(bool(label))
+    for task, tool, label in split_pairs(reader):
+        counts[task.scenario, "pairs"] += 1
+        if check(mirrored_task(task), footprint(mirrored_tool(tool))).feasible != label:
+            counts[task.scenario, "flips"] += 1
+            counts[task.scenario, "flips_of_feasible"] += int(label)
     out = {}
     for t in (*SCENARIO_TYPES, "all"):
         keys = SCENARIO_TYPES if t == "all" else (t,)

@@ -17,7 +17,7 @@ import dataclasses
 import sys
 import time
 from collections import Counter
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 from learning.checkpoint import write_json
@@ -25,7 +25,7 @@ from models.tools import footprint
 from models.world import WORKSPACE_HALF_WIDTH as XW
 from sim.dataset.reader import SplitReader
 from sim.feasibility import check
-from sim.specs import SCENARIO_TYPES, Box, TaskSpec
+from sim.specs import SCENARIO_TYPES, Box, TaskSpec, ToolSpec
 from toolsynth.cliutil import command_line
 
 FAR = 3.0  # [m] where an obstacle that reaches a side line is made to end
@@ -41,16 +41,21 @@ def closed_sides(task: TaskSpec) -> TaskSpec:
     return dataclasses.replace(task, obstacles=tuple(boxes))
 
 
-def probe(reader: SplitReader) -> dict[str, dict[str, int | float]]:
-    counts: Counter = Counter()
+def split_pairs(reader: SplitReader) -> Iterator[tuple[TaskSpec, ToolSpec, bool]]:
+    """Every (task, tool, label) pair of a split, task by task."""
     for i in range(len(reader)):
         task = reader.task(i)
-        closed = closed_sides(task)
         for j, label in zip(reader.tool_ids[i], reader.labels[i]):
-            if j < 0 or not label:
-                continue
+            if j >= 0:
+                yield task, reader.tool_spec(int(j)), bool(label)
+
+
+def probe(reader: SplitReader) -> dict[str, dict[str, int | float]]:
+    counts: Counter = Counter()
+    for task, tool, label in split_pairs(reader):
+        if label:
             counts[task.scenario, "feasible"] += 1
-            if not check(closed, footprint(reader.tool_spec(int(j)))).feasible:
+            if not check(closed_sides(task), footprint(tool)).feasible:
                 counts[task.scenario, "only_outside"] += 1
     out = {}
     for t in SCENARIO_TYPES:
