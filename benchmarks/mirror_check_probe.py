@@ -3,8 +3,8 @@
     python benchmarks/mirror_check_probe.py --data data --splits val test-selection \
         --out docs/benchmarks/mirror_check.json
 
-The world is symmetric in x: a task mirrored about x = 0 (target and boxes) with the tool
-mirrored too (a hook's side swapped) is the same problem, with the same answer, which
+The world is symmetric in x: a task mirrored about x = 0 (target and boxes, ``TaskSpec.mirrored``)
+with the tool mirrored too (a hook's side swapped, ``ToolSpec.mirrored``) is the same problem, with the same answer, which
 ``--selection-mirror`` and ``benchmarks/mirror_probe.py`` rely on. The 2D check
 (``sim.feasibility``) tries a tool at a finite set of contact points (inset vertices in ring
 order, then a grid from the polygon's lower-left corner), and that set is not the mirror image
@@ -14,7 +14,6 @@ way. This counts how often, per split and type.
 
 from __future__ import annotations
 
-import dataclasses
 import sys
 from collections import Counter
 from pathlib import Path
@@ -24,26 +23,14 @@ from side_lines_probe import probe_splits, split_pairs
 from models.tools import footprint
 from sim.dataset.reader import SplitReader
 from sim.feasibility import check
-from sim.specs import SCENARIO_TYPES, Box, TaskSpec, ToolSpec
-
-SWAP = {"left": "right", "right": "left"}
-
-
-def mirrored_task(task: TaskSpec) -> TaskSpec:
-    boxes = tuple(Box.from_bounds(-b.bounds[2], b.bounds[1], -b.bounds[0], b.bounds[3], b.height)
-                  for b in task.obstacles)
-    return dataclasses.replace(task, target=(-task.target[0], task.target[1]), obstacles=boxes)
-
-
-def mirrored_tool(tool: ToolSpec) -> ToolSpec:
-    return dataclasses.replace(tool, hook_side=SWAP[tool.hook_side]) if tool.kind == "hook" else tool
+from sim.specs import SCENARIO_TYPES
 
 
 def probe(reader: SplitReader) -> dict[str, dict[str, int | float]]:
     counts: Counter = Counter()
     for task, tool, label in split_pairs(reader):
         counts[task.scenario, "pairs"] += 1
-        if check(mirrored_task(task), footprint(mirrored_tool(tool))).feasible != label:
+        if check(task.mirrored(), footprint(tool.mirrored())).feasible != label:
             counts[task.scenario, "flips"] += 1
             counts[task.scenario, "flips_of_feasible"] += int(label)
     out = {}

@@ -83,6 +83,12 @@ class ToolSpec:
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
 
+    def mirrored(self) -> ToolSpec:
+        """The tool mirrored left to right: a hook's side swapped, a stick unchanged."""
+        if self.kind != "hook":
+            return self
+        return dataclasses.replace(self, hook_side=HOOK_SIDES[1 - HOOK_SIDES.index(self.hook_side)])
+
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> ToolSpec:
         return _from_dict(cls, d)
@@ -142,6 +148,12 @@ class TaskSpec:
         for o in self.obstacles:
             if not isinstance(o, Box):
                 raise SpecError(f"TaskSpec.obstacles must hold Box records, got {type(o).__name__}")
+
+    def mirrored(self) -> TaskSpec:
+        """The task mirrored about x = 0 (target and boxes); the world is symmetric in x."""
+        boxes = tuple(Box.from_bounds(-b.bounds[2], b.bounds[1], -b.bounds[0], b.bounds[3], b.height)
+                      for b in self.obstacles)
+        return dataclasses.replace(self, target=(-self.target[0], self.target[1]), obstacles=boxes)
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)

@@ -105,8 +105,9 @@ class ImagineArgs:
         from learning.imagination import ImagineConfig, as_flags
 
         try:  # checked before the model is loaded, and said with the flags' names
-            ImagineConfig(self.method, ImagineConfig.lr if self.lr is None else self.lr, self.max_steps, self.threshold, seed=self.seed,
-                          optimizer=self.optimizer, random_walk_scale=self.random_walk_scale)
+            lr = ImagineConfig.lr if self.lr is None else self.lr
+            ImagineConfig(self.method, lr, self.max_steps, self.threshold, seed=self.seed, optimizer=self.optimizer,
+                          random_walk_scale=self.random_walk_scale)
         except LearningError as exc:
             raise as_flags(exc) from None
 

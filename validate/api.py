@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -130,8 +131,6 @@ def example_video(key: str, task: TaskSpec, mesh: Any, pose: Pose | None, cfg: V
     verdict is the report's) and, with ``frames``, writes its first and last frames as PNGs. Returns
     the video's path, or None with a note on stderr when anything fails: a video is a by-product,
     never worth losing a finished report over."""
-    import sys
-
     from validate.video import first_last_png
 
     try:

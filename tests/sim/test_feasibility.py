@@ -147,8 +147,6 @@ def test_every_proving_pose_holds_and_its_mirror_image_holds_in_the_mirrored_wor
     """A proving pose satisfies every constraint; mirrored about x = 0 with the task and the tool,
     it still does (the geometry is symmetric; the check's finite search need not be,
     ``benchmarks/mirror_check_probe.py``)."""
-    import dataclasses
-
     import numpy as np
     import shapely.affinity
 
@@ -164,8 +162,7 @@ def test_every_proving_pose_holds_and_its_mirror_image_holds_in_the_mirrored_wor
             continue
         feasible += 1
         assert pose_violations(task, poly, v.pose) == [], (task, tool)
-        mirrored = dataclasses.replace(task, target=(-task.target[0], task.target[1]), obstacles=tuple(
-            Box.from_bounds(-b.bounds[2], b.bounds[1], -b.bounds[0], b.bounds[3], b.height) for b in task.obstacles))
+        mirrored = task.mirrored()
         pose = Pose(-v.pose.x, v.pose.y, -v.pose.theta, (-v.pose.contact[0], v.pose.contact[1]))
         assert pose_violations(mirrored, shapely.affinity.scale(poly, -1, 1, origin=(0, 0)), pose) == []
         assert place(shapely.affinity.scale(poly, -1, 1, origin=(0, 0)), pose).equals_exact(

@@ -121,3 +121,17 @@ def test_sampler_version_1_keeps_b_targets_behind_the_gap_and_other_types_unchan
             assert sample_task(s, np.random.default_rng(i), version=1) == sample_task(s, np.random.default_rng(i))
     with pytest.raises(SpecError, match="sampler version 7.*valid versions are \\[1, 2\\]"):
         sample_task("B", np.random.default_rng(0), version=7)
+
+
+def test_a_mirrored_hook_is_the_mirror_image_of_its_footprint():
+    import shapely.affinity
+
+    from models.tools import footprint
+
+    hook, stick = ToolSpec("hook", 0.4, 0.03, 0.02, 0.12, "left"), ToolSpec("stick", 0.4, 0.03, 0.02)
+    assert hook.mirrored().hook_side == "right" and hook.mirrored().mirrored() == hook and stick.mirrored() == stick
+    flipped = shapely.affinity.scale(footprint(hook), -1, 1, origin=(0, 0))
+    assert footprint(hook.mirrored()).symmetric_difference(flipped).area < 1e-12
+    task = TaskSpec("B", (0.1, 0.3), (Box.from_bounds(-0.45, 0.15, 0.05, 0.2),))
+    assert task.mirrored().target == (-0.1, 0.3)
+    assert task.mirrored().obstacles[0].bounds == pytest.approx((-0.05, 0.15, 0.45, 0.2))
