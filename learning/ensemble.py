@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import copy
 import os
-from dataclasses import dataclass
 from pathlib import Path
 
 import torch
@@ -35,21 +34,6 @@ from learning.checkpoint import (
 from learning.errors import LearningError
 
 SIGMA = "classifier."  # state-dict prefix of σ; every other weight is ψ, ψ' or φ
-
-
-@dataclass(frozen=True)
-class EnsembleConfig:
-    """``toolsynth ensemble`` options.
-
-    Attributes:
-      checkpoint: the checkpoint whose ψ, ψ', φ and σ the ensemble extends (its σ comes first).
-      members: checkpoints whose σ join it, hardened from it (``toolsynth harden`` rounds).
-      out: the ensemble file to write (.pt), for ``--sigmas`` of eval, imagine and demo.
-    """
-
-    checkpoint: Path
-    members: tuple[Path, ...]
-    out: Path
 
 
 def encoder_digest(model: nn.Module) -> str:

@@ -26,19 +26,7 @@ from learning.imagination import (
     imagine_in_coordinates,
 )
 
-LATENT_SPACES = ("z", "principal")
 REGION_ITEMS = 2_000  # training items whose tool latents define the latent region
-
-
-def check_region(latent_region: float, latent_space: str) -> None:
-    """Raises unless (``--latent-region``, ``--latent-space``) name a region (see ``EvalConfig``)."""
-    if not 0 <= latent_region <= 1:
-        raise LearningError(f"--latent-region must be 0 (off) or in (0, 1], got {latent_region}")
-    if latent_space not in LATENT_SPACES:
-        raise LearningError(f"--latent-space must be one of {list(LATENT_SPACES)}, got {latent_space!r}")
-    if latent_space == "principal" and not latent_region:
-        raise LearningError("--latent-space principal needs --latent-region in (0, 1]: the share of the "
-                            "training latents' variance whose axes are stepped (1 = all)")
 
 
 def stored_imagination(ckpt: Checkpoint) -> tuple[PrincipalCoordinates | None, float]:

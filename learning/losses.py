@@ -15,11 +15,8 @@ import torch.nn.functional as F
 from torch import Tensor
 
 from learning.errors import LearningError
+from learning.train_config import LAMBDA_FLATTEN, LAMBDA_LAPLACIAN  # the regulariser weights, SoftRas'
 
-#: SoftRas ``examples/recon/train.py`` LAMBDA_LAPLACIAN.
-LAMBDA_LAPLACIAN = 5e-3
-#: SoftRas ``examples/recon/train.py`` LAMBDA_FLATTEN.
-LAMBDA_FLATTEN = 5e-4
 #: SoftRas ``examples/recon/losses.py`` ``iou`` eps added to the union.
 IOU_EPS = 1e-6
 #: SoftRas ``FlattenLoss`` eps.

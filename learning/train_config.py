@@ -1,22 +1,28 @@
-"""``TrainConfig``: the training protocol, defaults = the paper's (§4, appendix B; DESIGN §6)."""
+"""``TrainConfig``: the training protocol, defaults = the paper's (§4, appendix B; DESIGN §6).
+No torch at import, so the command line builds its flags quickly (``toolsynth train --help``)."""
 
 from __future__ import annotations
 
 import dataclasses
 import re
 from dataclasses import dataclass, field
-
-import torch
+from typing import TYPE_CHECKING
 
 from learning.errors import LearningError
-from learning.losses import LAMBDA_FLATTEN, LAMBDA_LAPLACIAN
-from learning.networks import MeshDecoderConfig, ModelConfig, ToolEncoderConfig
+from learning.model_config import MeshDecoderConfig, ModelConfig, ToolEncoderConfig
 from learning.template import TemplateConfig
 from sim.specs import SCENARIO_TYPES
+
+if TYPE_CHECKING:
+    import torch
 
 TRAIN_VARIANTS = ("task-driven", "task-unaware", "both")  # what train trains: one variant or both
 LR_SCHEDULES = ("constant", "cosine")
 STAGES = ("recon", "task-driven", "task-unaware")
+#: SoftRas ``examples/recon/train.py`` LAMBDA_LAPLACIAN, the Laplacian regulariser's weight.
+LAMBDA_LAPLACIAN = 5e-3
+#: SoftRas ``examples/recon/train.py`` LAMBDA_FLATTEN, the flatten regulariser's weight.
+LAMBDA_FLATTEN = 5e-4
 
 
 def check_device(device: str) -> None:
@@ -27,6 +33,8 @@ def check_device(device: str) -> None:
 
 def resolve_device(device: str) -> torch.device:
     """``auto`` -> CUDA when present, else CPU; otherwise ``cpu``, ``cuda`` or ``cuda:N``."""
+    import torch
+
     check_device(device)
     if device == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")

@@ -2,9 +2,29 @@
 
 ``models.cameras`` and ``models.tools`` need no MuJoCo; the MJCF builders (``models.world``,
 ``models.tool_scene``) import dm_control and are imported on use.
+
+The names below are imported on first use, so that importing one light module of the package
+(as the command line does for its flags) does not import the rest.
 """
 
-from models.cameras import OrthoCamera, task_camera, tool_cameras, tool_topdown_camera
-from models.tools import TEXTURES, footprint, tool_mesh
+from __future__ import annotations
 
+import importlib
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from models.cameras import OrthoCamera, task_camera, tool_cameras, tool_topdown_camera
+    from models.tools import TEXTURES, footprint, tool_mesh
+
+_MODULES = {  # module: the names it exports
+    "models.cameras": ("OrthoCamera", "task_camera", "tool_cameras", "tool_topdown_camera"),
+    "models.tools": ("TEXTURES", "footprint", "tool_mesh"),
+}
+_EXPORTS = {name: module for module, names in _MODULES.items() for name in names}
 __all__ = ["TEXTURES", "OrthoCamera", "footprint", "task_camera", "tool_cameras", "tool_mesh", "tool_topdown_camera"]
+
+
+def __getattr__(name: str):
+    if name in _EXPORTS:
+        return getattr(importlib.import_module(_EXPORTS[name]), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -97,6 +97,17 @@ def test_top_level_help_loads_no_subcommand_modules():
     assert "COMMAND" in out and out.strip().splitlines()[-1] == "[]"
 
 
+@pytest.mark.parametrize("command", [["demo"], ["data", "build"], ["train"], ["eval"], ["harden"], ["ensemble"],
+                                     ["refine-decoder"], ["imagine"], ["validate"]])
+def test_a_subcommands_help_imports_no_torch_and_no_mesh_library(command):
+    """Each subcommand's flags come from config modules that import neither torch nor the mesh,
+    decomposition and IK libraries, so its --help answers without loading them."""
+    code = (f"import sys\nfrom toolsynth.cli import main\ntry:\n    main({[*command, '--help']!r})\nexcept SystemExit:\n"
+            "    pass\nprint(sorted(m for m in ('torch', 'trimesh', 'coacd', 'mink', 'matplotlib') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert "usage:" in out and out.strip().splitlines()[-1] == "[]"
+
+
 def test_only_the_named_subcommand_gets_its_arguments():
     parser = build_parser(only="doctor")
     assert parser.parse_args(["doctor"]).func.__name__ == "cmd_doctor"

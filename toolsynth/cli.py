@@ -135,7 +135,8 @@ def cmd_train(args: argparse.Namespace, open_split=_open_split) -> int:
     different seeds are scored on the same pairs."""
     import json
 
-    from learning.train import TrainConfig, train
+    from learning.train import train
+    from learning.train_config import TrainConfig
     from sim.dataset.store import json_safe
 
     base = TrainConfig.tiny(args.out or "runs/tiny") if getattr(args, "tiny", False) else TrainConfig()
@@ -149,8 +150,9 @@ def cmd_train(args: argparse.Namespace, open_split=_open_split) -> int:
 
 def cmd_refine_decoder(args: argparse.Namespace) -> int:
     from learning.checkpoint import load_checkpoint
-    from learning.decoder_refine import DecoderRefineConfig, refine_decoder
-    from learning.networks import ModelConfig
+    from learning.decoder_refine import refine_decoder
+    from learning.model_config import ModelConfig
+    from learning.refine_config import DecoderRefineConfig
 
     cfg = dataclass_from_args(DecoderRefineConfig, args)
     size = ModelConfig.from_dict(load_checkpoint(cfg.checkpoint).model_config).view_size
@@ -162,7 +164,8 @@ def cmd_refine_decoder(args: argparse.Namespace) -> int:
 
 
 def cmd_eval(args: argparse.Namespace) -> int:
-    from learning.experiments import EvalConfig, run_eval
+    from learning.eval_config import EvalConfig
+    from learning.experiments import run_eval
 
     cfg = dataclass_from_args(EvalConfig, args)
     results = run_eval(cfg)
@@ -172,7 +175,8 @@ def cmd_eval(args: argparse.Namespace) -> int:
 
 
 def cmd_harden(args: argparse.Namespace) -> int:
-    from learning.hardening import HardenConfig, harden
+    from learning.harden_config import HardenConfig
+    from learning.hardening import harden
 
     result = harden(dataclass_from_args(HardenConfig, args))
     last = result["rounds"][-1]
@@ -182,7 +186,8 @@ def cmd_harden(args: argparse.Namespace) -> int:
 
 
 def cmd_ensemble(args: argparse.Namespace) -> int:
-    from learning.ensemble import EnsembleConfig, build_ensemble
+    from learning.ensemble import build_ensemble
+    from learning.ensemble_config import EnsembleConfig
 
     cfg = dataclass_from_args(EnsembleConfig, args)
     path = build_ensemble(cfg.checkpoint, list(cfg.members), cfg.out)
@@ -261,7 +266,7 @@ def _add_data(p: argparse.ArgumentParser) -> None:
 
 
 def _add_train(p: argparse.ArgumentParser) -> None:
-    from learning.train import TrainConfig
+    from learning.train_config import TrainConfig
 
     p.add_argument("--data", type=Path, required=True, help="dataset directory (train and val splits)")
     p.add_argument("--tiny", action="store_true", help="start from TrainConfig.tiny (smoke runs, tests)")
@@ -270,16 +275,15 @@ def _add_train(p: argparse.ArgumentParser) -> None:
 
 
 def _add_refine_decoder(p: argparse.ArgumentParser) -> None:
-    from learning.decoder_refine import DecoderRefineConfig
+    from learning.refine_config import DecoderRefineConfig
 
     add_dataclass_args(p, DecoderRefineConfig)
     p.set_defaults(func=cmd_refine_decoder)
 
 
 def _add_eval(p: argparse.ArgumentParser) -> None:
-    from learning.experiments import IMAGINATION_METHODS, IMAGINATION_SPLITS, EvalConfig
-    from learning.imagination import OPTIMIZERS, RANDOM_WALK_SCALES
-    from learning.latent import LATENT_SPACES
+    from learning.eval_config import IMAGINATION_METHODS, IMAGINATION_SPLITS, EvalConfig
+    from learning.imagine_config import LATENT_SPACES, OPTIMIZERS, RANDOM_WALK_SCALES
 
     add_dataclass_args(p, EvalConfig, choices={"methods": list(IMAGINATION_METHODS), "optimizer": list(OPTIMIZERS),
                                                "latent_space": list(LATENT_SPACES),
@@ -289,22 +293,22 @@ def _add_eval(p: argparse.ArgumentParser) -> None:
 
 
 def _add_harden(p: argparse.ArgumentParser) -> None:
-    from learning.hardening import HardenConfig
-    from learning.latent import LATENT_SPACES
+    from learning.harden_config import HardenConfig
+    from learning.imagine_config import LATENT_SPACES
 
     add_dataclass_args(p, HardenConfig, choices={"latent_space": list(LATENT_SPACES)})
     p.set_defaults(func=cmd_harden)
 
 
 def _add_ensemble(p: argparse.ArgumentParser) -> None:
-    from learning.ensemble import EnsembleConfig
+    from learning.ensemble_config import EnsembleConfig
 
     add_dataclass_args(p, EnsembleConfig)
     p.set_defaults(func=cmd_ensemble, out_kind="file")
 
 
 def _add_imagine(p: argparse.ArgumentParser) -> None:
-    from learning.imagination import METHODS, OPTIMIZERS, RANDOM_WALK_SCALES
+    from learning.imagine_config import METHODS, OPTIMIZERS, RANDOM_WALK_SCALES
     from toolsynth.imagine import ImagineArgs
 
     add_dataclass_args(p, ImagineArgs, choices={"method": list(METHODS), "optimizer": list(OPTIMIZERS),

@@ -102,7 +102,7 @@ class ImagineArgs:
             raise SpecError(f"--sigmas steers the gradient method only, not --method {self.method}")
         if not 0 <= self.view < N_VIEWS:
             raise SpecError(f"--view must be in [0, {N_VIEWS}), got {self.view}")
-        from learning.imagination import ImagineConfig, as_flags
+        from learning.imagine_config import ImagineConfig, as_flags
 
         try:  # checked before the model is loaded, and said with the flags' names
             lr = ImagineConfig.lr if self.lr is None else self.lr

@@ -13,22 +13,50 @@ Public API::
     run_imagined(ImaginedRun("docs/results/eval", out="docs/results"))   # imagined tools in sim, per method x type
 
 CLI: mount ``build_parser(subparser)`` and call ``cli_run(namespace)`` (or ``cli_main(argv)``).
+
+The names below are imported on first use, so that importing one light module of the package
+(as the command line does for its flags) does not import the rest.
 """
 
-from validate.api import ValidateConfig, run_tool
-from validate.batch import BatchItem, BatchResult, run_batch, validate_item
-from validate.cli import ValidateArgs, build_parser, cli_main, cli_run
-from validate.crosscheck import CrossRow, summarize, write_report
-from validate.crossrun import DatasetRun, run_dataset
-from validate.dataset import Pair, select_pairs
-from validate.demo import demo_validate
-from validate.errors import ConfigError, MeshError, SceneError, ValidateError
-from validate.imagined import ImaginedRun, run_imagined
-from validate.verdict import REASONS, SimVerdict
+from __future__ import annotations
 
+import importlib
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from validate.api import ValidateConfig, run_tool
+    from validate.batch import BatchItem, BatchResult, run_batch, validate_item
+    from validate.cli import ValidateArgs, build_parser, cli_main, cli_run
+    from validate.crosscheck import CrossRow, summarize, write_report
+    from validate.crossrun import DatasetRun, run_dataset
+    from validate.dataset import Pair, select_pairs
+    from validate.demo import demo_validate
+    from validate.errors import ConfigError, MeshError, SceneError, ValidateError
+    from validate.imagined import ImaginedRun, run_imagined
+    from validate.verdict import REASONS, SimVerdict
+
+_MODULES = {  # module: the names it exports
+    "validate.api": ("ValidateConfig", "run_tool"),
+    "validate.batch": ("BatchItem", "BatchResult", "run_batch", "validate_item"),
+    "validate.cli": ("ValidateArgs", "build_parser", "cli_main", "cli_run"),
+    "validate.crosscheck": ("CrossRow", "summarize", "write_report"),
+    "validate.crossrun": ("DatasetRun", "run_dataset"),
+    "validate.dataset": ("Pair", "select_pairs"),
+    "validate.demo": ("demo_validate",),
+    "validate.errors": ("ConfigError", "MeshError", "SceneError", "ValidateError"),
+    "validate.imagined": ("ImaginedRun", "run_imagined"),
+    "validate.verdict": ("REASONS", "SimVerdict"),
+}
+_EXPORTS = {name: module for module, names in _MODULES.items() for name in names}
 __all__ = [
     "REASONS", "BatchItem", "BatchResult", "ConfigError", "CrossRow", "DatasetRun", "ImaginedRun", "MeshError", "Pair", "SceneError",
     "SimVerdict", "ValidateArgs", "ValidateConfig", "ValidateError", "build_parser", "cli_main", "cli_run",
     "demo_validate", "run_batch", "run_dataset", "run_imagined", "run_tool", "select_pairs", "summarize", "validate_item",
     "write_report",
 ]
+
+
+def __getattr__(name: str):
+    if name in _EXPORTS:
+        return getattr(importlib.import_module(_EXPORTS[name]), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -21,15 +21,15 @@ import os
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from sim.dataset.store import json_safe, write_json
 from sim.specs import Pose, TaskSpec
 from toolsynth.cliutil import add_dataclass_args, check_out, dataclass_from_args
-from validate.api import ValidateConfig, run_tool
 from validate.errors import ConfigError, ValidateError
-from validate.hulls import DEFAULT_CACHE, HullConfig
-from validate.poses import PoseSearchConfig
+
+if TYPE_CHECKING:
+    from validate.api import ValidateConfig
 
 SINGLE = ("mesh", "task", "pose", "video")
 BATCH = ("data", "split", "n", "types", "examples", "videos_per_category", "notes")
@@ -76,7 +76,8 @@ class ValidateArgs:
     out: str | None = field(default=None, metadata={
         "help": "single: write the verdict JSON here; batch: the report folder (default crosscheck); imagined: "
                 "the report folder (default imagined)"})
-    cache_dir: str = field(default=str(DEFAULT_CACHE), metadata={"help": "CoACD hull cache folder"})
+    cache_dir: str | None = field(default=None, metadata={
+        "help": "CoACD hull cache folder (default: $TOOLSYNTH_CACHE/coacd, else ~/.cache/toolsynth/coacd)"})
     attempts: int = field(default=3, metadata={"help": "poses tried (the given one first, then the best-ranked)"})
     given_only: bool = field(default=False, metadata={
         "help": "try only the given pose (without it: after it fails, also the best-ranked poses of the 2D set)"})
@@ -123,7 +124,11 @@ class ValidateArgs:
         return names
 
     def config(self) -> ValidateConfig:
-        return ValidateConfig(hulls=HullConfig(cache_dir=self.cache_dir),
+        from validate.api import ValidateConfig
+        from validate.hulls import DEFAULT_CACHE, HullConfig
+        from validate.poses import PoseSearchConfig
+
+        return ValidateConfig(hulls=HullConfig(cache_dir=self.cache_dir or str(DEFAULT_CACHE)),
                               search=PoseSearchConfig(attempts=self.attempts, retry_given_pose=not self.given_only))
 
 
@@ -170,6 +175,7 @@ def cli_run(ns: argparse.Namespace, argv: list[str] | None = None) -> int:
 
 
 def _run_single(args: ValidateArgs):
+    from validate.api import run_tool
     from validate.dataset import open_split, pair_at, parse_task_ref
 
     ref = parse_task_ref(args.task)

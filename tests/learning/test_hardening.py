@@ -8,7 +8,8 @@ import torch
 
 from learning.checkpoint import load_checkpoint, save_checkpoint
 from learning.errors import LearningError
-from learning.hardening import HardenConfig, _fine_tune, _Pairs, accuracy, imagined_latents
+from learning.harden_config import HardenConfig
+from learning.hardening import _fine_tune, _Pairs, accuracy, imagined_latents
 from learning.imagination import ImagineResult, PrincipalCoordinates
 from learning.networks import Classifier
 

@@ -9,13 +9,13 @@ import torch
 
 from learning.errors import LearningError
 from learning.imagination import (
-    RANDOM_WALK_SCALES,
     ImagineConfig,
     LatentRegion,
     PrincipalCoordinates,
     imagine,
     imagine_in_coordinates,
 )
+from learning.imagine_config import RANDOM_WALK_SCALES
 from learning.judge import judge_mesh, judge_meshes, judge_workers, mesh_defect, parallel_map
 from learning.oracle import oracle
 from learning.stats import Rate, paired_by_type, paired_difference, rates_by_type, wald_halfwidth

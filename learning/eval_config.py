@@ -1,0 +1,111 @@
+"""``EvalConfig``: the settings of ``toolsynth eval`` (``learning.experiments``), without torch,
+so the command line builds its flags from them quickly."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from learning.errors import LearningError
+from learning.imagine_config import ImagineConfig, as_flags, check_region
+from learning.train_config import check_device
+from sim.specs import SCENARIO_TYPES
+
+IMAGINATION_METHODS = ("task-driven", "task-unaware", "random-walk", "oracle")
+IMAGINATION_SPLITS = ("test-imagination", "val")
+
+
+@dataclass(frozen=True)
+class EvalConfig:
+    """``toolsynth eval`` options.
+
+    Attributes:
+      checkpoints: the task-driven and the task-unaware checkpoint (each file names its variant).
+      data: dataset root holding ``test-selection`` and ``test-imagination``.
+      out: directory for table1.md, table1.json, table1.png, figures and the imagined meshes.
+      n: instances per experiment, the same number of each type (0 = the whole split).
+      max_steps: imagination step budget S (paper §4: 10,000).
+      lr: imagination step size η (paper §4: 0.01).
+      threshold: success threshold γ (paper §4: 0.997).
+      device: auto (CUDA when present), cpu, cuda or cuda:N.
+      strips: tool-evolution strips drawn per method.
+      seed: seed of the input views and the random walk.
+      optimizer: ``adam`` (appendix B: all experiments use Adam) or ``sgd`` for the gradient methods.
+      random_walk_scale: the random walk's per-dimension step scale: ``gradient`` (η |∂L/∂z_T|, the
+        paper's words) or ``matched`` (an extension: the magnitude of the step the optimizer takes
+        from the same gradients; ``learning.imagination``).
+      imagination_split: split whose infeasible (task, tool) items are the imagination instances:
+        ``test-imagination`` for Table 1, ``val`` to study settings without touching the test set.
+      methods: imagination methods to run: task-driven, task-unaware, random-walk, oracle.
+      selection: run the tool-selection experiment (on test-selection).
+      selection_mirror: an extension: score every tool on the pair as given and on its mirror image
+        (``learning.selection.select_tools``).
+      imagination: run the tool-imagination experiment (``methods``).
+      latent_region: an extension, 0 = off (the paper). v in (0, 1]: after every step, project
+        z_T onto the principal axes holding a share v of the variance of 2,000 training tools'
+        latents and clip it to their range there (1 = the plain per-dimension box;
+        ``learning.imagination.LatentRegion``).
+      latent_space: an extension: ``z`` steps z_T itself (the paper); ``principal`` steps the
+        whitened principal coordinates of the training latents on the axes that ``latent_region``
+        selects, clipped to their range (``learning.imagination.PrincipalCoordinates``).
+      workers: processes that judge the imagined meshes and run the oracle (1 = this one); the
+        results are the same for any number.
+      sigmas: an extension: σ ensemble files (``toolsynth ensemble``), each matched to the
+        checkpoint it was built for; that variant's imagination then follows the least convinced
+        of its σ (``learning.ensemble``). Selection and the random walk keep the checkpoint's σ.
+    """
+
+    checkpoints: tuple[Path, ...]
+    data: Path
+    out: Path
+    n: int = 0
+    max_steps: int = 10_000
+    lr: float = 0.01
+    threshold: float = 0.997
+    device: str = "auto"
+    strips: int = 10
+    seed: int = 0
+    optimizer: str = "adam"
+    random_walk_scale: str = "gradient"
+    imagination_split: str = "test-imagination"
+    methods: tuple[str, ...] = IMAGINATION_METHODS
+    selection: bool = True
+    selection_mirror: bool = False
+    imagination: bool = True
+    latent_region: float = 0.0
+    latent_space: str = "z"
+    workers: int = 1
+    sigmas: tuple[Path, ...] = ()
+
+    def __post_init__(self) -> None:
+        if self.workers < 1:
+            raise LearningError(f"--workers must be >= 1, got {self.workers}")
+        check_device(self.device)
+        if len(self.checkpoints) != 2:
+            raise LearningError(f"--checkpoints needs the two variants' files, got {len(self.checkpoints)}")
+        if self.n < 0 or self.strips < 0:
+            raise LearningError(f"--n and --strips must be >= 0, got {self.n}, {self.strips}")
+        if self.n % len(SCENARIO_TYPES):  # spread evenly, or the per-type rates would weigh types unevenly
+            raise LearningError(f"--n must be 0 (every instance) or a multiple of {len(SCENARIO_TYPES)} (the same "
+                                f"number of each type {', '.join(SCENARIO_TYPES)}), got {self.n}")
+        check_region(self.latent_region, self.latent_space)
+        try:  # checked here, before any work, and said with the flags' names
+            self.imagine_config("gradient")
+        except LearningError as exc:
+            raise as_flags(exc) from None
+        if self.imagination_split not in IMAGINATION_SPLITS:
+            raise LearningError(f"--imagination-split must be one of {list(IMAGINATION_SPLITS)}, "
+                                f"got {self.imagination_split!r}")
+        if not (self.selection or self.imagination):
+            raise LearningError("--no-selection and --no-imagination leave nothing to run; keep at least one")
+        if not self.imagination:
+            object.__setattr__(self, "methods", ())
+        bad = [m for m in self.methods if m not in IMAGINATION_METHODS]
+        if bad or (self.imagination and not self.methods):
+            raise LearningError(f"--methods must be some of {list(IMAGINATION_METHODS)}, got {list(self.methods)}")
+        object.__setattr__(self, "methods", tuple(self.methods))
+
+    def imagine_config(self, method: str) -> ImagineConfig:
+        """The imagination settings of a method's run (``gradient`` or ``random-walk``)."""
+        return ImagineConfig(method, self.lr, self.max_steps, self.threshold, seed=self.seed,
+                             optimizer=self.optimizer, random_walk_scale=self.random_walk_scale)
