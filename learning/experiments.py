@@ -9,6 +9,7 @@ infeasible tool of each instance, encoded from the same input view.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import time
@@ -97,8 +98,16 @@ def run_eval(cfg: EvalConfig) -> dict:
     device = resolve_device(cfg.device)
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
-    with judge_workers(cfg.workers) as executor:
-        return _run_eval(cfg, device, out, executor)
+    with judge_workers(cfg.workers) as executor, _imagination_split(cfg) as img:
+        return _run_eval(cfg, device, out, executor, img)
+
+
+def _imagination_split(cfg: EvalConfig):
+    """The reader of the split imagination draws its instances from (closed on leaving), or nothing
+    when the experiment is off: ``--no-imagination`` needs no such split."""
+    from sim.dataset.reader import SplitReader
+
+    return SplitReader(Path(cfg.data) / cfg.imagination_split) if cfg.imagination else contextlib.nullcontext()
 
 
 def _load_models(cfg: EvalConfig, device) -> tuple[dict[str, nn.Module], dict[str, dict]]:
@@ -124,12 +133,12 @@ def _selection(cfg: EvalConfig, models: dict, device, table: dict, timings: dict
     from sim.dataset.torch_data import ToolTaskDataset
 
     t0 = time.perf_counter()
-    sel = SplitReader(Path(cfg.data) / "test-selection")
-    idx = balanced_subset(sel.scenario, cfg.n)
-    dataset = Subset(ToolTaskDataset(sel, seed=cfg.seed), idx)
-    for variant, model in models.items():
-        r = select_tools(model, dataset, device=device, mirror=cfg.selection_mirror)
-        table[variant] = {k: v.to_dict() for k, v in rates_by_type(r["correct"], r["types"]).items()}
+    with SplitReader(Path(cfg.data) / "test-selection") as sel:
+        idx = balanced_subset(sel.scenario, cfg.n)
+        dataset = Subset(ToolTaskDataset(sel, seed=cfg.seed), idx)
+        for variant, model in models.items():
+            r = select_tools(model, dataset, device=device, mirror=cfg.selection_mirror)
+            table[variant] = {k: v.to_dict() for k, v in rates_by_type(r["correct"], r["types"]).items()}
     timings["selection_s"] = time.perf_counter() - t0
     return idx
 
@@ -167,9 +176,8 @@ def _draw_method(cfg: EvalConfig, method: str, model, img, idx: list[int], types
                    names=[f"#{i} {SCENARIO_TYPES[int(img.scenario[i])]}" for i in picks])
 
 
-def _run_eval(cfg: EvalConfig, device, out: Path, executor: Executor | None) -> dict:
+def _run_eval(cfg: EvalConfig, device, out: Path, executor: Executor | None, img) -> dict:
     from learning.tables import draw_table1, write_table1
-    from sim.dataset.reader import SplitReader
     from sim.dataset.torch_data import ToolTaskDataset
 
     models, meta = _load_models(cfg, device)
@@ -182,7 +190,6 @@ def _run_eval(cfg: EvalConfig, device, out: Path, executor: Executor | None) -> 
     t0 = time.perf_counter()
     sel_idx = _selection(cfg, models, device, results["selection"], timings) if cfg.selection else []
 
-    img = SplitReader(Path(cfg.data) / cfg.imagination_split) if cfg.imagination else None
     idx = imagination_instances(img, cfg.n) if img is not None else []
     types = [SCENARIO_TYPES[int(img.scenario[i])] for i in idx]
     img_ds = Subset(ToolTaskDataset(img, seed=cfg.seed), idx) if img is not None else None

@@ -12,6 +12,7 @@ import json
 import os
 from collections import Counter
 from pathlib import Path
+from typing import Self
 
 import h5py
 import numpy as np
@@ -162,3 +163,9 @@ class SplitReader:
             for f in self._handles.values():
                 f.close()
         self._handles.clear()
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()

@@ -49,6 +49,18 @@ def draw_task(ax, image: np.ndarray, task: TaskSpec, tool: ToolSpec | None, verd
         ax.set_title(title, fontsize=7)
 
 
+def sheet_examples(reader, per_cell: int) -> dict[str, dict[int, list[int]]]:
+    """The items a contact sheet shows: for every type the split holds, {1: feasible, 0: infeasible}
+    items, the first ``per_cell`` of each in split order (fewer where the split has fewer)."""
+    labels = reader.labels[:, 0]  # the task's first tool, the one a sheet draws
+    out: dict[str, dict[int, list[int]]] = {}
+    for t in SCENARIO_TYPES:
+        of_type = reader.scenario == SCENARIO_TYPES.index(t)
+        if of_type.any():
+            out[t] = {lab: [int(i) for i in np.nonzero(of_type & (labels == lab))[0][:per_cell]] for lab in (1, 0)}
+    return out
+
+
 def contact_sheet(reader, out: Path, per_cell: int = 2, dpi: int = 110) -> Path:
     """For each type: ``per_cell`` feasible and infeasible examples (task + pose, and the tool's top view)."""
     if per_cell < 1:
@@ -61,13 +73,12 @@ def contact_sheet(reader, out: Path, per_cell: int = 2, dpi: int = 110) -> Path:
         raise DatasetError(f"--out {out}: unsupported image format {Path(out).suffix!r}; use one of "
                            f"{sorted('.' + k for k in formats)}")
 
-    types = [t for t in SCENARIO_TYPES if (reader.scenario == SCENARIO_TYPES.index(t)).any()]
+    examples = sheet_examples(reader, per_cell)
     cols = 4 * per_cell
-    fig, axes = plt.subplots(len(types), cols, figsize=(cols * 1.35, len(types) * 1.55), squeeze=False)
-    for r, t in enumerate(types):
+    fig, axes = plt.subplots(len(examples), cols, figsize=(cols * 1.35, len(examples) * 1.55), squeeze=False)
+    for r, (t, by_label) in enumerate(examples.items()):
         for lab_col, lab in enumerate((1, 0)):
-            idx = [i for i in np.nonzero(reader.scenario == SCENARIO_TYPES.index(t))[0]
-                   if int(reader.labels[i][0]) == lab][:per_cell]
+            idx = by_label[lab]
             for k in range(per_cell):
                 ax_task = axes[r, lab_col * 2 * per_cell + 2 * k]
                 ax_tool = axes[r, lab_col * 2 * per_cell + 2 * k + 1]
@@ -75,7 +86,7 @@ def contact_sheet(reader, out: Path, per_cell: int = 2, dpi: int = 110) -> Path:
                 ax_tool.axis("off")
                 if k >= len(idx):
                     continue
-                i = int(idx[k])
+                i = idx[k]
                 j = int(reader.tool_ids[i][0])
                 tool = reader.tool_spec(j)
                 v = reader.verdicts(i)[0]

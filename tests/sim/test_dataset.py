@@ -16,6 +16,7 @@ from sim.dataset.reader import SplitReader
 from sim.dataset.torch_data import ToolTaskDataset
 from sim.errors import DatasetError, SpecError
 from sim.feasibility import check
+from sim.specs import SCENARIO_TYPES
 from tests.conftest import SMALL
 from toolsynth.cli import main
 
@@ -244,9 +245,21 @@ def test_a_forked_worker_reads_through_shards_it_opened_itself(built):
 
 
 def test_contact_sheet(built, tmp_path):
+    from sim.dataset.sheet import sheet_examples
+
     out = tmp_path / "sheet.png"
     assert main(["data", "show", str(built[0]), "--split", "val", "--out", str(out)]) == 0
     assert out.stat().st_size > 10_000
+    r = SplitReader(built[0] / "val")
+    examples = sheet_examples(r, 2)
+    assert list(examples) == [t for t in SCENARIO_TYPES if t in {SCENARIO_TYPES[s] for s in r.scenario}]
+    for t, by_label in examples.items():
+        for label, items in by_label.items():
+            available = int(((r.scenario == SCENARIO_TYPES.index(t)) & (r.labels[:, 0] == label)).sum())
+            assert len(items) == min(2, available) and items == sorted(items)
+            for i in items:  # each panel: an item of its row's type, its column's label, a pose when feasible
+                assert SCENARIO_TYPES[r.scenario[i]] == t and r.labels[i, 0] == label
+                assert (r.verdicts(i)[0].pose is not None) == bool(label)
 
 
 def test_a_tool_past_the_task_image_keeps_the_panel_frame():
