@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import re
 import types
 import typing
 from typing import Any, TypeVar
@@ -91,3 +92,9 @@ def field_defaults(cls: type) -> dict[str, Any]:
             out[f.name] = f.default_factory()
     out = {k: to_dict(v) if dataclasses.is_dataclass(v) else v for k, v in out.items()}
     return json.loads(json.dumps(out, default=str))
+
+
+def as_flags(exc: LearningError, config: str = "ImagineConfig") -> LearningError:
+    """``exc`` with the ``<config>.field`` names in its message said as the command-line flags
+    (``--field``) that set them, for commands that check their settings up front."""
+    return LearningError(re.sub(rf"{config}\.(\w+)", lambda m: "--" + m[1].replace("_", "-"), str(exc)))

@@ -26,7 +26,7 @@ from learning.checkpoint import (
     CheckpointError,
     code_version,
     load_checkpoint,
-    load_model,
+    load_variant,
     load_weights,
     save_checkpoint,
     weights_digest,
@@ -51,12 +51,12 @@ def build_ensemble(checkpoint: str | os.PathLike, members: list[str | os.PathLik
     """
     if not members:
         raise LearningError("an ensemble needs at least one --members checkpoint besides --checkpoint")
-    base, ck = load_model(checkpoint)
+    base, ck = load_variant(checkpoint)
     digest = encoder_digest(base)
     seen = {weights_digest(base.classifier): checkpoint}
     weights, hardening = {}, []
     for i, path in enumerate(members, start=1):
-        model, member = load_model(path)
+        model, member = load_variant(path)
         hardening.append(member.config.get("hardening"))
         if encoder_digest(model) != digest:
             raise LearningError(f"{path}: its ψ, ψ' or φ differ from {checkpoint}'s; ensemble members must be σ "

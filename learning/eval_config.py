@@ -6,8 +6,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+from learning.config import as_flags
 from learning.errors import LearningError
-from learning.imagine_config import ImagineConfig, as_flags, check_region
+from learning.imagine_config import ImagineConfig, check_region
 from learning.train_config import check_device
 from sim.specs import SCENARIO_TYPES
 

@@ -24,7 +24,7 @@ from torch.utils.data import Subset
 from learning.checkpoint import MODEL_VARIANTS, code_version, write_json
 from learning.data import item_labels
 from learning.errors import LearningError
-from learning.eval_config import EvalConfig
+from learning.eval_config import IMAGINATION_METHODS, EvalConfig
 from learning.imagination import ImagineResult
 from learning.judge import judge_meshes, judge_workers, parallel_map
 from learning.latent import (
@@ -76,13 +76,10 @@ def judge_all(reader, indices: list[int], vertices: np.ndarray, faces: np.ndarra
 def export_meshes(out: Path, reader, indices: list[int], vertices: np.ndarray, faces: np.ndarray, verdicts,
                   res: ImagineResult) -> None:
     """OBJ per imagined tool with a JSON sidecar holding its task, verdict, final σ and steps (no OBJ
-    for a non-finite mesh). An earlier run's files in ``out`` are removed first, so the folder holds
-    this run's tools only (``toolsynth validate --imagined`` reads every sidecar)."""
+    for a non-finite mesh)."""
     import trimesh
 
     out.mkdir(parents=True, exist_ok=True)
-    for old in [*out.glob("[0-9]*_[A-Z].obj"), *out.glob("[0-9]*_[A-Z].json")]:
-        old.unlink()
     for k, (i, v, (verdict, _)) in enumerate(zip(indices, vertices, verdicts)):
         stem = out / f"{i:04d}_{SCENARIO_TYPES[int(reader.scenario[i])]}"
         if np.isfinite(v).all():
@@ -93,11 +90,27 @@ def export_meshes(out: Path, reader, indices: list[int], vertices: np.ndarray, f
             "steps": int(res.steps[k]), "sigma_reached": bool(res.reached[k])})
 
 
+def clear_earlier_run(out: Path) -> None:
+    """Removes what an earlier evaluation wrote into ``out``: Table 1, every method's figures and
+    imagined tools. The folder then holds this run's results only, whichever methods it runs, and
+    ``toolsynth validate --imagined`` (which reads every sidecar under ``meshes/``) sees no tool of
+    another run. Other files are left alone."""
+    for name in ("table1.json", "table1.md", "table1.png", "partial.json"):
+        (out / name).unlink(missing_ok=True)
+    for method in IMAGINATION_METHODS:
+        (out / f"evolution_{method}.png").unlink(missing_ok=True)
+        (out / f"sigma_{method}.png").unlink(missing_ok=True)
+        meshes = out / "meshes" / method
+        for old in [*meshes.glob("[0-9]*_[A-Z].obj"), *meshes.glob("[0-9]*_[A-Z].json")]:
+            old.unlink()
+
+
 def run_eval(cfg: EvalConfig) -> dict:
     """Runs both experiments and writes Table 1, the figures and the meshes into ``cfg.out``."""
     device = resolve_device(cfg.device)
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
+    clear_earlier_run(out)
     with judge_workers(cfg.workers) as executor, _imagination_split(cfg) as img:
         return _run_eval(cfg, device, out, executor, img)
 

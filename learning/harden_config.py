@@ -3,6 +3,7 @@ so the command line builds its flags from them quickly."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -83,7 +84,7 @@ class HardenConfig:
                                 f"{list(self.snapshots)}")
         if not 0 <= self.real_share < 1:
             raise LearningError(f"--real-share must be in [0, 1), got {self.real_share}")
-        if not (self.lr > 0 and self.imagine_lr > 0):
-            raise LearningError(f"--lr and --imagine-lr must be positive, got {self.lr}, {self.imagine_lr}")
+        if not (0 < self.lr < math.inf and 0 < self.imagine_lr < math.inf):
+            raise LearningError(f"--lr and --imagine-lr must be positive and finite, got {self.lr}, {self.imagine_lr}")
         check_region(self.latent_region, self.latent_space)
         object.__setattr__(self, "snapshots", tuple(sorted({int(s) for s in self.snapshots})))

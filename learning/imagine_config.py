@@ -4,7 +4,6 @@ checks without torch, so the command line builds its flags from them quickly."""
 from __future__ import annotations
 
 import math
-import re
 from dataclasses import dataclass
 
 from learning.errors import LearningError
@@ -59,12 +58,6 @@ class ImagineConfig:
             raise LearningError(f"ImagineConfig.seed must be an int >= 0, got {self.seed!r}")
         if not 0 < self.threshold <= 1:
             raise LearningError(f"ImagineConfig.threshold must be in (0, 1], got {self.threshold}")
-
-
-def as_flags(exc: LearningError) -> LearningError:
-    """``exc`` with the ``ImagineConfig.field`` names in its message said as the command-line flags
-    (``--field``) that set them, for commands that check their imagination settings up front."""
-    return LearningError(re.sub(r"ImagineConfig\.(\w+)", lambda m: "--" + m[1].replace("_", "-"), str(exc)))
 
 
 LATENT_SPACES = ("z", "principal")

@@ -3,6 +3,7 @@ without torch, so the command line builds its flags from them quickly."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -71,8 +72,10 @@ class DecoderRefineConfig:
         for name in ("val_items", "final_val_items", "num_workers"):
             if getattr(self, name) < 0:
                 raise LearningError(f"--{name.replace('_', '-')} must be >= 0, got {getattr(self, name)}")
-        if not (self.lr > 0 and self.sigma_px2 > 0):
-            raise LearningError(f"--lr and --sigma-px2 must be positive, got {self.lr}, {self.sigma_px2}")
+        if not (0 < self.lr < math.inf and 0 < self.sigma_px2 < math.inf):
+            raise LearningError(f"--lr and --sigma-px2 must be positive and finite, got {self.lr}, {self.sigma_px2}")
+        if not isinstance(self.seed, int) or self.seed < 0:
+            raise LearningError(f"--seed must be an int >= 0, got {self.seed!r}")
         object.__setattr__(self, "also", tuple(Path(p) for p in self.also))
         names = [p.name for p in self.also]
         clash = sorted({n for n in names if n in (LATEST, BEST, MODEL) or names.count(n) > 1})

@@ -4,6 +4,7 @@ No torch at import, so the command line builds its flags quickly (``toolsynth tr
 from __future__ import annotations
 
 import dataclasses
+import math
 import re
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
@@ -122,8 +123,8 @@ class TrainConfig:
         if self.init and self.recon_from:
             raise LearningError(f"TrainConfig.init ({self.init}) and recon_from ({self.recon_from}) both replace the "
                                 f"reconstruction stage; give one")
-        if not self.lr > 0:
-            raise LearningError(f"TrainConfig.lr must be positive, got {self.lr!r}")
+        if not 0 < self.lr < math.inf:
+            raise LearningError(f"TrainConfig.lr must be positive and finite, got {self.lr!r}")
         if self.lambda_laplacian < 0 or self.lambda_flatten < 0:
             raise LearningError(f"TrainConfig lambdas must be >= 0, got {self.lambda_laplacian!r}, {self.lambda_flatten!r}")
         sel = self.select_scenarios

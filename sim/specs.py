@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -160,10 +161,13 @@ class TaskSpec:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> TaskSpec:
-        d = dict(d)
+        d = dict(_mapping(cls, d))
         if isinstance(d.get("target"), list):
             d["target"] = tuple(d["target"])
-        d["obstacles"] = tuple(_from_dict(Box, o) for o in d.get("obstacles", ()))
+        obstacles = d.get("obstacles", ())
+        if not isinstance(obstacles, list | tuple):
+            raise SpecError(f"TaskSpec: obstacles must be a list of boxes, got {type(obstacles).__name__}")
+        d["obstacles"] = tuple(_from_dict(Box, o) for o in obstacles)
         return _from_dict(cls, d)
 
 
@@ -193,7 +197,7 @@ class Pose:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> Pose:
-        d = dict(d)
+        d = dict(_mapping(cls, d))
         if isinstance(d.get("contact"), list):
             d["contact"] = tuple(d["contact"])
         return _from_dict(cls, d)
@@ -223,7 +227,15 @@ class Verdict:
                    {k: math.nan if v is None else v for k, v in d.get("stats", {}).items()})  # null: not measured
 
 
+def _mapping(cls: type, d: Any) -> Mapping[str, Any]:
+    if not isinstance(d, Mapping):
+        raise SpecError(f"{cls.__name__}: expected a JSON object of its fields "
+                        f"{[f.name for f in dataclasses.fields(cls)]}, got {type(d).__name__} {str(d)[:60]!r}")
+    return d
+
+
 def _from_dict(cls: type, d: dict[str, Any]) -> Any:
+    d = _mapping(cls, d)
     fields = dataclasses.fields(cls)
     names = {f.name for f in fields}
     unknown = set(d) - names

@@ -82,6 +82,23 @@ def test_demo_into_an_unwritable_place(tmp_path, capsys):
     assert "--out" in capsys.readouterr().err
 
 
+@pytest.mark.skipif(not Path("/proc/self").is_dir(), reason="needs Linux's /proc, where no file can be created")
+@pytest.mark.parametrize("command", [["demo", "--out", "/proc/toolsynth/demo"],
+                                     ["ensemble", "--checkpoint", "a.pt", "--members", "b.pt", "--out", "/proc/e.pt"],
+                                     ["validate", "--task", "{}", "--mesh", "m.obj", "--out", "/proc/v.json"],
+                                     ["validate", "--task", "{}", "--mesh", "m.obj", "--video", "/proc/v.mp4"]])
+def test_an_out_path_that_cannot_be_written_is_refused_before_any_work(command, capsys):
+    assert main(command) == 2
+    assert "cannot write in /proc" in capsys.readouterr().err
+
+
+def test_a_demo_given_a_wrong_sigma_file_writes_nothing(tmp_path, capsys):
+    out = tmp_path / "demo"
+    assert main(["demo", "--out", str(out), "--checkpoint", str(CHECKPOINTS / "task-driven.pt"),
+                 "--sigmas", str(CHECKPOINTS / "task-driven-hardened-sigmas.pt")]) == 2
+    assert "its ψ, ψ' and φ are not this checkpoint's" in capsys.readouterr().err and not out.exists()
+
+
 def test_help_lists_every_command(capsys):
     with pytest.raises(SystemExit):
         build_parser().parse_args(["--help"])
@@ -236,14 +253,19 @@ def test_eval_on_val_with_a_latent_region(small_dataset, tiny_run, tmp_path):
     root = small_dataset[0]
     td, tu = tiny_run / "task-driven" / "best.pt", tiny_run / "task-unaware" / "best.pt"
     out = tmp_path / "eval-val"
-    stale = out / "meshes" / "task-driven" / "9999_E.json"  # an earlier run's tool: not this run's
-    stale.parent.mkdir(parents=True)
-    stale.write_text("{}")
+    stale = [out / "meshes" / "task-driven" / "9999_E.json", out / "meshes" / "random-walk" / "0001_A.obj",
+             out / "evolution_random-walk.png", out / "sigma_oracle.png"]  # an earlier run's, of other methods too
+    for path in stale:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text("{}")
+    mine = out / "notes.txt"  # not eval's
+    mine.write_text("kept")
     assert main(["eval", "--checkpoints", str(td), str(tu), "--data", str(root), "--out", str(out), "--n", "5",
                  "--max-steps", "20", "--strips", "0", "--imagination-split", "val", "--no-selection",
                  "--methods", "task-driven", "--latent-region", "0.9", "--optimizer", "sgd"]) == 0
     table = json.loads((out / "table1.json").read_text())
-    assert set(table["imagination"]) == {"task-driven"} and table["selection"] == {} and not stale.exists()
+    assert set(table["imagination"]) == {"task-driven"} and table["selection"] == {}
+    assert not any(p.exists() for p in stale) and mine.read_text() == "kept"
     assert 1 <= table["imagination"]["task-driven"]["latent_region_dims"] <= 32
     val = SplitReader(root / "val")
     for sidecar in (out / "meshes" / "task-driven").glob("*.json"):
@@ -509,3 +531,22 @@ def test_bad_values_are_named_before_any_work(small_dataset, tmp_path, capsys):
     assert main(["data", "show", str(small_dataset[0] / "val"), "--out", str(tmp_path / "s.png"),
                  "--per-cell", "0"]) == 2
     assert "--per-cell must be >= 1" in capsys.readouterr().err
+    for command, said in ((["demo", "--seed", "-1"], "--seed must be an int >= 0, got -1"),
+                          (["train", "--data", str(small_dataset[0]), "--tiny", "--lr", "inf"],
+                           "--lr must be positive and finite, got inf"),  # the flag's name, not TrainConfig.lr
+                          (["train", "--data", str(small_dataset[0]), "--recon-steps", "-1"],
+                           "--recon-steps must be an int >= 0, got -1"),
+                          (["harden", "--checkpoint", "td.pt", "--data", "d", "--lr", "nan"],
+                           "--lr and --imagine-lr must be positive and finite, got nan"),
+                          (["refine-decoder", "--checkpoint", "td.pt", "--data", "d", "--seed", "-2"],
+                           "--seed must be an int >= 0, got -2"),
+                          (["validate", "--task", "{}", "--mesh", "m.obj", "--video", str(tmp_path / "v.gif")],
+                           "--video " + str(tmp_path / "v.gif") + ": the rollout video is written as MP4"),
+                          (["imagine", "--checkpoint", str(CHECKPOINTS / "task-driven.pt"), "--task", "[1, 2]", "--tool", "{}"],
+                           "--task must hold a JSON object of the spec's fields, got list")):
+        assert main([*command, "--out", str(tmp_path / "out")]) == 2
+        assert said in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()
+    assert main(["data", "build", "--split", "all", "--n", "8", "--library", "30", "--out", str(tmp_path / "ds")]) == 2
+    assert "--n 8 must be a multiple of 10 for split val" in capsys.readouterr().err  # before train is built
+    assert not (tmp_path / "ds").exists()

@@ -37,8 +37,10 @@ def cmd_data_build(args: argparse.Namespace) -> int:
     from sim.dataset.build import BuildConfig, build
     from sim.dataset.splits import SPLITS
 
-    for split in SPLITS if args.split == "all" else [args.split]:
-        cfg = dataclass_from_args(BuildConfig, argparse.Namespace(**vars(args) | {"split": split}))
+    # every split's settings checked before the first is built (--n must suit each of --split all)
+    configs = [dataclass_from_args(BuildConfig, argparse.Namespace(**vars(args) | {"split": split}))
+               for split in (SPLITS if args.split == "all" else [args.split])]
+    for cfg in configs:
         manifest = build(cfg, progress=not args.quiet)
         stats = manifest.pop("build_stats")
         print(f"{cfg.split}: {manifest['n_tasks']} tasks, {manifest['library']} tools, "
@@ -135,12 +137,17 @@ def cmd_train(args: argparse.Namespace, open_split=_open_split) -> int:
     different seeds are scored on the same pairs."""
     import json
 
+    from learning.config import as_flags
+    from learning.errors import LearningError
     from learning.train import train
     from learning.train_config import TrainConfig
     from sim.dataset.store import json_safe
 
     base = TrainConfig.tiny(args.out or "runs/tiny") if getattr(args, "tiny", False) else TrainConfig()
-    cfg = dataclass_from_args(TrainConfig, args, base)
+    try:
+        cfg = dataclass_from_args(TrainConfig, args, base)
+    except LearningError as exc:
+        raise as_flags(exc, "TrainConfig") from None
     check_out(cfg.out, "dir")  # the default --out too
     size = cfg.model.view_size
     metrics = train(cfg, open_split(args.data, "train", size, cfg.seed), open_split(args.data, "val", size, 0))
@@ -208,8 +215,9 @@ def cmd_imagine(args: argparse.Namespace) -> int:
     print(json.dumps(json_safe({k: summary[k] for k in ("steps", "sigma", "sigma_reached")}
                                | {"feasible": v["feasible"], "reason": v["reason"]}), indent=2))
     pose = ", pose.json" if v["feasible"] else ""
-    print(f"wrote {cfg.out}/: evolution.png, evolution.mp4, sigma.png, imagined.obj, warm_start.obj, verdict.json, task.json{pose}, "
-          f"inputs/")
+    tool = ", tool.json" if cfg.tool_image is None else ""  # the warm start as a spec, unless it came as images
+    print(f"wrote {cfg.out}/: evolution.png, evolution.mp4, sigma.png, imagined.obj, warm_start.obj, verdict.json, "
+          f"task.json{tool}{pose}, inputs/")
     if "robot" in summary:
         r = summary["robot"]
         print(f"robot check: {'success' if r['success'] else 'failure'} ({r['reason']}: {r['detail']}); "

@@ -16,6 +16,7 @@ import dataclasses
 import re
 import shlex
 import sys
+import tempfile
 import types
 import typing
 from pathlib import Path
@@ -164,6 +165,10 @@ def check_out(path: Path, kind: str) -> None:
         if parent.exists():
             if not parent.is_dir():
                 raise OutPathError(f"--out {path}: {parent} is a file, not a directory")
+            try:  # the folder the output goes in, or would be created in, takes files
+                tempfile.TemporaryFile(dir=parent).close()
+            except OSError as exc:
+                raise OutPathError(f"--out {path}: cannot write in {parent} ({exc.strerror or exc})") from None
             break
 
 

@@ -58,16 +58,34 @@ class DemoConfig:
     def __post_init__(self) -> None:
         if self.max_steps < 0:
             raise SpecError(f"--max-steps must be >= 0, got {self.max_steps}")
+        if not isinstance(self.seed, int) or self.seed < 0:
+            raise SpecError(f"--seed must be an int >= 0, got {self.seed!r}")
         # only the shipped default may be absent (a checkout without assets): a path given must exist
         if Path(self.checkpoint) != DEFAULT_CHECKPOINT and not Path(self.checkpoint).is_file():
             raise SpecError(f"--checkpoint {self.checkpoint}: no such file")
 
 
-def imagine_for_tasks(cfg: DemoConfig, tasks: list, images: list, warm: list[ToolSpec], out: Path) -> list[dict]:
-    """Imagines one tool per task from its warm-start tool with the checkpoint (task-driven by default)."""
+def load_imagination_model(cfg: DemoConfig):
+    """(model, checkpoint) of ``cfg.checkpoint``, its σ ensemble file checked against it, or None when
+    the default checkpoint is absent: read before the demo writes anything, so a wrong file leaves
+    no half report."""
+    from learning.checkpoint import load_variant
+    from learning.ensemble import load_sigmas
+
+    if not Path(cfg.checkpoint).exists():
+        return None
+    model, ck = load_variant(cfg.checkpoint)
+    if cfg.sigmas is not None:
+        load_sigmas(cfg.sigmas, model)
+    return model, ck
+
+
+def imagine_for_tasks(cfg: DemoConfig, loaded, tasks: list, images: list, warm: list[ToolSpec],
+                      out: Path) -> list[dict]:
+    """Imagines one tool per task from its warm-start tool with the loaded (model, checkpoint)
+    (``load_imagination_model``; task-driven by default)."""
     import trimesh
 
-    from learning.checkpoint import load_variant
     from learning.figures import draw_evolution, draw_trajectories, video_steps
     from learning.judge import judge_mesh
     from learning.latent import imagine_from_images
@@ -75,7 +93,7 @@ def imagine_for_tasks(cfg: DemoConfig, tasks: list, images: list, warm: list[Too
     from sim.render import render_tool_views
     from toolsynth.evolution import write_evolution_video
 
-    model, ck = load_variant(cfg.checkpoint)
+    model, ck = loaded
     views = [render_tool_views(tool_mesh(tool), tool.texture) for tool in warm]
     run = imagine_from_images(model, ck, np.stack([r[0] for r, _ in views]), np.stack([s[0] for _, s in views]),
                               np.stack(images), cfg.sigmas, max_steps=cfg.max_steps,
@@ -169,6 +187,7 @@ def run_demo(cfg: DemoConfig) -> Path:
     from toolsynth.version import code_version
 
     t0 = time.perf_counter()
+    loaded = load_imagination_model(cfg)
     out = Path(cfg.out)
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -183,10 +202,10 @@ def run_demo(cfg: DemoConfig) -> Path:
 
     imagined: list[dict] = []
     warm_names: list[str] = []
-    if Path(cfg.checkpoint).exists():
+    if loaded is not None:
         warm_idx = [next(c for c, v in enumerate(vs) if not v.feasible) for vs in verdicts]
         warm_names = [DEMO_TOOLS[c][0] for c in warm_idx]
-        imagined = imagine_for_tasks(cfg, tasks, images, [DEMO_TOOLS[c][1] for c in warm_idx], out)
+        imagined = imagine_for_tasks(cfg, loaded, tasks, images, [DEMO_TOOLS[c][1] for c in warm_idx], out)
 
     sim_rows = validate_in_sim(tasks, verdicts, imagined, out)
     lines = report_lines(cfg, tasks, verdicts, warm_names, imagined, sim_rows, out)

@@ -102,7 +102,8 @@ class ImagineArgs:
             raise SpecError(f"--sigmas steers the gradient method only, not --method {self.method}")
         if not 0 <= self.view < N_VIEWS:
             raise SpecError(f"--view must be in [0, {N_VIEWS}), got {self.view}")
-        from learning.imagine_config import ImagineConfig, as_flags
+        from learning.config import as_flags
+        from learning.imagine_config import ImagineConfig
 
         try:  # checked before the model is loaded, and said with the flags' names
             lr = ImagineConfig.lr if self.lr is None else self.lr
@@ -114,12 +115,15 @@ class ImagineArgs:
 
 def _json(text: str, what: str) -> dict:
     p = Path(text)
-    if p.suffix == ".json" and not p.exists():
+    if p.suffix == ".json" and not p.is_file():
         raise SpecError(f"{what} {text}: no such file; give a .json file or the JSON object itself")
     try:
-        return json.loads(p.read_text() if p.suffix == ".json" else text)
-    except json.JSONDecodeError as exc:
+        data = json.loads(p.read_text() if p.suffix == ".json" else text)
+    except (OSError, json.JSONDecodeError) as exc:
         raise SpecError(f"{what}: not valid JSON ({exc}); give a JSON object or a .json file") from exc
+    if not isinstance(data, dict):
+        raise SpecError(f"{what} must hold a JSON object of the spec's fields, got {type(data).__name__} {text[:60]!r}")
+    return data
 
 
 def read_image(path: Path, what: str) -> np.ndarray:
@@ -130,8 +134,8 @@ def read_image(path: Path, what: str) -> np.ndarray:
 
     try:
         img = np.asarray(iio.imread(path))
-    except (OSError, ValueError) as exc:
-        raise SpecError(f"{what} {path}: cannot read it as an image ({exc})") from exc
+    except Exception as exc:  # image plugins raise what they like on files they cannot parse
+        raise SpecError(f"{what} {path}: cannot read it as an image ({type(exc).__name__}: {exc})") from exc
     if img.ndim == 2:
         img = np.repeat(img[..., None], 3, axis=-1)
     if img.ndim != 3 or img.shape[0] != img.shape[1] or img.shape[0] % IMAGE_SIZE or img.dtype != np.uint8:

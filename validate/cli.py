@@ -158,6 +158,10 @@ def cli_run(ns: argparse.Namespace, argv: list[str] | None = None) -> int:
         form = args.form
         if args.out:  # before any rollout: the single-tool form writes one JSON file, the others a folder
             check_out(Path(args.out), "file" if form == "single" else "dir")
+        if args.video:
+            if Path(args.video).suffix.lower() != ".mp4":
+                raise ConfigError(f"--video {args.video}: the rollout video is written as MP4; give a path ending in .mp4")
+            check_out(Path(args.video), "file")
         if form == "batch":
             return _run_batch(args, argv)
         if form == "imagined":
@@ -211,7 +215,7 @@ def _run_batch(args: ValidateArgs, argv: list[str] | None) -> int:
 def _run_imagined(args: ValidateArgs, argv: list[str] | None) -> int:
     from validate.imagined import ImaginedRun, run_imagined
 
-    run = ImaginedRun(args.imagined, out=args.out or "imagined", workers=args.workers or 1,
+    run = ImaginedRun(args.imagined, out=args.out or "imagined", workers=1 if args.workers is None else args.workers,
                       methods=args.methods_tuple(), media=args.media, per_type=args.per_type)
     summary = run_imagined(run, args.config(), progress=not args.quiet, command=_command(argv))
     for method, types in summary["methods"].items():

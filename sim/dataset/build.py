@@ -46,7 +46,7 @@ class BuildConfig:
         build --split all builds every split in turn).
       out: dataset root; the split is written to ``out/<split>/``.
       n: number of tasks, a multiple of the split's types (x 2 labels for train and val, which are
-        exactly balanced) (default: the paper's size for the split).
+        exactly balanced) (default: the paper's size for the split; with --split all, every split's).
       seed: base seed of every draw.
       workers: worker processes (1 runs in this process).
       library: unique tools rendered for the split (default: the split's, at most max(120, 4 per task)).

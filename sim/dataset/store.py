@@ -213,8 +213,9 @@ def _not_a_split(d: Path) -> str:
     if inside:
         return f"a dataset root, not a split; give one of its splits ({', '.join(inside)}), e.g. {d / inside[0]}"
     if (d.parent / MANIFEST).is_file():
-        return (f"no such split: {d.parent} is itself a finished split, and this command takes the dataset root "
-                f"above it ({d.parent.parent})")
+        return (f"no such split: {d.parent} is itself a finished split; give it where a split is asked for "
+                f"(imagine --data, validate --task SPLIT_DIR:INDEX), or the dataset root above it "
+                f"({d.parent.parent}) where a root is (train, eval, harden --data)")
     if not d.exists():
         return "no such directory"
     return (f"no {MANIFEST}; this is not a finished dataset split (build it with `toolsynth data build`, which "

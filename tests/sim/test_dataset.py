@@ -197,7 +197,7 @@ def test_a_folder_that_is_not_a_split_says_what_it_is(built, tmp_path):
     root = built[0]
     with pytest.raises(DatasetError, match="a dataset root, not a split; give one of its splits \\(test-imagination"):
         SplitReader(root)
-    with pytest.raises(DatasetError, match="is itself a finished split, and this command takes the dataset root"):
+    with pytest.raises(DatasetError, match="is itself a finished split; give it where a split is asked for"):
         SplitReader(root / "val" / "train")  # a split given where the root was expected
     with pytest.raises(DatasetError, match="no such directory"):
         SplitReader(tmp_path / "nowhere")

@@ -55,6 +55,18 @@ def test_unknown_field_in_json():
         TaskSpec.from_dict({"target": [0.0, 0.3]})
 
 
+@pytest.mark.parametrize(("read", "value", "said"), [
+    (TaskSpec.from_dict, [1, 2], "TaskSpec: expected a JSON object of its fields"),
+    (ToolSpec.from_dict, "hook", "ToolSpec: expected a JSON object of its fields"),
+    (Pose.from_dict, 3.0, "Pose: expected a JSON object of its fields"),
+    (TaskSpec.from_dict, {"scenario": "A", "target": [0, 0.3], "obstacles": [5]}, "Box: expected a JSON object"),
+    (TaskSpec.from_dict, {"scenario": "A", "target": [0, 0.3], "obstacles": 5}, "obstacles must be a list of boxes"),
+])
+def test_json_that_is_not_an_object_of_fields_is_named(read, value, said):
+    with pytest.raises(SpecError, match=said):
+        read(value)
+
+
 def test_round_trip():
     rng = np.random.default_rng(3)
     for s in "ABCDE":
