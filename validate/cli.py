@@ -54,7 +54,8 @@ class ValidateArgs:
     data: str | None = field(default=None, metadata={"help": "[batch] dataset root (or a split folder)"})
     split: str | None = field(default=None, metadata={"help": "[batch] split name under --data, e.g. val"})
     n: int | None = field(default=None, metadata={
-        "help": "[batch] pairs, balanced per type x 2D label (default 100)"})
+        "help": "[batch] pairs, spread over the type x 2D label cells as evenly as N allows (exactly for a "
+                "multiple of twice the types; default 100)"})
     workers: int | None = field(default=None, metadata={"help": "[batch, imagined] worker processes (default 1)"})
     types: str | None = field(default=None, metadata={"help": "[batch] scenario types (default ABCDE)"})
     media: str | None = field(default=None, metadata={
