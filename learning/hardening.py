@@ -102,7 +102,6 @@ def _harden(cfg: HardenConfig, executor: Executor | None) -> dict:
 
     device = resolve_device(cfg.device)
     out = Path(cfg.out)
-    out.mkdir(parents=True, exist_ok=True)
     model, base = load_variant(cfg.checkpoint, device)
     sigma = model.classifier
     opt = torch.optim.Adam(sigma.parameters(), lr=cfg.lr)
@@ -113,6 +112,7 @@ def _harden(cfg: HardenConfig, executor: Executor | None) -> dict:
     if cfg.rounds * cfg.items > len(order):
         raise LearningError(f"--rounds x --items = {cfg.rounds * cfg.items} exceeds the {len(order)} infeasible "
                             f"training items")
+    out.mkdir(parents=True, exist_ok=True)  # once the inputs are known good: a refused run leaves no folder
     region = fit_region(model, Path(cfg.data), cfg.latent_region, cfg.latent_space, device, cfg.seed)
     faces, template = model.faces.cpu().numpy(), model.decoder.template_vertices.cpu().numpy()
 

@@ -277,7 +277,8 @@ def _add_train(p: argparse.ArgumentParser) -> None:
     from learning.train_config import TrainConfig
 
     p.add_argument("--data", type=Path, required=True, help="dataset directory (train and val splits)")
-    p.add_argument("--tiny", action="store_true", help="start from TrainConfig.tiny (smoke runs, tests)")
+    p.add_argument("--tiny", action="store_true", help="start from TrainConfig.tiny (smoke runs, tests): its small "
+                   "model and few steps replace the paper's defaults shown here, and other flags change those")
     add_dataclass_args(p, TrainConfig, base=TrainConfig())
     p.set_defaults(func=cmd_train)
 
