@@ -9,26 +9,25 @@ The names below are imported on first use, so that importing a torch-free module
 
 from __future__ import annotations
 
-import importlib
 from typing import TYPE_CHECKING
+
+from toolsynth.lazy import lazy_exports
 
 if TYPE_CHECKING:
     from learning.checkpoint import load_model
     from learning.errors import LearningError
-    from learning.imagination import ImagineConfig, imagine
-    from learning.networks import ModelConfig, ToolSynthModel
+    from learning.imagination import imagine
+    from learning.imagine_config import ImagineConfig
+    from learning.model_config import ModelConfig
+    from learning.networks import ToolSynthModel
 
 _MODULES = {  # module: the names it exports
     "learning.checkpoint": ("load_model",),
     "learning.errors": ("LearningError",),
-    "learning.imagination": ("ImagineConfig", "imagine"),
-    "learning.networks": ("ModelConfig", "ToolSynthModel"),
+    "learning.imagination": ("imagine",),
+    "learning.imagine_config": ("ImagineConfig",),
+    "learning.model_config": ("ModelConfig",),
+    "learning.networks": ("ToolSynthModel",),
 }
-_EXPORTS = {name: module for module, names in _MODULES.items() for name in names}
 __all__ = ["ImagineConfig", "LearningError", "ModelConfig", "ToolSynthModel", "imagine", "load_model"]
-
-
-def __getattr__(name: str):
-    if name in _EXPORTS:
-        return getattr(importlib.import_module(_EXPORTS[name]), name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+__getattr__, __dir__ = lazy_exports(__name__, _MODULES)

@@ -110,17 +110,17 @@ def run_eval(cfg: EvalConfig) -> dict:
     device = resolve_device(cfg.device)
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
-    clear_earlier_run(out)
-    with judge_workers(cfg.workers) as executor, _imagination_split(cfg) as img:
-        return _run_eval(cfg, device, out, executor, img)
+    with (judge_workers(cfg.workers) as executor, _open_split(cfg, "test-selection", cfg.selection) as sel,
+          _open_split(cfg, cfg.imagination_split, cfg.imagination) as img):
+        return _run_eval(cfg, device, out, executor, sel, img)
 
 
-def _imagination_split(cfg: EvalConfig):
-    """The reader of the split imagination draws its instances from (closed on leaving), or nothing
-    when the experiment is off: ``--no-imagination`` needs no such split."""
+def _open_split(cfg: EvalConfig, split: str, needed: bool):
+    """The reader of a split an experiment draws its instances from (closed on leaving), or nothing
+    when the experiment is off: ``--no-imagination`` needs no imagination split."""
     from sim.dataset.reader import SplitReader
 
-    return SplitReader(Path(cfg.data) / cfg.imagination_split) if cfg.imagination else contextlib.nullcontext()
+    return SplitReader(Path(cfg.data) / split) if needed else contextlib.nullcontext()
 
 
 def _load_models(cfg: EvalConfig, device) -> tuple[dict[str, nn.Module], dict[str, dict]]:
@@ -139,19 +139,18 @@ def _load_models(cfg: EvalConfig, device) -> tuple[dict[str, nn.Module], dict[st
     return models, meta
 
 
-def _selection(cfg: EvalConfig, models: dict, device, table: dict, timings: dict) -> list[int]:
-    """Tool selection on test-selection by every model into ``table``; returns the tasks' indices."""
+def _selection(cfg: EvalConfig, sel, models: dict, device, table: dict, timings: dict) -> list[int]:
+    """Tool selection on the test-selection split ``sel`` by every model into ``table``; returns the
+    tasks' indices."""
     from learning.selection import select_tools
-    from sim.dataset.reader import SplitReader
     from sim.dataset.torch_data import ToolTaskDataset
 
     t0 = time.perf_counter()
-    with SplitReader(Path(cfg.data) / "test-selection") as sel:
-        idx = balanced_subset(sel.scenario, cfg.n)
-        dataset = Subset(ToolTaskDataset(sel, seed=cfg.seed), idx)
-        for variant, model in models.items():
-            r = select_tools(model, dataset, device=device, mirror=cfg.selection_mirror)
-            table[variant] = {k: v.to_dict() for k, v in rates_by_type(r["correct"], r["types"]).items()}
+    idx = balanced_subset(sel.scenario, cfg.n)
+    dataset = Subset(ToolTaskDataset(sel, seed=cfg.seed), idx)
+    for variant, model in models.items():
+        r = select_tools(model, dataset, device=device, mirror=cfg.selection_mirror)
+        table[variant] = {k: v.to_dict() for k, v in rates_by_type(r["correct"], r["types"]).items()}
     timings["selection_s"] = time.perf_counter() - t0
     return idx
 
@@ -189,7 +188,7 @@ def _draw_method(cfg: EvalConfig, method: str, model, img, idx: list[int], types
                    names=[f"#{i} {SCENARIO_TYPES[int(img.scenario[i])]}" for i in picks])
 
 
-def _run_eval(cfg: EvalConfig, device, out: Path, executor: Executor | None, img) -> dict:
+def _run_eval(cfg: EvalConfig, device, out: Path, executor: Executor | None, sel, img) -> dict:
     from learning.tables import draw_table1, write_table1
     from sim.dataset.torch_data import ToolTaskDataset
 
@@ -197,11 +196,12 @@ def _run_eval(cfg: EvalConfig, device, out: Path, executor: Executor | None, img
     sigmas = ensembles_for(models, cfg.sigmas)
     for variant, (path, _) in sigmas.items():
         meta[variant]["sigmas"] = str(path)
+    clear_earlier_run(out)  # only now that the splits, checkpoints and σ files are known good
     results: dict = {"config": json.loads(json.dumps(asdict(cfg), default=str)),  # plain types only
                      "code_version": code_version(), "checkpoints": meta, "selection": {}, "imagination": {}}
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
-    sel_idx = _selection(cfg, models, device, results["selection"], timings) if cfg.selection else []
+    sel_idx = _selection(cfg, sel, models, device, results["selection"], timings) if cfg.selection else []
 
     idx = imagination_instances(img, cfg.n) if img is not None else []
     types = [SCENARIO_TYPES[int(img.scenario[i])] for i in idx]

@@ -9,8 +9,9 @@ The names below are imported on first use, so that importing one light module of
 
 from __future__ import annotations
 
-import importlib
 from typing import TYPE_CHECKING
+
+from toolsynth.lazy import lazy_exports
 
 if TYPE_CHECKING:
     from models.cameras import OrthoCamera, task_camera, tool_cameras, tool_topdown_camera
@@ -20,11 +21,5 @@ _MODULES = {  # module: the names it exports
     "models.cameras": ("OrthoCamera", "task_camera", "tool_cameras", "tool_topdown_camera"),
     "models.tools": ("TEXTURES", "footprint", "tool_mesh"),
 }
-_EXPORTS = {name: module for module, names in _MODULES.items() for name in names}
 __all__ = ["TEXTURES", "OrthoCamera", "footprint", "task_camera", "tool_cameras", "tool_mesh", "tool_topdown_camera"]
-
-
-def __getattr__(name: str):
-    if name in _EXPORTS:
-        return getattr(importlib.import_module(_EXPORTS[name]), name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+__getattr__, __dir__ = lazy_exports(__name__, _MODULES)

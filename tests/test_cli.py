@@ -89,7 +89,7 @@ def test_demo_into_an_unwritable_place(tmp_path, capsys):
                                      ["validate", "--task", "{}", "--mesh", "m.obj", "--video", "/proc/v.mp4"]])
 def test_an_out_path_that_cannot_be_written_is_refused_before_any_work(command, capsys):
     assert main(command) == 2
-    assert "cannot write in /proc" in capsys.readouterr().err
+    assert f"{command[-2]} {command[-1]}: cannot write in /proc" in capsys.readouterr().err  # the flag named
 
 
 def test_a_demo_given_a_wrong_sigma_file_writes_nothing(tmp_path, capsys):
@@ -105,6 +105,16 @@ def test_help_lists_every_command(capsys):
     out = capsys.readouterr().out
     for cmd in ("demo", "data", "doctor"):
         assert cmd in out
+
+
+def test_the_packages_give_their_names_and_submodules_on_first_use():
+    code = ("import sys\nimport learning, models, validate\nfrom learning import ImagineConfig, ModelConfig\n"
+            "assert 'torch' not in sys.modules and 'trimesh' not in sys.modules\n"
+            "assert models.tools.footprint is models.footprint and validate.hulls.DEFAULT_CACHE\n"
+            "assert 'run_tool' in dir(validate) and learning.ToolSynthModel.__name__ == 'ToolSynthModel'\n"
+            "try:\n    models.no_such_name\nexcept AttributeError as exc:\n    print(exc)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "module 'models' has no attribute 'no_such_name'"
 
 
 def test_top_level_help_loads_no_subcommand_modules():
@@ -279,6 +289,9 @@ def test_eval_on_val_with_a_latent_region(small_dataset, tiny_run, tmp_path):
                  "--no-selection", "--no-imagination"]) == 2  # nothing to run
     assert main(["eval", "--checkpoints", str(td), str(tu), "--data", str(root), "--out", str(out),
                  "--workers", "0"]) == 2
+    for refused in (["--data", str(tmp_path / "no-data")], ["--data", str(root), "--sigmas", str(td)]):
+        assert main(["eval", "--checkpoints", str(td), str(tu), *refused, "--out", str(out)]) == 2
+        assert (out / "table1.json").is_file() and any((out / "meshes" / "task-driven").glob("*.json"))  # kept
     principal = ["eval", "--checkpoints", str(td), str(tu), "--data", str(root), "--out", str(tmp_path / "pc"),
                  "--n", "5", "--max-steps", "20", "--strips", "1", "--imagination-split", "val", "--no-selection",
                  "--methods", "task-unaware", "--latent-space", "principal"]

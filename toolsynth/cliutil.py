@@ -153,22 +153,22 @@ class OutPathError(ValueError):
     """An ``--out`` path that cannot take the command's output."""
 
 
-def check_out(path: Path, kind: str) -> None:
-    """Raises ``OutPathError`` before any work when ``--out`` cannot be written: ``kind`` ``dir`` (a
-    folder the command creates or fills) or ``file`` (one file, its folder created if missing)."""
+def check_out(path: Path, kind: str, flag: str = "--out") -> None:
+    """Raises ``OutPathError`` before any work when the path of ``flag`` cannot be written: ``kind``
+    ``dir`` (a folder the command creates or fills) or ``file`` (one file, its folder created if missing)."""
     path = Path(path)
     if kind == "dir" and path.exists() and not path.is_dir():
-        raise OutPathError(f"--out {path}: exists and is not a directory; give a new or existing folder")
+        raise OutPathError(f"{flag} {path}: exists and is not a directory; give a new or existing folder")
     if kind == "file" and path.is_dir():
-        raise OutPathError(f"--out {path}: is a directory; give the path of the file to write")
+        raise OutPathError(f"{flag} {path}: is a directory; give the path of the file to write")
     for parent in [path, *path.parents] if kind == "dir" else path.parents:
         if parent.exists():
             if not parent.is_dir():
-                raise OutPathError(f"--out {path}: {parent} is a file, not a directory")
+                raise OutPathError(f"{flag} {path}: {parent} is a file, not a directory")
             try:  # the folder the output goes in, or would be created in, takes files
                 tempfile.TemporaryFile(dir=parent).close()
             except OSError as exc:
-                raise OutPathError(f"--out {path}: cannot write in {parent} ({exc.strerror or exc})") from None
+                raise OutPathError(f"{flag} {path}: cannot write in {parent} ({exc.strerror or exc})") from None
             break
 
 

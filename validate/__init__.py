@@ -20,8 +20,9 @@ The names below are imported on first use, so that importing one light module of
 
 from __future__ import annotations
 
-import importlib
 from typing import TYPE_CHECKING
+
+from toolsynth.lazy import lazy_exports
 
 if TYPE_CHECKING:
     from validate.api import ValidateConfig, run_tool
@@ -47,16 +48,10 @@ _MODULES = {  # module: the names it exports
     "validate.imagined": ("ImaginedRun", "run_imagined"),
     "validate.verdict": ("REASONS", "SimVerdict"),
 }
-_EXPORTS = {name: module for module, names in _MODULES.items() for name in names}
 __all__ = [
     "REASONS", "BatchItem", "BatchResult", "ConfigError", "CrossRow", "DatasetRun", "ImaginedRun", "MeshError", "Pair", "SceneError",
     "SimVerdict", "ValidateArgs", "ValidateConfig", "ValidateError", "build_parser", "cli_main", "cli_run",
     "demo_validate", "run_batch", "run_dataset", "run_imagined", "run_tool", "select_pairs", "summarize", "validate_item",
     "write_report",
 ]
-
-
-def __getattr__(name: str):
-    if name in _EXPORTS:
-        return getattr(importlib.import_module(_EXPORTS[name]), name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+__getattr__, __dir__ = lazy_exports(__name__, _MODULES)

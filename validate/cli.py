@@ -162,7 +162,7 @@ def cli_run(ns: argparse.Namespace, argv: list[str] | None = None) -> int:
         if args.video:
             if Path(args.video).suffix.lower() != ".mp4":
                 raise ConfigError(f"--video {args.video}: the rollout video is written as MP4; give a path ending in .mp4")
-            check_out(Path(args.video), "file")
+            check_out(Path(args.video), "file", "--video")
         if form == "batch":
             return _run_batch(args, argv)
         if form == "imagined":

@@ -74,7 +74,7 @@ def contact_sheet(reader, out: Path, per_cell: int = 2, dpi: int = 110) -> Path:
                            f"{sorted('.' + k for k in formats)}")
 
     examples = sheet_examples(reader, per_cell)
-    per_cell = max(1, *(len(items) for by_label in examples.values() for items in by_label.values()))  # no empty columns
+    per_cell = max([1, *(len(items) for by_label in examples.values() for items in by_label.values())])  # no empty columns
     cols = 4 * per_cell
     fig, axes = plt.subplots(len(examples), cols, figsize=(cols * 1.35, len(examples) * 1.55), squeeze=False)
     for r, (t, by_label) in enumerate(examples.items()):
