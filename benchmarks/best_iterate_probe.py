@@ -22,17 +22,12 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from torch.utils.data import Subset
+from restart_probe import val_instances
 
-from learning.checkpoint import load_variant, write_json
-from learning.ensemble import load_sigmas
-from learning.experiments import imagination_instances
+from learning.checkpoint import write_json
 from learning.imagination import ImagineConfig
 from learning.judge import judge_meshes
-from learning.latent import decode, encode_instances, imagine_in_region, stored_imagination, task_bound_logits
-from sim.dataset.reader import SplitReader
-from sim.dataset.torch_data import ToolTaskDataset
-from sim.specs import SCENARIO_TYPES
+from learning.latent import decode, imagine_in_region, task_bound_logits
 from toolsynth.cliutil import command_line
 
 
@@ -48,16 +43,8 @@ def main() -> None:
     args = p.parse_args()
     torch.set_num_threads(args.threads)
     t0 = time.perf_counter()
-    model, ck = load_variant(args.checkpoint)
-    region, lr = stored_imagination(ck)
-    if region is None:
-        raise SystemExit(f"{args.checkpoint}: no stored principal coordinates; give a hardened checkpoint")
-    members = load_sigmas(args.sigmas, model) if args.sigmas else None
-    with SplitReader(args.data / "val") as reader:
-        idx = [i for i in imagination_instances(reader, 250) if SCENARIO_TYPES[int(reader.scenario[i])] in args.types]
-        with torch.no_grad():  # each item's input view and task, as toolsynth eval encodes them
-            z0, zg = encode_instances(model, Subset(ToolTaskDataset(reader), idx), "cpu")
-        tasks = [reader.task(i) for i in idx]
+    v = val_instances(args.checkpoint, args.sigmas, args.data, args.types)
+    model, region, lr, members, idx, z0, zg, tasks = (v.model, v.region, v.lr, v.members, v.idx, v.z0, v.zg, v.tasks)
     faces, template = model.faces.numpy(), model.decoder.template_vertices.numpy()
     cfg = ImagineConfig(lr=lr, snapshots=tuple(range(0, ImagineConfig.max_steps + 1, args.every)))
     sigma = task_bound_logits(model, zg, members)

@@ -20,22 +20,54 @@ from __future__ import annotations
 import argparse
 import platform
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import torch
 from torch.utils.data import Subset
 
-from learning.checkpoint import load_model, write_json
+from learning.checkpoint import load_variant, write_json
 from learning.ensemble import load_sigmas
 from learning.experiments import imagination_instances
-from learning.imagination import ImagineConfig
+from learning.imagination import ImagineConfig, PrincipalCoordinates
 from learning.judge import judge_meshes
 from learning.latent import decode, encode_instances, imagine_in_region, stored_imagination, task_bound_logits
 from sim.dataset.reader import SplitReader
 from sim.dataset.torch_data import ToolTaskDataset
 from sim.specs import SCENARIO_TYPES
 from toolsynth.cliutil import command_line
+
+
+@dataclass
+class ValInstances:
+    """A hardened checkpoint's model with its stored imagination settings (principal coordinates,
+    step size) and σ ensemble, and the infeasible val items of some types it would imagine."""
+
+    model: torch.nn.Module
+    region: PrincipalCoordinates
+    lr: float
+    members: list | None
+    idx: list[int]
+    z0: torch.Tensor
+    zg: torch.Tensor
+    tasks: list
+
+
+def val_instances(checkpoint: Path, sigmas: Path | None, data: Path, types: str) -> ValInstances:
+    """The infeasible val items of ``types`` among the 250 ``toolsynth eval --imagination-split val
+    --n 250`` takes, encoded by ``checkpoint`` (a hardened one) as eval encodes them."""
+    model, ck = load_variant(checkpoint)
+    region, lr = stored_imagination(ck)
+    if region is None:
+        raise SystemExit(f"{checkpoint}: no stored principal coordinates; give a hardened checkpoint")
+    members = load_sigmas(sigmas, model) if sigmas else None
+    with SplitReader(data / "val") as reader:
+        idx = [i for i in imagination_instances(reader, 250) if SCENARIO_TYPES[int(reader.scenario[i])] in types]
+        with torch.no_grad():  # each item's input view and task, as toolsynth eval encodes them
+            z0, zg = encode_instances(model, Subset(ToolTaskDataset(reader), idx), "cpu")
+        tasks = [reader.task(i) for i in idx]
+    return ValInstances(model, region, lr, members, idx, z0, zg, tasks)
 
 
 def main() -> None:
@@ -53,17 +85,8 @@ def main() -> None:
     args = p.parse_args()
     torch.set_num_threads(args.threads)
     t0 = time.perf_counter()
-    model, ck = load_model(args.checkpoint)
-    model.requires_grad_(False)
-    region, lr = stored_imagination(ck)
-    if region is None:
-        raise SystemExit(f"{args.checkpoint}: no stored principal coordinates; give a hardened checkpoint")
-    members = load_sigmas(args.sigmas, model) if args.sigmas else None
-    reader = SplitReader(args.data / "val")
-    idx = [i for i in imagination_instances(reader, 250) if SCENARIO_TYPES[int(reader.scenario[i])] in args.types]
-    with torch.no_grad():  # each item's input view and task, as toolsynth eval encodes them
-        z0, zg = encode_instances(model, Subset(ToolTaskDataset(reader), idx), "cpu")
-    tasks = [reader.task(i) for i in idx]
+    v = val_instances(args.checkpoint, args.sigmas, args.data, args.types)
+    model, region, lr, members, idx, z0, zg, tasks = (v.model, v.region, v.lr, v.members, v.idx, v.z0, v.zg, v.tasks)
     faces, template = model.faces.numpy(), model.decoder.template_vertices.numpy()
 
     def run(zg, z0, tasks, max_steps):
