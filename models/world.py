@@ -7,10 +7,13 @@ robot (``validate``) stands behind the front boundary (y < y_b).
 
 from __future__ import annotations
 
-from dm_control import mjcf
+from typing import TYPE_CHECKING
 
 from models.cameras import IMAGE_SIZE, task_camera
 from sim.specs import TaskSpec
+
+if TYPE_CHECKING:  # dm_control is imported where a model is built: the constants below need none of it
+    from dm_control import mjcf
 
 #: Workspace delimited by the three red lines [m] (DESIGN §3): x in [-X, X], y in [y_b, y_b + DEPTH].
 WORKSPACE_HALF_WIDTH = 0.45
@@ -31,6 +34,8 @@ TABLE_RGBA = (0.93, 0.93, 0.90, 1.0)
 
 def new_model(name: str, size: int = IMAGE_SIZE) -> mjcf.RootElement:
     """An empty MJCF model with headless framebuffer of ``size`` and a shadowless top light."""
+    from dm_control import mjcf
+
     root = mjcf.RootElement(model=name)
     root.visual.get_children("global").offwidth = size
     root.visual.get_children("global").offheight = size

@@ -127,10 +127,11 @@ def test_top_level_help_loads_no_subcommand_modules():
 @pytest.mark.parametrize("command", [["demo"], ["data", "build"], ["train"], ["eval"], ["harden"], ["ensemble"],
                                      ["refine-decoder"], ["imagine"], ["validate"]])
 def test_a_subcommands_help_imports_no_torch_and_no_mesh_library(command):
-    """Each subcommand's flags come from config modules that import neither torch nor the mesh,
-    decomposition and IK libraries, so its --help answers without loading them."""
+    """Each subcommand's flags come from config modules that import neither torch, MuJoCo nor the
+    mesh, decomposition and IK libraries, so its --help answers without loading them."""
     code = (f"import sys\nfrom toolsynth.cli import main\ntry:\n    main({[*command, '--help']!r})\nexcept SystemExit:\n"
-            "    pass\nprint(sorted(m for m in ('torch', 'trimesh', 'coacd', 'mink', 'matplotlib') if m in sys.modules))")
+            "    pass\nprint(sorted(m for m in ('torch', 'mujoco', 'dm_control', 'trimesh', 'coacd', 'mink', 'matplotlib')"
+            " if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert "usage:" in out and out.strip().splitlines()[-1] == "[]"
 
