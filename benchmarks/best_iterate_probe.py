@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from restart_probe import val_instances
+from restart_probe import add_val_arguments, val_instances
 
 from learning.checkpoint import write_json
 from learning.imagination import ImagineConfig
@@ -33,18 +33,14 @@ from toolsynth.cliutil import command_line
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--checkpoint", type=Path, required=True, help="a hardened task-driven checkpoint")
-    p.add_argument("--sigmas", type=Path, default=None, help="its σ ensemble file (toolsynth ensemble)")
-    p.add_argument("--data", type=Path, required=True, help="dataset root (its val split is used)")
-    p.add_argument("--types", default="BE", help="scenario types whose infeasible val items are imagined")
+    add_val_arguments(p, types="BE")
     p.add_argument("--every", type=int, default=100, help="steps between recorded latents")
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--out", type=Path, required=True)
     args = p.parse_args()
     torch.set_num_threads(args.threads)
     t0 = time.perf_counter()
-    v = val_instances(args.checkpoint, args.sigmas, args.data, args.types)
-    model, region, lr, members, idx, z0, zg, tasks = (v.model, v.region, v.lr, v.members, v.idx, v.z0, v.zg, v.tasks)
+    model, region, lr, members, idx, z0, zg, tasks = val_instances(args.checkpoint, args.sigmas, args.data, args.types)
     faces, template = model.faces.numpy(), model.decoder.template_vertices.numpy()
     cfg = ImagineConfig(lr=lr, snapshots=tuple(range(0, ImagineConfig.max_steps + 1, args.every)))
     sigma = task_bound_logits(model, zg, members)

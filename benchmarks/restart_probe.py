@@ -20,8 +20,8 @@ from __future__ import annotations
 import argparse
 import platform
 import time
-from dataclasses import dataclass
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 import torch
@@ -39,8 +39,7 @@ from sim.specs import SCENARIO_TYPES
 from toolsynth.cliutil import command_line
 
 
-@dataclass
-class ValInstances:
+class ValInstances(NamedTuple):
     """A hardened checkpoint's model with its stored imagination settings (principal coordinates,
     step size) and σ ensemble, and the infeasible val items of some types it would imagine."""
 
@@ -52,6 +51,14 @@ class ValInstances:
     z0: torch.Tensor
     zg: torch.Tensor
     tasks: list
+
+
+def add_val_arguments(p: argparse.ArgumentParser, types: str) -> None:
+    """The flags of ``val_instances``: --checkpoint, --sigmas, --data and --types (default ``types``)."""
+    p.add_argument("--checkpoint", type=Path, required=True, help="a hardened task-driven checkpoint")
+    p.add_argument("--sigmas", type=Path, default=None, help="its σ ensemble file (toolsynth ensemble)")
+    p.add_argument("--data", type=Path, required=True, help="dataset root (its val split is used)")
+    p.add_argument("--types", default=types, help="scenario types whose infeasible val items are imagined")
 
 
 def val_instances(checkpoint: Path, sigmas: Path | None, data: Path, types: str) -> ValInstances:
@@ -72,10 +79,7 @@ def val_instances(checkpoint: Path, sigmas: Path | None, data: Path, types: str)
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--checkpoint", type=Path, required=True, help="a hardened task-driven checkpoint")
-    p.add_argument("--sigmas", type=Path, default=None, help="its σ ensemble file (toolsynth ensemble)")
-    p.add_argument("--data", type=Path, required=True, help="dataset root (its val split is used)")
-    p.add_argument("--types", default="E", help="scenario types whose infeasible val items are imagined")
+    add_val_arguments(p, types="E")
     p.add_argument("--restarts", type=int, default=6)
     p.add_argument("--noise", type=float, default=0.5, help="restart noise [whitened standard deviations]")
     p.add_argument("--restart-steps", type=int, default=3000)
@@ -85,8 +89,7 @@ def main() -> None:
     args = p.parse_args()
     torch.set_num_threads(args.threads)
     t0 = time.perf_counter()
-    v = val_instances(args.checkpoint, args.sigmas, args.data, args.types)
-    model, region, lr, members, idx, z0, zg, tasks = (v.model, v.region, v.lr, v.members, v.idx, v.z0, v.zg, v.tasks)
+    model, region, lr, members, idx, z0, zg, tasks = val_instances(args.checkpoint, args.sigmas, args.data, args.types)
     faces, template = model.faces.numpy(), model.decoder.template_vertices.numpy()
 
     def run(zg, z0, tasks, max_steps):
