@@ -94,7 +94,23 @@ def field_defaults(cls: type) -> dict[str, Any]:
     return json.loads(json.dumps(out, default=str))
 
 
-def as_flags(exc: LearningError, config: str = "ImagineConfig") -> LearningError:
+def _flag_prefixes(cls: type, prefix: str = "") -> dict[str, str]:
+    """{config class name: the prefix of its fields' flags} for ``cls`` and the configs nested in
+    it, as ``toolsynth.cliutil`` names them (``TrainConfig.model.task_encoder.norm`` is
+    ``--model-task-encoder-norm``)."""
+    out = {cls.__name__: prefix}
+    hints = typing.get_type_hints(cls)
+    for f in dataclasses.fields(cls):
+        if dataclasses.is_dataclass(hints[f.name]):
+            out |= _flag_prefixes(hints[f.name], f"{prefix}{f.name}_")
+    return out
+
+
+def as_flags(exc: LearningError, config: str | type = "ImagineConfig") -> LearningError:
     """``exc`` with the ``<config>.field`` names in its message said as the command-line flags
-    (``--field``) that set them, for commands that check their settings up front."""
-    return LearningError(re.sub(rf"{config}\.(\w+)", lambda m: "--" + m[1].replace("_", "-"), str(exc)))
+    (``--field``) that set them, for commands that check their settings up front. ``config``, a
+    class name, or a config dataclass whose nested configs' fields are named too."""
+    prefixes = {config: ""} if isinstance(config, str) else _flag_prefixes(config)
+    names = "|".join(map(re.escape, prefixes))
+    return LearningError(re.sub(rf"\b({names})\.(\w+)",
+                                lambda m: "--" + (prefixes[m[1]] + m[2]).replace("_", "-"), str(exc)))

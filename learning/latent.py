@@ -167,15 +167,15 @@ class ImaginedFromImages:
 
 
 def imagine_from_images(model, ck, rgb: np.ndarray, sil: np.ndarray, task_images: np.ndarray,
-                        sigmas: Path | None = None, **settings) -> ImaginedFromImages:
+                        sigmas: list[nn.Module] | None = None, **settings) -> ImaginedFromImages:
     """Imagines a tool for each (tool view, task image) pair, as ``toolsynth imagine`` and the demo do.
 
     ``rgb`` (B, H, W, 3) uint8 views, ``sil`` (B, H, W) their silhouettes, ``task_images`` (B, 128,
     128, 3) uint8. A hardened checkpoint (``ck``) steps the principal coordinates and the step size
-    it was hardened with (``stored_imagination``); ``sigmas`` names a σ ensemble
-    file (``toolsynth ensemble``); ``settings`` override ``ImagineConfig`` fields.
+    it was hardened with (``stored_imagination``); ``sigmas``, the σ of an ensemble file
+    (``learning.ensemble.load_sigmas``), must all be convinced; ``settings`` override
+    ``ImagineConfig`` fields.
     """
-    from learning.ensemble import load_sigmas
     from sim.dataset.torch_data import task_tensor, tool_tensors
 
     device = model.faces.device
@@ -188,9 +188,8 @@ def imagine_from_images(model, ck, rgb: np.ndarray, sil: np.ndarray, task_images
         zg = model.encode_task(task_tensor(task_images).to(device))
     settings = {"lr": lr} | {k: v for k, v in settings.items() if v is not None}
     cfg = ImagineConfig(**settings)
-    members = load_sigmas(sigmas, model) if sigmas is not None else None
-    res = imagine_in_region(task_bound_logits(model, zg, members), z0, cfg, region)
+    res = imagine_in_region(task_bound_logits(model, zg, sigmas), z0, cfg, region)
     return ImaginedFromImages(res, cfg, decode(model, z0), decode(model, res.z.to(device)), model.faces.cpu().numpy(),
                               model.decoder.template_vertices.cpu().numpy(),
                               "z_T" if region is None else "principal coordinates",
-                              1 if members is None else len(members))
+                              1 if sigmas is None else len(sigmas))

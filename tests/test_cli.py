@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from toolsynth.cli import build_parser, main
-from toolsynth.cliutil import add_dataclass_args, command_line, dataclass_from_args
+from toolsynth.cliutil import add_dataclass_args, command_line, dataclass_from_args, json_object
 from toolsynth.demo import CHECKPOINTS
 from toolsynth.version import code_version
 
@@ -505,6 +505,21 @@ def test_command_line_quotes_what_a_shell_would_lose():
     assert line == "python benchmarks/mirror_probe.py --imagine '' --out 'a b.json'"
 
 
+def test_a_json_flag_takes_a_file_or_the_object_and_names_what_else_it_got(tmp_path):
+    spec = {"scenario": "A", "target": [0.1, 0.3], "obstacles": [], "note": "x" * 300}
+    (tmp_path / "spec.json").write_text(json.dumps(spec))
+    (tmp_path / "spec.txt").write_text(json.dumps(spec))
+    inline = json.dumps(spec)  # longer than a file name may be
+    for value in (str(tmp_path / "spec.json"), str(tmp_path / "spec.txt"), inline):
+        assert json_object(value, "--task") == spec
+    for value, said in ((str(tmp_path / "typo.json"), "typo.json: no such file; give a .json file or an inline JSON "
+                                                       "object or SPLIT_DIR:INDEX"),
+                        ("{'a': 1}", "not valid JSON"), ("[1, 2]", "must hold a JSON object of the spec's fields, "
+                                                           "got list")):
+        with pytest.raises(KeyError, match=said):
+            json_object(value, "--task", KeyError, " or SPLIT_DIR:INDEX")
+
+
 def test_help_keeps_a_default_explained_after_a_semicolon(capsys):
     with pytest.raises(SystemExit):
         build_parser().parse_args(["imagine", "--help"])
@@ -550,6 +565,8 @@ def test_bad_values_are_named_before_any_work(small_dataset, tmp_path, capsys):
                            "--lr must be positive and finite, got inf"),  # the flag's name, not TrainConfig.lr
                           (["train", "--data", str(small_dataset[0]), "--recon-steps", "-1"],
                            "--recon-steps must be an int >= 0, got -1"),
+                          (["train", "--data", str(small_dataset[0]), "--model-decoder-bound", "0", "1", "1"],
+                           "--model-decoder-bound must be three positive half sizes"),  # a nested config's flag
                           (["harden", "--checkpoint", "td.pt", "--data", "d", "--lr", "nan"],
                            "--lr and --imagine-lr must be positive and finite, got nan"),
                           (["refine-decoder", "--checkpoint", "td.pt", "--data", "d", "--seed", "-2"],

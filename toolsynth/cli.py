@@ -147,7 +147,7 @@ def cmd_train(args: argparse.Namespace, open_split=_open_split) -> int:
     try:
         cfg = dataclass_from_args(TrainConfig, args, base)
     except LearningError as exc:
-        raise as_flags(exc, "TrainConfig") from None
+        raise as_flags(exc, TrainConfig) from None
     check_out(cfg.out, "dir")  # the default --out too
     size = cfg.model.view_size
     metrics = train(cfg, open_split(args.data, "train", size, cfg.seed), open_split(args.data, "val", size, 0))

@@ -6,13 +6,15 @@ flags. A field's help text is its ``help`` metadata or else its line in the clas
 types come from the annotations (bool fields become on/off switches, tuples take several
 values). Flags that are not given parse to None, so ``dataclass_from_args`` keeps the defaults
 of the class, or of a ``base`` instance (``toolsynth train --tiny``).
-Also the checks of ``--out`` and the command line that results record (``command_line``).
+Also the checks of ``--out``, JSON-object flags (``json_object``) and the command line that results record (``command_line``).
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
+import os
 import re
 import shlex
 import sys
@@ -170,6 +172,22 @@ def check_out(path: Path, kind: str, flag: str = "--out") -> None:
             except OSError as exc:
                 raise OutPathError(f"{flag} {path}: cannot write in {parent} ({exc.strerror or exc})") from None
             break
+
+
+def json_object(value: str, flag: str, error: type[Exception] = ValueError, forms: str = "") -> dict[str, Any]:
+    """The JSON object of a flag given as a ``.json`` file or as the object itself; anything else
+    raises ``error`` naming the flag, the value and the forms it takes (``forms``: more of them)."""
+    expected = f"a .json file or an inline JSON object{forms}"
+    is_file = os.path.isfile(value)  # False, not an error, for inline JSON longer than a file name may be
+    if value.endswith(".json") and not is_file:
+        raise error(f"{flag} {value}: no such file; give {expected}")
+    try:
+        data = json.loads(Path(value).read_text() if is_file else value)
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise error(f"{flag} {value[:80]!r}: not valid JSON ({exc}); give {expected}") from exc
+    if not isinstance(data, dict):
+        raise error(f"{flag} must hold a JSON object of the spec's fields, got {type(data).__name__} {value[:60]!r}")
+    return data
 
 
 def command_line(argv: list[str] | None = None) -> str:

@@ -66,23 +66,21 @@ class DemoConfig:
 
 
 def load_imagination_model(cfg: DemoConfig):
-    """(model, checkpoint) of ``cfg.checkpoint``, its σ ensemble file checked against it, or None when
-    the default checkpoint is absent: read before the demo writes anything, so a wrong file leaves
-    no half report."""
+    """(model, checkpoint, the σ of ``cfg.sigmas`` or None) of ``cfg.checkpoint``, or None when the
+    default checkpoint is absent: read before the demo writes anything, so a wrong file leaves no
+    half report."""
     from learning.checkpoint import load_variant
     from learning.ensemble import load_sigmas
 
     if not Path(cfg.checkpoint).exists():
         return None
     model, ck = load_variant(cfg.checkpoint)
-    if cfg.sigmas is not None:
-        load_sigmas(cfg.sigmas, model)
-    return model, ck
+    return model, ck, None if cfg.sigmas is None else load_sigmas(cfg.sigmas, model)
 
 
 def imagine_for_tasks(cfg: DemoConfig, loaded, tasks: list, images: list, warm: list[ToolSpec],
                       out: Path) -> list[dict]:
-    """Imagines one tool per task from its warm-start tool with the loaded (model, checkpoint)
+    """Imagines one tool per task from its warm-start tool with the loaded (model, checkpoint, σ)
     (``load_imagination_model``; task-driven by default)."""
     import trimesh
 
@@ -93,10 +91,10 @@ def imagine_for_tasks(cfg: DemoConfig, loaded, tasks: list, images: list, warm: 
     from sim.render import render_tool_views
     from toolsynth.evolution import write_evolution_video
 
-    model, ck = loaded
+    model, ck, sigmas = loaded
     views = [render_tool_views(tool_mesh(tool), tool.texture) for tool in warm]
     run = imagine_from_images(model, ck, np.stack([r[0] for r, _ in views]), np.stack([s[0] for _, s in views]),
-                              np.stack(images), cfg.sigmas, max_steps=cfg.max_steps,
+                              np.stack(images), sigmas, max_steps=cfg.max_steps,
                               snapshots=video_steps(cfg.max_steps))
     res, verts, faces, template = run.result, run.final, run.faces, run.template
     draw_evolution(model, tasks, images, res, out / "evolution.png", n=len(tasks), title=ck.stage)

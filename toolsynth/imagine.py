@@ -13,7 +13,6 @@ proving pose (``pose.json``) for ``toolsynth validate``, and the model's input i
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -24,6 +23,7 @@ from models.cameras import N_TOOL_VIEWS as N_VIEWS
 from sim.dataset.store import atomic_path
 from sim.errors import SpecError
 from sim.specs import TaskSpec, ToolSpec
+from toolsynth.cliutil import json_object
 
 
 @dataclass(frozen=True)
@@ -113,19 +113,6 @@ class ImagineArgs:
             raise as_flags(exc) from None
 
 
-def _json(text: str, what: str) -> dict:
-    p = Path(text)
-    if p.suffix == ".json" and not p.is_file():
-        raise SpecError(f"{what} {text}: no such file; give a .json file or the JSON object itself")
-    try:
-        data = json.loads(p.read_text() if p.suffix == ".json" else text)
-    except (OSError, json.JSONDecodeError) as exc:
-        raise SpecError(f"{what}: not valid JSON ({exc}); give a JSON object or a .json file") from exc
-    if not isinstance(data, dict):
-        raise SpecError(f"{what} must hold a JSON object of the spec's fields, got {type(data).__name__} {text[:60]!r}")
-    return data
-
-
 def read_image(path: Path, what: str) -> np.ndarray:
     """A square 8-bit PNG, a multiple of the dataset's 128 px wide, as (S, S, 3) uint8 RGB."""
     import imageio.v3 as iio
@@ -175,7 +162,7 @@ def load_inputs(args: ImagineArgs) -> tuple[TaskSpec, np.ndarray, np.ndarray, np
     else:
         from sim.render import TaskRenderer
 
-        task = TaskSpec.from_dict(_json(args.task, "--task"))
+        task = TaskSpec.from_dict(json_object(args.task, "--task", SpecError))
         renderer = TaskRenderer()
         image = renderer.render(task)
         renderer.close()
@@ -191,7 +178,7 @@ def load_inputs(args: ImagineArgs) -> tuple[TaskSpec, np.ndarray, np.ndarray, np
     from models.tools import tool_mesh
     from sim.render import render_tool_views
 
-    tool = ToolSpec.from_dict(_json(args.tool, "--tool"))
+    tool = ToolSpec.from_dict(json_object(args.tool, "--tool", SpecError))
     rgb, sil = render_tool_views(tool_mesh(tool), tool.texture)
     return task, image, rgb[args.view], sil[args.view], tool
 
@@ -213,6 +200,7 @@ def imagine_one(args: ImagineArgs) -> dict:
     import trimesh
 
     from learning.checkpoint import load_variant, write_json
+    from learning.ensemble import load_sigmas
     from learning.figures import draw_evolution, draw_trajectories, video_steps
     from learning.judge import judge_mesh
     from learning.latent import imagine_from_images
@@ -220,8 +208,9 @@ def imagine_one(args: ImagineArgs) -> dict:
     from toolsynth.evolution import write_evolution_video
 
     model, ck = load_variant(args.checkpoint, resolve_device(args.device))
+    sigmas = None if args.sigmas is None else load_sigmas(args.sigmas, model)
     task, image, rgb, sil, tool = load_inputs(args)
-    run = imagine_from_images(model, ck, rgb[None], sil[None], image[None], args.sigmas, method=args.method,
+    run = imagine_from_images(model, ck, rgb[None], sil[None], image[None], sigmas, method=args.method,
                               lr=args.lr, max_steps=args.max_steps, threshold=args.threshold, seed=args.seed,
                               optimizer=args.optimizer, random_walk_scale=args.random_walk_scale,
                               snapshots=video_steps(args.max_steps))

@@ -21,11 +21,11 @@ import os
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 from sim.dataset.store import json_safe, write_json
 from sim.specs import Pose, TaskSpec
-from toolsynth.cliutil import add_dataclass_args, check_out, dataclass_from_args
+from toolsynth.cliutil import add_dataclass_args, check_out, dataclass_from_args, json_object
 from validate.errors import ConfigError, ValidateError
 
 if TYPE_CHECKING:
@@ -184,7 +184,7 @@ def _run_single(args: ValidateArgs):
     from validate.dataset import open_split, pair_at, parse_task_ref
 
     ref = parse_task_ref(args.task)
-    pose = None if args.pose is None else Pose.from_dict(_json_arg(args.pose, "--pose"))
+    pose = None if args.pose is None else Pose.from_dict(json_object(args.pose, "--pose", ConfigError))
     if ref is not None:
         reader = open_split(ref[0])
         pair = pair_at(reader, ref[1], ref[2])
@@ -196,7 +196,7 @@ def _run_single(args: ValidateArgs):
     if args.mesh is None:
         raise ConfigError("--mesh FILE is required unless --task names a dataset task (SPLIT_DIR:INDEX); got "
                           f"--task {args.task[:60]!r}")
-    task = TaskSpec.from_dict(_json_arg(args.task, "--task"))
+    task = TaskSpec.from_dict(json_object(args.task, "--task", ConfigError, " or SPLIT_DIR:INDEX"))
     return run_tool(task, args.mesh, pose, args.config(), video=args.video)
 
 
@@ -233,21 +233,3 @@ def _command(argv: list[str] | None) -> str:
     words = list(sys.argv[1:] if argv is None else argv)
     words = words[1:] if words[:1] == ["validate"] else words  # mounted as ``toolsynth validate``
     return "toolsynth validate " + " ".join(words)
-
-
-def _json_arg(value: str, flag: str) -> dict[str, Any]:
-    """A JSON object from a file path or an inline string."""
-    if value.endswith(".json") and not os.path.isfile(value):
-        raise ConfigError(f"{flag} {value}: no such file")
-    try:
-        if os.path.isfile(value):
-            with open(value) as fh:
-                data = json.load(fh)
-        else:
-            data = json.loads(value)
-    except (OSError, json.JSONDecodeError) as exc:
-        raise ConfigError(f"{flag} must be a JSON file, an inline JSON object"
-                          f"{' or SPLIT_DIR:INDEX' if flag == '--task' else ''}, got {value[:80]!r}: {exc}") from exc
-    if not isinstance(data, dict):
-        raise ConfigError(f"{flag} must hold a JSON object, got {type(data).__name__}")
-    return data
