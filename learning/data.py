@@ -3,7 +3,7 @@
 Dataset items (the ``sim`` dataset contract) are dicts of tensors:
   task_image float32 (3, 128, 128) in [0, 1]; view_rgb float32 (2, 3, S, S) and view_sil
   float32 (2, 1, S, S) for two tool views i, j; view_index int64 (2,) into the 13 cameras;
-  label float32 () 1 = feasible; scenario int64 () the index in sim.specs.SCENARIO_TYPES (0..4 for A..E).
+  label float32 () 1 = feasible; scenario int64 () the index in sim.specs.SCENARIO_TYPES (0 = A).
 """
 
 from __future__ import annotations

@@ -3,16 +3,56 @@ so the command line builds its flags from them quickly."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from learning.config import as_flags
 from learning.errors import LearningError
-from learning.imagine_config import ImagineConfig, check_region
+from learning.imagine_config import METHODS, ImagineConfig, check_region
 from learning.train_config import check_device
-from sim.specs import SCENARIO_TYPES
 
-IMAGINATION_METHODS = ("task-driven", "task-unaware", "random-walk", "oracle")
+
+@dataclass(frozen=True)
+class ImaginationMethod:
+    """One imagination method of ``toolsynth eval``: everything the experiment, Table 1, its figure
+    and ``toolsynth validate --imagined`` need to know of it.
+
+    Attributes:
+      name: its ``--methods`` name, the key of its results and its ``meshes/<name>/`` folder.
+      label: its column head in Table 1.
+      column: its place among Table 1's imagination columns (the paper's order).
+      colour: its bars in ``table1.png`` (a matplotlib colour).
+      variant: the checkpoint whose ψ, ψ' and σ it uses; None: the oracle, which searches the tool
+        family with the 2D check (``learning.oracle``).
+      step: how it moves z_T (``ImagineConfig.method``: gradient or random-walk); None: the oracle.
+      steered_by_sigmas: whether a ``--sigmas`` ensemble of its variant steers it in place of the
+        checkpoint's own σ.
+    """
+
+    name: str
+    label: str
+    column: int
+    colour: str
+    variant: str | None
+    step: str | None
+    steered_by_sigmas: bool
+
+    def __post_init__(self) -> None:
+        if (self.step is None) != (self.variant is None) or self.step not in (None, *METHODS):
+            raise LearningError(f"imagination method {self.name!r}: step must be one of {list(METHODS)} with a "
+                                f"variant, or None for both (a search like the oracle's); got {self.step!r}, "
+                                f"{self.variant!r}")
+
+
+#: In the order ``toolsynth eval`` runs them.
+IMAGINATION_METHOD_TABLE = (
+    ImaginationMethod("task-driven", "Img. task-driven", 2, "tab:blue", "task-driven", "gradient", True),
+    ImaginationMethod("task-unaware", "Img. task-unaware", 1, "tab:orange", "task-unaware", "gradient", True),
+    # the paper's baseline walks the task-driven latent space, by the checkpoint's own σ
+    ImaginationMethod("random-walk", "Img. random walk", 0, "tab:grey", "task-driven", "random-walk", False),
+    ImaginationMethod("oracle", "Img. oracle", 3, "tab:green", None, None, False),
+)
+IMAGINATION_METHODS = tuple(m.name for m in IMAGINATION_METHOD_TABLE)
 IMAGINATION_SPLITS = ("test-imagination", "val")
 
 
@@ -37,7 +77,7 @@ class EvalConfig:
         from the same gradients; ``learning.imagination``).
       imagination_split: split whose infeasible (task, tool) items are the imagination instances:
         ``test-imagination`` for Table 1, ``val`` to study settings without touching the test set.
-      methods: imagination methods to run: task-driven, task-unaware, random-walk, oracle.
+      methods: imagination methods to run (``IMAGINATION_METHOD_TABLE``).
       selection: run the tool-selection experiment (on test-selection).
       selection_mirror: an extension: score every tool on the pair as given and on its mirror image
         (``learning.selection.select_tools``).
@@ -69,7 +109,8 @@ class EvalConfig:
     optimizer: str = "adam"
     random_walk_scale: str = "gradient"
     imagination_split: str = "test-imagination"
-    methods: tuple[str, ...] = IMAGINATION_METHODS
+    methods: tuple[str, ...] = field(default=IMAGINATION_METHODS, metadata={
+        "help": f"imagination methods to run, some of {', '.join(IMAGINATION_METHODS)}"})
     selection: bool = True
     selection_mirror: bool = False
     imagination: bool = True
@@ -86,9 +127,6 @@ class EvalConfig:
             raise LearningError(f"--checkpoints needs the two variants' files, got {len(self.checkpoints)}")
         if self.n < 0 or self.strips < 0:
             raise LearningError(f"--n and --strips must be >= 0, got {self.n}, {self.strips}")
-        if self.n % len(SCENARIO_TYPES):  # spread evenly, or the per-type rates would weigh types unevenly
-            raise LearningError(f"--n must be 0 (every instance) or a multiple of {len(SCENARIO_TYPES)} (the same "
-                                f"number of each type {', '.join(SCENARIO_TYPES)}), got {self.n}")
         check_region(self.latent_region, self.latent_space)
         try:  # checked here, before any work, and said with the flags' names
             self.imagine_config("gradient")

@@ -24,7 +24,7 @@ from torch.utils.data import Subset
 from learning.checkpoint import MODEL_VARIANTS, code_version, write_json
 from learning.data import item_labels
 from learning.errors import LearningError
-from learning.eval_config import IMAGINATION_METHODS, EvalConfig
+from learning.eval_config import IMAGINATION_METHOD_TABLE, IMAGINATION_METHODS, EvalConfig
 from learning.imagination import ImagineResult
 from learning.judge import judge_meshes, judge_workers, parallel_map
 from learning.latent import (
@@ -112,7 +112,20 @@ def run_eval(cfg: EvalConfig) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     with (judge_workers(cfg.workers) as executor, _open_split(cfg, "test-selection", cfg.selection) as sel,
           _open_split(cfg, cfg.imagination_split, cfg.imagination) as img):
+        for reader in (sel, img):
+            _check_n(cfg.n, reader)
         return _run_eval(cfg, device, out, executor, sel, img)
+
+
+def _check_n(n: int, reader) -> None:
+    """``--n`` spreads evenly over the types a split holds, or the per-type rates would weigh them
+    unevenly."""
+    if reader is None:
+        return
+    types = [SCENARIO_TYPES[t] for t in sorted(set(reader.scenario.tolist()))]
+    if n % len(types):
+        raise LearningError(f"--n must be 0 (every instance) or a multiple of {len(types)} (the same number of each "
+                            f"type {', '.join(types)} of {reader.split}), got {n}")
 
 
 def _open_split(cfg: EvalConfig, split: str, needed: bool):
@@ -208,10 +221,9 @@ def _run_eval(cfg: EvalConfig, device, out: Path, executor: Executor | None, sel
     img_ds = Subset(ToolTaskDataset(img, seed=cfg.seed), idx) if img is not None else None
     outcomes: dict[str, list[bool]] = {}
     encoded: dict[str, tuple[Tensor, Tensor, Region]] = {}
-    for method, variant, kind in (("task-driven", "task-driven", "gradient"),
-                                  ("task-unaware", "task-unaware", "gradient"),
-                                  ("random-walk", "task-driven", "random-walk")):
-        if method not in cfg.methods:
+    for spec in IMAGINATION_METHOD_TABLE:
+        method, variant = spec.name, spec.variant
+        if method not in cfg.methods or variant is None:  # the oracle searches the tool family, below
             continue
         t1 = time.perf_counter()
         model = models[variant]
@@ -219,8 +231,8 @@ def _run_eval(cfg: EvalConfig, device, out: Path, executor: Executor | None, sel
             region = fit_region(model, Path(cfg.data), cfg.latent_region, cfg.latent_space, device, cfg.seed)
             encoded[variant] = (*encode_instances(model, img_ds, device), region)
         z0, zg, region = encoded[variant]
-        icfg = cfg.imagine_config(kind)
-        members = sigmas[variant][1] if kind == "gradient" and variant in sigmas else None
+        icfg = cfg.imagine_config(spec.step)
+        members = sigmas[variant][1] if spec.steered_by_sigmas and variant in sigmas else None
         res = imagine_in_region(task_bound_logits(model, zg, members), z0, icfg, region)
         timings[f"{method}_imagine_s"] = time.perf_counter() - t1
         t2 = time.perf_counter()

@@ -6,6 +6,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from learning.errors import LearningError
+from learning.eval_config import IMAGINATION_METHOD_TABLE
 from learning.stats import PairedDifference, Rate
 from sim.dataset.store import pyplot, save_figure, write_text
 from sim.specs import SCENARIO_TYPES
@@ -19,8 +20,7 @@ PAPER = {
                     "task-driven": {"A": 96.4, "B": 78.8, "C": 76.4, "D": 81.2, "E": 86.4, "total": 83.8}},
 }
 COLUMNS = (("selection", "task-unaware", "Sel. task-unaware"), ("selection", "task-driven", "Sel. task-driven"),
-           ("imagination", "random-walk", "Img. random walk"), ("imagination", "task-unaware", "Img. task-unaware"),
-           ("imagination", "task-driven", "Img. task-driven"), ("imagination", "oracle", "Img. oracle"))
+           *(("imagination", m.name, m.label) for m in sorted(IMAGINATION_METHOD_TABLE, key=lambda m: m.column)))
 
 
 def _rate(d: dict) -> Rate:
@@ -143,8 +143,7 @@ def table1_bars(results: dict) -> list[Bar]:
 
 
 #: a colour per method, the same in both panels
-METHOD_COLOURS = {"task-unaware": "tab:orange", "task-driven": "tab:blue", "random-walk": "tab:grey",
-                  "oracle": "tab:green"}
+METHOD_COLOURS = {m.name: m.colour for m in IMAGINATION_METHOD_TABLE}
 
 
 def draw_table1(results: dict, path: Path) -> Path:

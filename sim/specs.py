@@ -79,7 +79,7 @@ class ToolSpec:
                     f"({self.handle_length}) for a hook"
                 )
         elif self.hook_length != 0.0:
-            raise SpecError(f"ToolSpec.hook_length must be 0 for a stick, got {self.hook_length!r}")
+            raise SpecError(f"ToolSpec.hook_length must be 0 for a {self.kind}, got {self.hook_length!r}")
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)

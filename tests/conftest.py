@@ -7,12 +7,15 @@ import pytest
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # before torch is imported (see toolsynth/cli.py)
 
 from sim import gl
+from sim.dataset.splits import SPLITS
 
 gl.configure()
 
-#: A small build of every split: 40-tool libraries, tiny shards (so resume has shards to skip).
+#: A small build of every split: 40-tool libraries, tiny shards (so resume has shards to skip),
+#: a few exactly balanced rounds of each split's types (8, 10, 15 and 10 tasks for A-D / A-E).
 SMALL = {"library": 40, "shard_size": 4, "tool_shard_size": 10}
-SMALL_SIZES = {"train": 8, "val": 10, "test-selection": 15, "test-imagination": 10}
+SMALL_SIZES = {s: k * SPLITS[s].unit for s, k in (("train", 1), ("val", 1), ("test-selection", 3),
+                                                   ("test-imagination", 2))}
 
 
 @pytest.fixture(scope="session")

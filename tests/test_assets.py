@@ -58,8 +58,9 @@ def test_sharp_long_checkpoints_meet_both_targets_of_the_model(variant):
     assert long.metrics["acc"] >= 0.95 and long.metrics["iou_heldout"] >= 0.85
 
 
-@pytest.mark.parametrize("name, iou", [("task-driven.pt", 0.7), ("task-unaware.pt", 0.7),
-                                       ("task-driven-sharp-long.pt", 0.8), ("task-unaware-sharp-long.pt", 0.8)])
+@pytest.mark.parametrize("name, iou", [(f"{v}{s}.pt", 0.8 if "sharp" in s or "hardened" in s else 0.7)
+                                       for v in ("task-driven", "task-unaware")
+                                       for s in ("", "-long", "-sharp", "-sharp-long", "-hardened")])
 def test_shipped_models_reconstruct_and_judge_freshly_built_val_items(small_dataset, name, iou):
     """Recomputed here, not read from the file: held-out IoU and task accuracy on the small val
     split the suite builds (10 items of the same samplers; the card's numbers come from all 2,500)."""

@@ -4,6 +4,7 @@ import argparse
 import dataclasses
 import json
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -103,8 +104,9 @@ def test_help_lists_every_command(capsys):
     with pytest.raises(SystemExit):
         build_parser().parse_args(["--help"])
     out = capsys.readouterr().out
-    for cmd in ("demo", "data", "doctor"):
-        assert cmd in out
+    listed = re.findall(r"^    ([a-z-]+)(?: {2,}\S|$)", out, flags=re.MULTILINE)  # "    name    its help", or help below
+    assert listed == ["demo", "data", "train", "refine-decoder", "eval", "harden", "ensemble", "imagine", "validate",
+                      "doctor"]
 
 
 def test_the_packages_give_their_names_and_submodules_on_first_use():
@@ -112,6 +114,7 @@ def test_the_packages_give_their_names_and_submodules_on_first_use():
             "assert 'torch' not in sys.modules and 'trimesh' not in sys.modules\n"
             "assert models.tools.footprint is models.footprint and validate.hulls.DEFAULT_CACHE\n"
             "assert 'run_tool' in dir(validate) and learning.ToolSynthModel.__name__ == 'ToolSynthModel'\n"
+            "import sim.dataset\nassert sim.dataset.SPLITS['val'].n_default == 2500 and 'build' in dir(sim.dataset)\n"
             "try:\n    models.no_such_name\nexcept AttributeError as exc:\n    print(exc)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "module 'models' has no attribute 'no_such_name'"
@@ -411,7 +414,11 @@ def test_imagine_with_robot_tries_the_accepted_tool_with_the_arm(tmp_path, capsy
     assert not summary["warm_start_verdict"]["feasible"] and summary["verdict"]["feasible"]
     robot = json.loads((out / "robot.json").read_text())
     assert robot == summary["robot"] and robot["reason"] in REASONS and robot["video"] == "robot.mp4"
-    assert (out / "robot.mp4").stat().st_size > 0
+    assert robot["reason"] != "error" and robot["success"] == (robot["reason"] == "success")  # a rollout ran
+    import imageio
+
+    with imageio.get_reader(out / "robot.mp4") as video:  # the rollout, frame by frame
+        assert video.count_frames() > 10 and video.get_data(0).std() > 0
     assert f"robot check: {'success' if robot['success'] else 'failure'}" in capsys.readouterr().out
     assert main(["imagine", "--checkpoint", str(CHECKPOINTS / "task-driven-hardened.pt"), "--task",
                  json.dumps(task.to_dict()), "--tool", json.dumps(tool.to_dict()), "--out", str(out),
@@ -512,10 +519,9 @@ def test_a_json_flag_takes_a_file_or_the_object_and_names_what_else_it_got(tmp_p
     inline = json.dumps(spec)  # longer than a file name may be
     for value in (str(tmp_path / "spec.json"), str(tmp_path / "spec.txt"), inline):
         assert json_object(value, "--task") == spec
-    for value, said in ((str(tmp_path / "typo.json"), "typo.json: no such file; give a .json file or an inline JSON "
-                                                       "object or SPLIT_DIR:INDEX"),
-                        ("{'a': 1}", "not valid JSON"), ("[1, 2]", "must hold a JSON object of the spec's fields, "
-                                                           "got list")):
+    missing = "typo.json: no such file; give a .json file or an inline JSON object or SPLIT_DIR:INDEX"
+    for value, said in ((str(tmp_path / "typo.json"), missing), ("{'a': 1}", "not valid JSON"),
+                        ("[1, 2]", "must hold a JSON object of the spec's fields, got list")):
         with pytest.raises(KeyError, match=said):
             json_object(value, "--task", KeyError, " or SPLIT_DIR:INDEX")
 

@@ -1,4 +1,5 @@
-"""Lazy package exports (PEP 562) for the ``__init__``s of ``models``, ``learning`` and ``validate``.
+"""Lazy package exports (PEP 562) for the ``__init__``s of ``models``, ``learning``, ``validate`` and
+``sim.dataset``.
 
 A package names its public API by module; a name, or a submodule, is imported on first use. So
 importing one light module of a package (as the command line does for the config dataclasses its

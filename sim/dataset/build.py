@@ -12,12 +12,13 @@ from ``default_rng([seed, split_id, 1, i])``; nothing depends on the worker coun
 
 from __future__ import annotations
 
+import hashlib
 import json
 import logging
 import multiprocessing as mp
 import time
 from dataclasses import asdict, dataclass, field
-from functools import cached_property
+from functools import cache, cached_property
 from pathlib import Path
 
 import numpy as np
@@ -99,12 +100,29 @@ class BuildConfig:
         return self.out / self.split
 
     def identity(self) -> dict:
-        """Everything that determines the content (not the worker count)."""
+        """Everything that determines the content (not the worker count): the settings, the split's
+        types and a digest of what the samplers draw (``sampler_digest``), so that a build is not
+        resumed by code that would fill the rest of it differently."""
         d = asdict(self)
         d.pop("workers")
         d.pop("out")
         d["format_version"] = store.FORMAT_VERSION
+        d["types"] = "".join(self.split_def.types)
+        d["samplers"] = sampler_digest(self.sampler_version, self.split_def.types)
         return d
+
+
+@cache
+def sampler_digest(version: int, types: tuple[str, ...]) -> str:
+    """SHA-256 (first 16 hex digits) of the specs that ``sample_tool`` and the task samplers of
+    ``version`` for ``types`` draw from fixed seeds: it changes with the samplers' code or ranges."""
+    h = hashlib.sha256()
+    for j in range(32):
+        h.update(dumps(sample_tool(np.random.default_rng([0, j]))).encode())
+    for t in types:
+        for k in range(8):
+            h.update(dumps(sample_task(t, np.random.default_rng([1, k]), version)).encode())
+    return h.hexdigest()[:16]
 
 
 @dataclass(frozen=True)
@@ -272,6 +290,8 @@ def _prepare_dir(cfg: BuildConfig) -> None:
                                f"delete {d} to build it anew, or use another --out")
         new = cfg.identity()
         old.setdefault("sampler_version", 1)  # builds from before the field were version 1
+        for key in ("types", "samplers"):  # not recorded before; such a build is taken to match
+            old.setdefault(key, new[key])
         if old != new:
             diff = ", ".join(f"{k}: {old.get(k)!r} there, {new.get(k)!r} now"
                              for k in sorted(set(new) | set(old)) if old.get(k) != new.get(k))

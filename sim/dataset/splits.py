@@ -15,15 +15,20 @@ class SplitDef:
       mode: ``pair`` (one tool per task, labels alternate feasible / infeasible),
         ``selection`` (three tools per task, exactly one feasible) or
         ``imagination`` (one infeasible warm-start tool per task that some library tool solves).
+      per_type: default number of tasks of each type (``--n`` is this times the number of types).
       library: default number of unique tools rendered once for the split and shared by its tasks.
     """
 
     name: str
     split_id: int
     types: tuple[str, ...]
-    n_default: int
+    per_type: int
     mode: str
     library: int
+
+    @property
+    def n_default(self) -> int:
+        return self.per_type * len(self.types)
 
     @property
     def tools_per_task(self) -> int:
@@ -37,11 +42,11 @@ class SplitDef:
 
 SPLITS: dict[str, SplitDef] = {
     # Paper table 2: 4,000 per type A-D for training, 500 per type A-E for validation.
-    "train": SplitDef("train", 0, ("A", "B", "C", "D"), 16_000, "pair", 4000),
-    "val": SplitDef("val", 1, ("A", "B", "C", "D", "E"), 2_500, "pair", 1000),
+    "train": SplitDef("train", 0, ("A", "B", "C", "D"), 4_000, "pair", 4000),
+    "val": SplitDef("val", 1, ("A", "B", "C", "D", "E"), 500, "pair", 1000),
     # Paper table 1: N = 250 per type for both experiments.
-    "test-selection": SplitDef("test-selection", 2, ("A", "B", "C", "D", "E"), 1_250, "selection", 1000),
-    "test-imagination": SplitDef("test-imagination", 3, ("A", "B", "C", "D", "E"), 1_250, "imagination", 1000),
+    "test-selection": SplitDef("test-selection", 2, ("A", "B", "C", "D", "E"), 250, "selection", 1000),
+    "test-imagination": SplitDef("test-imagination", 3, ("A", "B", "C", "D", "E"), 250, "imagination", 1000),
 }
 
 

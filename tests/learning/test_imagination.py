@@ -371,3 +371,19 @@ def test_table1_figure_draws_each_rate_beside_the_papers(tmp_path):
     assert Image.open(path).size[0] > 400 and [p.name for p in tmp_path.iterdir()] == ["table1.png"]
     with pytest.raises(LearningError, match="no selection or imagination rates"):
         draw_table1({"selection": {}, "imagination": {}}, tmp_path / "empty.png")
+
+
+def test_the_method_table_names_each_method_once_in_the_papers_column_order():
+    from learning.eval_config import IMAGINATION_METHOD_TABLE, IMAGINATION_METHODS, ImaginationMethod
+    from learning.experiments import PAIRED
+    from learning.tables import COLUMNS
+
+    assert len(set(IMAGINATION_METHODS)) == len(IMAGINATION_METHODS)
+    assert sorted(m.column for m in IMAGINATION_METHOD_TABLE) == list(range(len(IMAGINATION_METHOD_TABLE)))
+    # Table 1 of the paper: random walk, task-unaware, task-driven (then our oracle)
+    assert [m for e, m, _ in COLUMNS if e == "imagination"] == ["random-walk", "task-unaware", "task-driven", "oracle"]
+    assert {m for pair in PAIRED for m in pair} <= set(IMAGINATION_METHODS)
+    with pytest.raises(LearningError, match="step must be one of"):
+        ImaginationMethod("langevin", "Img. Langevin", 4, "k", "task-driven", "langevin", True)
+    with pytest.raises(LearningError, match="None for both"):
+        ImaginationMethod("search", "Img. search", 4, "k", "task-driven", None, False)

@@ -89,8 +89,14 @@ def test_reconstruction_loss_combines_with_softras_weights():
     pred = torch.rand(1, 2, 8, 8, dtype=v.dtype)
     target = torch.rand(1, 2, 8, 8, dtype=v.dtype)
     out = reconstruction_loss(pred, target, v, lap, quads)
-    expected = out["iou"] + 5e-3 * out["laplacian"] + 5e-4 * out["flatten"]
-    assert out["recon"].item() == pytest.approx(expected.item())
+    # each part from its definition: 1 - soft IoU averaged over the 2 views, the box's 52 right-angled
+    # edge quads (test_flatten_loss_counts_the_box_right_angles), SoftRas' weights 5e-3 and 5e-4
+    iou = 1 - ((pred * target).sum((2, 3)) / (pred + target - pred * target).sum((2, 3))).mean()
+    assert out["iou"].item() == pytest.approx(iou.item(), rel=1e-5)
+    assert out["flatten"].item() == pytest.approx(4 * (3 + 9 + 1), rel=1e-3)
+    assert out["laplacian"].item() == pytest.approx(laplacian_loss(v, lap).item())
+    expected = iou + 5e-3 * laplacian_loss(v, lap) + 5e-4 * 52
+    assert out["recon"].item() == pytest.approx(expected.item(), rel=1e-5)
 
 
 def test_task_loss_is_binary_cross_entropy_of_the_softmax():

@@ -93,9 +93,11 @@ def test_model_shapes_and_probability(model):
     z_tool = model.encode_tool(rgb, sil)
     z_task = model.encode_task(torch.rand(3, 3, 128, 128))
     assert z_tool.shape == (3, 512) and z_task.shape == (3, 256)
-    assert model.logits(z_task, z_tool).shape == (3, 2)
-    p = model.success_probability(z_task, z_tool)
-    assert p.shape == (3,) and ((p > 0) & (p < 1)).all()
+    logits = model.logits(z_task, z_tool)
+    assert logits.shape == (3, 2)
+    torch.testing.assert_close(logits, model.classifier(torch.cat([z_task, z_tool], 1)))  # h_cat = [z_G, z_T]
+    p = model.success_probability(z_task, z_tool)  # the softmax's feasible entry: sigmoid of the logit margin
+    torch.testing.assert_close(p, torch.sigmoid(logits[:, 1] - logits[:, 0]))
     with pytest.raises(LearningError, match="RGB \\+ silhouette"):
         model.tool_encoder(torch.rand(3, 3, 64, 64))
 

@@ -248,14 +248,21 @@ def test_bad_inputs_say_what_was_expected(change, message: str) -> None:
 
 
 @pytest.mark.parametrize("device", DEVICES)
-def test_devices_agree(device: str) -> None:
+def test_float32_on_each_device_matches_the_dense_reference(device: str) -> None:
+    """The training precision, on the CPU and (where there is one) on CUDA: silhouettes and vertex
+    gradients against the dense float64 reference of this file."""
     gen = torch.Generator().manual_seed(7)
-    v, faces = _random_mesh(gen, 2, 12, dtype=torch.float32)
-    rot, lookat, extent = _cams([3, 9], 2, torch.float32)
-    ref = soft_silhouette(v, faces, rot, lookat, extent, 24)
-    vd = v.to(device).requires_grad_()
-    out = soft_silhouette(vd, faces.to(device), rot.to(device), lookat.to(device), extent.to(device), 24)
-    assert out.device.type == device
-    torch.testing.assert_close(out.cpu(), ref, atol=1e-5, rtol=0)
-    (grad,) = torch.autograd.grad(out.sum(), vd)
-    assert torch.isfinite(grad).all()
+    v, faces = _random_mesh(gen, 2, 12)
+    rot, lookat, extent = _cams([3, 9], 2)
+    vr = v.clone().requires_grad_()
+    ref = dense_soft_silhouette(project(vr, rot, lookat, extent, 24).reshape(4, -1, 2), faces, 24, DEFAULT_SIGMA)
+    w = torch.randn(ref.shape, generator=gen, dtype=ref.dtype)
+    (grad_ref,) = torch.autograd.grad((ref * w).sum(), vr)
+    vd = v.to(device, torch.float32).requires_grad_()
+    out = soft_silhouette(vd, faces.to(device), *(t.to(device, torch.float32) for t in (rot, lookat, extent)), 24)
+    assert out.device.type == device and out.dtype == torch.float32
+    out = out.reshape(ref.shape)
+    assert 0.05 < float(ref.detach().mean()) < 0.95  # the meshes cover part of each view: both sides are tested
+    torch.testing.assert_close(out.double().cpu(), ref.detach(), atol=len(faces) * DEFAULT_EPS + 1e-5, rtol=0)
+    (grad,) = torch.autograd.grad((out * w.to(device, torch.float32)).sum(), vd)
+    torch.testing.assert_close(grad.double().cpu(), grad_ref, atol=1e-4 * float(grad_ref.abs().max()), rtol=1e-3)

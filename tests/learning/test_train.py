@@ -16,11 +16,13 @@ import numpy as np
 import pytest
 import torch
 import torch.nn.functional as F
-from torch.utils.data import Dataset, Subset, default_collate
+from torch.utils.data import DataLoader, Dataset, Subset, default_collate
 
 from learning.checkpoint import Checkpoint, CheckpointError, load_checkpoint, load_model, load_weights, save_checkpoint
 from learning.config import to_dict
+from learning.data import balanced_items
 from learning.errors import LearningError
+from learning.evaluate import evaluate
 from learning.networks import TaskEncoderConfig, ToolSynthModel
 from learning.train import TrainConfig, _trainable, stage_lr, stage_seconds, train, train_step
 from sim.specs import ToolSpec
@@ -234,10 +236,15 @@ def test_tiny_preset_trains_both_variants_end_to_end(tmp_path, data):
     run = tmp_path / "run"
     for variant in ("task-driven", "task-unaware"):
         m = metrics[variant]
-        assert 0.0 <= m["iou_heldout"] <= 1.0 and np.isfinite(m["task_loss"])
         assert {"acc_A", "acc_E", "n_E"} <= set(m)
         _, ck = load_model(run / variant / "model.pt")
         assert ck.stage == variant and ck.step == m["best_step"] and ck.data_fingerprint == metrics["data_fingerprint"]
+        # the reported metrics are those of the selected checkpoint, measured again here on the same items
+        best, _ = load_model(run / variant / "best.pt")
+        items = Subset(val_set, balanced_items(val_set, cfg.final_val_items))
+        again, _ = evaluate(best, DataLoader(items, batch_size=cfg.val_batch_size), torch.device("cpu"))
+        for key in ("iou_heldout", "task_loss", "acc", "acc_A"):
+            assert m[key] == pytest.approx(again[key], rel=1e-4, abs=1e-6), key
     # task-unaware froze psi and psi': its shipped encoder equals the reconstruction stage's
     recon = _weights(run / "recon" / "final.pt")
     unaware = _weights(run / "task-unaware" / "final.pt")

@@ -167,6 +167,27 @@ def test_a_build_made_by_other_task_samplers_is_refused(built, tmp_path):
         build(small("train", tmp_path), progress=False)
 
 
+def test_a_build_whose_samplers_or_types_changed_since_is_refused(built, tmp_path, monkeypatch):
+    import shutil
+
+    from sim import scenarios
+    from sim.dataset import build as build_module
+    from sim.dataset import splits
+
+    shutil.copytree(built[0] / "train", tmp_path / "train")
+    build(small("train", tmp_path), progress=False)  # the same code: resumes (nothing left to do)
+    monkeypatch.setitem(scenarios.TOOL_RANGES, "handle_length", (0.15, 0.61))  # another tool sampler
+    build_module.sampler_digest.cache_clear()
+    with pytest.raises(DatasetError, match="samplers: '[0-9a-f]{16}' there, '[0-9a-f]{16}' now"):
+        build(small("train", tmp_path), progress=False)
+    monkeypatch.undo()
+    build_module.sampler_digest.cache_clear()
+    reordered = dataclasses.replace(splits.SPLITS["train"], types=("D", "C", "B", "A"))
+    monkeypatch.setitem(splits.SPLITS, "train", reordered)  # task i would now be of another type
+    with pytest.raises(DatasetError, match="types: 'ABCD' there, 'DCBA' now"):
+        build(small("train", tmp_path), progress=False)
+
+
 def test_bad_build_options(tmp_path):
     with pytest.raises(SpecError, match="--n"):
         BuildConfig("train", tmp_path, n=-3)
@@ -207,12 +228,20 @@ def test_a_folder_that_is_not_a_split_says_what_it_is(built, tmp_path):
 
 def test_torch_dataset_items(built):
     ds = ToolTaskDataset(built[0] / "train", tool_size=64, seed=0)
-    item = ds[0]
-    assert item["task_image"].shape == (3, 128, 128) and item["task_image"].max() <= 1.0
-    assert item["view_rgb"].shape == (2, 3, 64, 64) and item["view_sil"].shape == (2, 1, 64, 64)
-    assert item["view_index"][0] != item["view_index"][1]
-    assert item["label"].item() in (0.0, 1.0)
-    again = ToolTaskDataset(built[0] / "train", tool_size=64, seed=0)[0]
+    item, reader = ds[1], ds.reader
+    assert item["task_image"].shape == (3, 128, 128) and item["view_rgb"].shape == (2, 3, 64, 64)
+    # the stored task image in channel-first [0, 1], the stored label and type
+    np.testing.assert_array_equal(item["task_image"].numpy(), reader.task_image(1).transpose(2, 0, 1) / np.float32(255))
+    assert item["label"].item() == reader.labels[1][0] and item["scenario"].item() == reader.scenario[1]
+    # two distinct ring views (not the top-down camera 12), each the 2 x 2 mean of the stored 128 px view
+    views = item["view_index"].numpy()
+    assert views[0] != views[1] and views.max() < 12
+    rgb, sil = reader.tool_views(int(reader.tool_ids[1][0]), views)
+    pooled = sil.astype(np.float32).reshape(2, 64, 2, 64, 2).mean((2, 4))
+    np.testing.assert_allclose(item["view_sil"][:, 0].numpy(), pooled, atol=1e-6)
+    np.testing.assert_allclose(item["view_rgb"][:, 0].numpy() * 255, rgb[..., 0].reshape(2, 64, 2, 64, 2).mean((2, 4)),
+                               atol=1e-3)
+    again = ToolTaskDataset(built[0] / "train", tool_size=64, seed=0)[1]
     assert (again["view_index"] == item["view_index"]).all()
     sel = ToolTaskDataset(built[0] / "test-selection")[0]
     assert sel["view_rgb"].shape == (3, 2, 3, 64, 64) and sel["label"].shape == (3,)

@@ -56,7 +56,8 @@ def test_tool_silhouette_has_metric_scale():
 def test_hook_side_is_visible_from_above():
     left = render_tool_views(tool_mesh(ToolSpec("hook", 0.4, 0.03, 0.02, 0.2, "left")), 0)[1][12]
     right = render_tool_views(tool_mesh(ToolSpec("hook", 0.4, 0.03, 0.02, 0.2, "right")), 0)[1][12]
-    assert (left == right[:, ::-1]).mean() > 0.99  # mirror images about the image's vertical axis
+    mirrored = right[:, ::-1]  # mirror images about the image's vertical axis, to a pixel's rounding
+    assert left.sum() > 0.02 * left.size and (left & mirrored).sum() / (left | mirrored).sum() > 0.99
     top_rows = slice(0, 64)
     cols = np.nonzero(left[top_rows].any(axis=0))[0]
     assert cols.mean() < 64  # the left hook's bar reaches to -x (image left) at the far (+y, top) end
