@@ -59,6 +59,9 @@ def cpu_model() -> str:
 
 
 def summarise(table: dict, command: str) -> dict:
+    if table.get("resumed"):  # its total would leave out the parts a stopped run did
+        raise SystemExit(f"the evaluation resumed a stopped run ({', '.join(table['resumed'])} done before): "
+                         f"time a whole run, into a new --out")
     t = table["timings"]
     img = table["imagination"]
     out = {"command": command, "machine": cpu_model(), "cpu_count": os.cpu_count(),

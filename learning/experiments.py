@@ -5,11 +5,17 @@ success per type for the task-driven and task-unaware models, the random walk (i
 task-driven latent space, as in the paper) and the oracle that searches the parametric
 family with the same 2D check (the ceiling). Every learned method starts from the same
 infeasible tool of each instance, encoded from the same input view.
+
+A stopped evaluation (a kill, Ctrl-C) leaves what it finished in ``partial.json``: selection and
+each finished method's outcomes, with their meshes and figures. The same command (same settings,
+files, data and code: ``resume_key``) runs only the rest; ``table1.json`` names the parts it took
+from the stopped run under ``resumed``.
 """
 
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import json
 import logging
 import time
@@ -44,6 +50,7 @@ log = logging.getLogger(__name__)
 #: Method pairs compared instance by instance (``learning.stats.paired_difference``): the paper's
 #: ordering random walk < task-unaware < task-driven, each pair as (higher, lower).
 PAIRED = (("task-driven", "task-unaware"), ("task-unaware", "random-walk"), ("task-driven", "random-walk"))
+PARTIAL = "partial.json"  # what a stopped evaluation has finished (``earlier_partial``)
 
 
 def balanced_subset(scenarios: np.ndarray, n: int) -> list[int]:
@@ -90,19 +97,52 @@ def export_meshes(out: Path, reader, indices: list[int], vertices: np.ndarray, f
             "steps": int(res.steps[k]), "sigma_reached": bool(res.reached[k])})
 
 
-def clear_earlier_run(out: Path) -> None:
+def clear_earlier_run(out: Path, keep: frozenset[str] = frozenset()) -> None:
     """Removes what an earlier evaluation wrote into ``out``: Table 1, every method's figures and
-    imagined tools. The folder then holds this run's results only, whichever methods it runs, and
+    imagined tools, except those of the methods in ``keep`` (finished by the stopped run this one
+    resumes). The folder then holds this run's results only, whichever methods it runs, and
     ``toolsynth validate --imagined`` (which reads every sidecar under ``meshes/``) sees no tool of
     another run. Other files are left alone."""
-    for name in ("table1.json", "table1.md", "table1.png", "partial.json"):
+    for name in ("table1.json", "table1.md", "table1.png", *(() if keep else (PARTIAL,))):
         (out / name).unlink(missing_ok=True)
-    for method in IMAGINATION_METHODS:
+    for method in set(IMAGINATION_METHODS) - keep:
         (out / f"evolution_{method}.png").unlink(missing_ok=True)
         (out / f"sigma_{method}.png").unlink(missing_ok=True)
         meshes = out / "meshes" / method
         for old in [*meshes.glob("[0-9]*_[A-Z].obj"), *meshes.glob("[0-9]*_[A-Z].json")]:
             old.unlink()
+
+
+def resume_key(cfg: EvalConfig, device, readers) -> str:
+    """What an evaluation's results depend on: its settings (not ``--out`` or ``--workers``, which
+    change none), the device, the checkpoint and σ files' contents, the splits' fingerprints and the
+    code version. A stopped run is resumed only by a run of the same key."""
+    settings = json.loads(json.dumps(asdict(cfg), default=str))
+    for name in ("out", "workers"):
+        settings.pop(name)
+    files = []
+    for path in (*cfg.checkpoints, *cfg.sigmas):
+        with open(path, "rb") as f:
+            files.append(hashlib.file_digest(f, "sha256").hexdigest())
+    data = [r.manifest["fingerprint"] for r in readers if r is not None]
+    text = json.dumps([settings, str(device), files, data, code_version()], sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def earlier_partial(out: Path, key: str) -> dict | None:
+    """The results a stopped run of the same ``resume_key`` left in ``out/partial.json``, or None."""
+    path = out / PARTIAL
+    if not path.is_file():
+        return None
+    try:
+        old = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        log.warning("%s is unreadable (%s): evaluating anew", path, exc)
+        return None
+    if not isinstance(old, dict) or old.get("resume_key") != key:
+        log.info("%s is of a run with other settings, files, data or code: evaluating anew", path)
+        return None
+    return old
 
 
 def run_eval(cfg: EvalConfig) -> dict:
@@ -152,20 +192,18 @@ def _load_models(cfg: EvalConfig, device) -> tuple[dict[str, nn.Module], dict[st
     return models, meta
 
 
-def _selection(cfg: EvalConfig, sel, models: dict, device, table: dict, timings: dict) -> list[int]:
-    """Tool selection on the test-selection split ``sel`` by every model into ``table``; returns the
-    tasks' indices."""
+def _selection(cfg: EvalConfig, sel, models: dict, device, idx: list[int], table: dict, timings: dict) -> None:
+    """Tool selection on the tasks ``idx`` of the test-selection split ``sel`` by every model into
+    ``table``."""
     from learning.selection import select_tools
     from sim.dataset.torch_data import ToolTaskDataset
 
     t0 = time.perf_counter()
-    idx = balanced_subset(sel.scenario, cfg.n)
     dataset = Subset(ToolTaskDataset(sel, seed=cfg.seed), idx)
     for variant, model in models.items():
         r = select_tools(model, dataset, device=device, mirror=cfg.selection_mirror)
         table[variant] = {k: v.to_dict() for k, v in rates_by_type(r["correct"], r["types"]).items()}
     timings["selection_s"] = time.perf_counter() - t0
-    return idx
 
 
 def _imagination_summary(success: list[bool], types: list[str], res: ImagineResult, verdicts: list,
@@ -209,21 +247,35 @@ def _run_eval(cfg: EvalConfig, device, out: Path, executor: Executor | None, sel
     sigmas = ensembles_for(models, cfg.sigmas)
     for variant, (path, _) in sigmas.items():
         meta[variant]["sigmas"] = str(path)
-    clear_earlier_run(out)  # only now that the splits, checkpoints and σ files are known good
-    results: dict = {"config": json.loads(json.dumps(asdict(cfg), default=str)),  # plain types only
-                     "code_version": code_version(), "checkpoints": meta, "selection": {}, "imagination": {}}
-    timings: dict[str, float] = {}
+    key = resume_key(cfg, device, (sel, img))
+    earlier = earlier_partial(out, key)
+    outcomes: dict[str, list[bool]] = earlier["outcomes"] if earlier else {}
+    # only now that the splits, checkpoints and σ files are known good
+    clear_earlier_run(out, keep=frozenset(outcomes))
+    results: dict = earlier["results"] if earlier else {"selection": {}, "imagination": {}}
+    results |= {"config": json.loads(json.dumps(asdict(cfg), default=str)),  # plain types only
+                "code_version": code_version(), "checkpoints": meta}
+    timings: dict[str, float] = earlier["timings"] if earlier else {}
+    resumed = [*(["selection"] if "selection_s" in timings else []), *outcomes]
+    if resumed:
+        log.info("resuming the stopped run in %s: %s done", out, ", ".join(resumed))
+
+    def save_partial() -> None:  # what a stopped run has finished, for a run with the same key
+        write_json(out / PARTIAL, {"resume_key": key, "results": results, "outcomes": outcomes, "timings": timings})
+
     t0 = time.perf_counter()
-    sel_idx = _selection(cfg, sel, models, device, results["selection"], timings) if cfg.selection else []
+    sel_idx = balanced_subset(sel.scenario, cfg.n) if cfg.selection else []
+    if cfg.selection and "selection" not in resumed:
+        _selection(cfg, sel, models, device, sel_idx, results["selection"], timings)
+        save_partial()
 
     idx = imagination_instances(img, cfg.n) if img is not None else []
     types = [SCENARIO_TYPES[int(img.scenario[i])] for i in idx]
     img_ds = Subset(ToolTaskDataset(img, seed=cfg.seed), idx) if img is not None else None
-    outcomes: dict[str, list[bool]] = {}
     encoded: dict[str, tuple[Tensor, Tensor, Region]] = {}
     for spec in IMAGINATION_METHOD_TABLE:
         method, variant = spec.name, spec.variant
-        if method not in cfg.methods or variant is None:  # the oracle searches the tool family, below
+        if method not in cfg.methods or variant is None or method in outcomes:  # the oracle: below
             continue
         t1 = time.perf_counter()
         model = models[variant]
@@ -244,8 +296,8 @@ def _run_eval(cfg: EvalConfig, device, out: Path, executor: Executor | None, sel
         outcomes[method] = [v.feasible for v, _ in verdicts]
         results["imagination"][method] = _imagination_summary(outcomes[method], types, res, verdicts, region)
         export_meshes(out / "meshes" / method, img, idx, verts, faces, verdicts, res)
-        write_json(out / "partial.json", results)  # survives a stopped run
         _draw_method(cfg, method, model, img, idx, types, res, out)
+        save_partial()
     if "oracle" in cfg.methods:
         from learning.oracle import oracle
 
@@ -258,12 +310,14 @@ def _run_eval(cfg: EvalConfig, device, out: Path, executor: Executor | None, sel
         if a in outcomes and b in outcomes:
             diffs = paired_by_type(outcomes[a], outcomes[b], types)
             results["paired"].append({"a": a, "b": b, **{k: v.to_dict() for k, v in diffs.items()}})
-    timings["total_s"] = time.perf_counter() - t0
+    timings["total_s"] = time.perf_counter() - t0  # this run's; a resumed part's timings are the stopped run's
     results["timings"] = timings
+    if resumed:
+        results["resumed"] = resumed
     results["peak_memory_gb"] = peak_memory_gb()
     results["n_selection"], results["n_imagination"] = len(sel_idx), len(idx)
     write_json(out / "table1.json", results)
-    (out / "partial.json").unlink(missing_ok=True)
+    (out / PARTIAL).unlink(missing_ok=True)
     write_table1(results, out / "table1.md")
     draw_table1(results, out / "table1.png")
     return results

@@ -357,6 +357,44 @@ def test_selection_on_mirror_images(small_dataset, tiny_run, tmp_path):
     assert torch.allclose(direct, once[0], atol=1e-5)
 
 
+def test_a_stopped_eval_resumes_with_the_methods_it_finished(small_dataset, tiny_run, tmp_path, monkeypatch):
+    from learning import experiments
+
+    td, tu = tiny_run / "task-driven" / "best.pt", tiny_run / "task-unaware" / "best.pt"
+    args = ["eval", "--checkpoints", str(td), str(tu), "--data", str(small_dataset[0]), "--n", "5", "--max-steps",
+            "20", "--strips", "1", "--methods", "task-driven", "random-walk", "oracle"]
+    assert main([*args, "--out", str(tmp_path / "whole")]) == 0
+    whole = json.loads((tmp_path / "whole" / "table1.json").read_text())
+    judge_all = experiments.judge_all
+    judged: list[int] = []
+
+    def stop_at_the_second_method(*a, **k):
+        judged.append(1)
+        if len(judged) == 2:
+            raise KeyboardInterrupt  # a kill while the random walk's tools are judged
+        return judge_all(*a, **k)
+
+    out = tmp_path / "stopped"
+    monkeypatch.setattr(experiments, "judge_all", stop_at_the_second_method)
+    assert main([*args, "--out", str(out)]) == 130  # "interrupted; re-run the same command to resume"
+    partial = json.loads((out / "partial.json").read_text())
+    assert list(partial["outcomes"]) == ["task-driven"] and "selection_s" in partial["timings"]
+    assert not (out / "table1.json").exists() and any((out / "meshes" / "task-driven").glob("*.obj"))
+    monkeypatch.setattr(experiments, "judge_all", judge_all)
+    imagined: list[int] = []
+    imagine_in_region = experiments.imagine_in_region
+    monkeypatch.setattr(experiments, "imagine_in_region", lambda *a, **k: imagined.append(1) or imagine_in_region(*a, **k))
+    assert main([*args, "--out", str(out), "--workers", "2"]) == 0  # --workers changes no result: resumed
+    table = json.loads((out / "table1.json").read_text())
+    assert imagined == [1] and table["resumed"] == ["selection", "task-driven"]  # only the random walk ran again
+    for part in ("selection", "imagination", "paired", "n_selection", "n_imagination"):
+        assert table[part] == whole[part], part
+    assert not (out / "partial.json").exists() and any((out / "meshes" / "task-driven").glob("*.obj"))
+    (out / "partial.json").write_text(json.dumps({**partial, "resume_key": "another run"}))
+    assert main([*args, "--out", str(out)]) == 0 and imagined == [1, 1, 1]  # another run's: evaluated anew
+    assert "resumed" not in json.loads((out / "table1.json").read_text())
+
+
 def test_eval_rejects_wrong_checkpoints(tiny_run, small_dataset, tmp_path, capsys):
     recon = tiny_run / "recon" / "final.pt"
     assert main(["eval", "--checkpoints", str(recon), str(recon), "--data", str(small_dataset[0]),
