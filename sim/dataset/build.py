@@ -27,15 +27,13 @@ from sim.dataset import store
 from sim.dataset.splits import SplitDef, get_split
 from sim.errors import DatasetError, SpecError
 from sim.feasibility import CheckConfig, check
-from sim.scenarios import SAMPLER_VERSION, SAMPLER_VERSIONS, sample_task, sample_tool
+from sim.scenarios import HOOK_ONLY, SAMPLER_VERSION, SAMPLER_VERSIONS, sample_task, sample_tool
 from sim.specs import SCENARIO_TYPES, TaskSpec, ToolSpec, dumps
 
 log = logging.getLogger(__name__)
 
 #: Task resamples before a unit gives up on finding tools with the wanted labels.
 MAX_TASK_ATTEMPTS = 60
-#: Scenario types no stick can solve (sim.scenarios): feasible searches there skip sticks.
-HOOK_ONLY = frozenset("CDE")
 
 
 @dataclass(frozen=True)

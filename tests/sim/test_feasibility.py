@@ -168,3 +168,25 @@ def test_every_proving_pose_holds_and_its_mirror_image_holds_in_the_mirrored_wor
         assert place(shapely.affinity.scale(poly, -1, 1, origin=(0, 0)), pose).equals_exact(
             shapely.affinity.scale(place(poly, v.pose), -1, 1, origin=(0, 0)), 1e-9)
     assert feasible >= 20
+
+
+def test_no_stick_solves_a_task_of_the_hook_only_types():
+    """``sim.scenarios.HOOK_ONLY``, which dataset builds rely on: sticks from the corners of the
+    sampler's ranges (short, long, thin, wide) fail every sampled C, D and E task, and a long hook
+    solves some of them, so the check is not failing everything."""
+    import numpy as np
+
+    from sim.scenarios import HOOK_ONLY, TOOL_RANGES, sample_task
+
+    (l0, l1), (w0, w1) = TOOL_RANGES["handle_length"], TOOL_RANGES["handle_width"]
+    sticks = [footprint(ToolSpec("stick", length, width, 0.02)) for length in (l0, l1) for width in (w0, w1)]
+    hooks = [footprint(ToolSpec("hook", 0.45, 0.02, 0.02, TOOL_RANGES["hook_length"][1], side))
+             for side in ("left", "right")]
+    solved = 0
+    for scenario in sorted(HOOK_ONLY):
+        rng = np.random.default_rng(11)
+        for _ in range(20):
+            task = sample_task(scenario, rng)
+            assert not any(check(task, fp).feasible for fp in sticks), task
+            solved += any(check(task, fp).feasible for fp in hooks)
+    assert solved >= 25  # of 60
