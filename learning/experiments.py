@@ -266,6 +266,7 @@ def _run_eval(cfg: EvalConfig, device, out: Path, executor: Executor | None, sel
     t0 = time.perf_counter()
     sel_idx = balanced_subset(sel.scenario, cfg.n) if cfg.selection else []
     if cfg.selection and "selection" not in resumed:
+        log.info("selection: %d tasks of %s, 3 tools each, by both checkpoints", len(sel_idx), sel.split)
         _selection(cfg, sel, models, device, sel_idx, results["selection"], timings)
         save_partial()
 
@@ -277,6 +278,7 @@ def _run_eval(cfg: EvalConfig, device, out: Path, executor: Executor | None, sel
         method, variant = spec.name, spec.variant
         if method not in cfg.methods or variant is None or method in outcomes:  # the oracle: below
             continue
+        log.info("%s: imagining %d instances of %s (up to %d steps)", method, len(idx), img.split, cfg.max_steps)
         t1 = time.perf_counter()
         model = models[variant]
         if variant not in encoded:  # the random walk reuses the task-driven encodings and region
@@ -294,6 +296,8 @@ def _run_eval(cfg: EvalConfig, device, out: Path, executor: Executor | None, sel
         verdicts = judge_all(img, idx, verts, faces, template, executor)
         timings[f"{method}_judge_s"] = time.perf_counter() - t2
         outcomes[method] = [v.feasible for v, _ in verdicts]
+        log.info("%s: %d of %d imagined tools pass the 2D check (imagined in %.0f s, judged in %.0f s)", method,
+                 sum(outcomes[method]), len(idx), timings[f"{method}_imagine_s"], timings[f"{method}_judge_s"])
         results["imagination"][method] = _imagination_summary(outcomes[method], types, res, verdicts, region)
         export_meshes(out / "meshes" / method, img, idx, verts, faces, verdicts, res)
         _draw_method(cfg, method, model, img, idx, types, res, out)
@@ -301,6 +305,7 @@ def _run_eval(cfg: EvalConfig, device, out: Path, executor: Executor | None, sel
     if "oracle" in cfg.methods:
         from learning.oracle import oracle
 
+        log.info("oracle: searching the tool family for %d tasks", len(idx))
         t3 = time.perf_counter()
         found = [tool is not None for tool, _, _ in parallel_map(oracle, [(img.task(i),) for i in idx], executor)]
         results["imagination"]["oracle"] = {k: v.to_dict() for k, v in rates_by_type(found, types).items()}

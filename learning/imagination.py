@@ -35,6 +35,7 @@ coordinates of the training latents instead of z_T itself.
 from __future__ import annotations
 
 import logging
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -126,6 +127,7 @@ def imagine(logits_fn: LogitsFn, z0: Tensor, cfg: ImagineConfig = ImagineConfig(
     walk = cfg.method == "random-walk"
     gen = torch.Generator(device=z.device).manual_seed(cfg.seed) if walk else None
     adam = _Adam(z) if cfg.optimizer == "adam" and (not walk or cfg.random_walk_scale == "matched") else None
+    t0 = time.perf_counter()
     for step in range(cfg.max_steps + 1):
         idx = torch.nonzero(active).squeeze(1)
         full = len(idx) == B  # every row still active: no gathers and scatters
@@ -141,7 +143,10 @@ def imagine(logits_fn: LogitsFn, z0: Tensor, cfg: ImagineConfig = ImagineConfig(
         if step == cfg.max_steps or not active.any():
             break
         if step % 1000 == 0 and step:
-            log.info("%s step %d: %d of %d instances still below γ", cfg.method, step, int(active.sum()), B)
+            per_step = (time.perf_counter() - t0) / step
+            log.info("%s step %d of %d: %d of %d instances still below γ (%.0f ms/step, at most %.1f min left)",
+                     cfg.method, step, cfg.max_steps, int(active.sum()), B, 1e3 * per_step,
+                     per_step * (cfg.max_steps - step) / 60)
         if done.any():
             keep = ~done
             idx, g, full = idx[keep], g[keep.to(g.device)], False

@@ -68,8 +68,9 @@ def run_steps(name: str, batches: Iterable[Any], step: int, schedule: Schedule, 
         validating = step % schedule.val_every == 0 or step == schedule.end
         if step % schedule.log_every == 0 or step == schedule.end:
             scalars(out, step)
-            log.info("%s step %d/%d (%.3f s/step): %s", name, step, schedule.end,
-                     (now - t_log) / (step - logged), {k: round(float(v), 4) for k, v in out.items()})
+            per_step = (now - t_log) / (step - logged)
+            log.info("%s step %d/%d (%.3f s/step, about %.0f min left in the stage): %s", name, step, schedule.end,
+                     per_step, per_step * (schedule.end - step) / 60, {k: round(float(v), 4) for k, v in out.items()})
             t_log, logged = now, step
         if validating:
             validate(step)

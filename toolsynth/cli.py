@@ -337,6 +337,9 @@ def _add_doctor(p: argparse.ArgumentParser) -> None:
 
 
 # name: (one-line help, description or None, adds the arguments: imports only that command's modules)
+#: The project's packages, whose loggers say at INFO what a command does (``main``).
+PACKAGES = ("toolsynth", "sim", "models", "learning", "validate")
+
 _COMMANDS: dict[str, tuple[str, str | None, Callable[[argparse.ArgumentParser], None]]] = {
     "demo": ("one task per type: the 2D check, imagination with videos, the robot check", (
         "One task of each type A-E with the shipped checkpoints, no dataset needed: a toolkit of five tools judged "
@@ -426,9 +429,12 @@ def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     # The top-level options take no values, so the first other word names the subcommand.
     args = build_parser(only=next((a for a in argv if not a.startswith("-")), "")).parse_args(argv)
-    # force: dm_control configures the root logger on import, which would silence ours.
-    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO, format="%(asctime)s %(levelname)s "
+    # force: dm_control configures the root logger on import, which would silence ours. Our packages
+    # say what they do at INFO; the libraries beneath them (PyOpenGL, dm_control's absl) only warn.
+    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.WARNING, format="%(asctime)s %(levelname)s "
                         "%(message)s", force=True)
+    for package in PACKAGES:
+        logging.getLogger(package).setLevel(logging.DEBUG if args.verbose else logging.INFO)
     if args.command == "validate":
         import validate
 
