@@ -14,16 +14,16 @@ from learning.train_config import check_device
 
 @dataclass(frozen=True)
 class ImaginationMethod:
-    """One imagination method of ``toolsynth eval``: everything the experiment, Table 1, its figure
-    and ``toolsynth validate --imagined`` need to know of it.
+    """One imagination method of ``toolsynth eval``: everything the experiment, Table 1 and its
+    figure need to know of it.
 
     Attributes:
       name: its ``--methods`` name, the key of its results and its ``meshes/<name>/`` folder.
       label: its column head in Table 1.
       column: its place among Table 1's imagination columns (the paper's order).
       colour: its bars in ``table1.png`` (a matplotlib colour).
-      variant: the checkpoint whose ψ, ψ' and σ it uses; None: the oracle, which searches the tool
-        family with the 2D check (``learning.oracle``).
+      variant: the checkpoint whose ψ, ψ' and σ it uses; None only for the oracle, which searches
+        the tool family with the 2D check (``learning.oracle``), the one method without a model.
       step: how it moves z_T (``ImagineConfig.method``: gradient or random-walk); None: the oracle.
       steered_by_sigmas: whether a ``--sigmas`` ensemble of its variant steers it in place of the
         checkpoint's own σ.
@@ -38,9 +38,10 @@ class ImaginationMethod:
     steered_by_sigmas: bool
 
     def __post_init__(self) -> None:
-        if (self.step is None) != (self.variant is None) or self.step not in (None, *METHODS):
+        if ((self.step is None) != (self.variant is None) or self.step not in (None, *METHODS)
+                or (self.step is None and self.name != "oracle")):
             raise LearningError(f"imagination method {self.name!r}: step must be one of {list(METHODS)} with a "
-                                f"variant, or None for both (a search like the oracle's); got {self.step!r}, "
+                                f"variant, or None for both for the oracle's search; got {self.step!r}, "
                                 f"{self.variant!r}")
 
 

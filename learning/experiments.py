@@ -97,13 +97,13 @@ def export_meshes(out: Path, reader, indices: list[int], vertices: np.ndarray, f
             "steps": int(res.steps[k]), "sigma_reached": bool(res.reached[k])})
 
 
-def clear_earlier_run(out: Path, keep: frozenset[str] = frozenset()) -> None:
-    """Removes what an earlier evaluation wrote into ``out``: Table 1, every method's figures and
-    imagined tools, except those of the methods in ``keep`` (finished by the stopped run this one
-    resumes). The folder then holds this run's results only, whichever methods it runs, and
-    ``toolsynth validate --imagined`` (which reads every sidecar under ``meshes/``) sees no tool of
-    another run. Other files are left alone."""
-    for name in ("table1.json", "table1.md", "table1.png", *(() if keep else (PARTIAL,))):
+def clear_earlier_run(out: Path, keep: frozenset[str] = frozenset(), keep_partial: bool = False) -> None:
+    """Removes what an earlier evaluation wrote into ``out``: Table 1, its ``partial.json`` (unless
+    ``keep_partial``), every method's figures and imagined tools, except those of the methods in
+    ``keep`` (finished by the stopped run this one resumes). The folder then holds this run's
+    results only, whichever methods it runs, and ``toolsynth validate --imagined`` (which reads
+    every sidecar under ``meshes/``) sees no tool of another run. Other files are left alone."""
+    for name in ("table1.json", "table1.md", "table1.png", *(() if keep_partial else (PARTIAL,))):
         (out / name).unlink(missing_ok=True)
     for method in set(IMAGINATION_METHODS) - keep:
         (out / f"evolution_{method}.png").unlink(missing_ok=True)
@@ -115,17 +115,25 @@ def clear_earlier_run(out: Path, keep: frozenset[str] = frozenset()) -> None:
 
 def resume_key(cfg: EvalConfig, device, readers) -> str:
     """What an evaluation's results depend on: its settings (not ``--out`` or ``--workers``, which
-    change none), the device, the checkpoint and σ files' contents, the splits' fingerprints and the
-    code version. A stopped run is resumed only by a run of the same key."""
+    change none, nor the order of ``--methods``), the device, the checkpoint and σ files' contents,
+    the fingerprints of the splits it reads (train's too, for a latent region) and the source code
+    (``toolsynth.version.source_digest``). A stopped run is resumed only by a run of the same key."""
+    from sim.dataset.reader import SplitReader
+    from toolsynth.version import source_digest
+
     settings = json.loads(json.dumps(asdict(cfg), default=str))
     for name in ("out", "workers"):
         settings.pop(name)
+    settings["methods"] = sorted(settings["methods"])
     files = []
     for path in (*cfg.checkpoints, *cfg.sigmas):
         with open(path, "rb") as f:
             files.append(hashlib.file_digest(f, "sha256").hexdigest())
     data = [r.manifest["fingerprint"] for r in readers if r is not None]
-    text = json.dumps([settings, str(device), files, data, code_version()], sort_keys=True)
+    if cfg.latent_region and cfg.imagination:  # the region is fitted to training latents
+        with SplitReader(Path(cfg.data) / "train") as train:
+            data.append(train.manifest["fingerprint"])
+    text = json.dumps([settings, str(device), files, data, source_digest()], sort_keys=True)
     return hashlib.sha256(text.encode()).hexdigest()
 
 
@@ -149,11 +157,11 @@ def run_eval(cfg: EvalConfig) -> dict:
     """Runs both experiments and writes Table 1, the figures and the meshes into ``cfg.out``."""
     device = resolve_device(cfg.device)
     out = Path(cfg.out)
-    out.mkdir(parents=True, exist_ok=True)
     with (judge_workers(cfg.workers) as executor, _open_split(cfg, "test-selection", cfg.selection) as sel,
           _open_split(cfg, cfg.imagination_split, cfg.imagination) as img):
         for reader in (sel, img):
             _check_n(cfg.n, reader)
+        out.mkdir(parents=True, exist_ok=True)
         return _run_eval(cfg, device, out, executor, sel, img)
 
 
@@ -251,7 +259,7 @@ def _run_eval(cfg: EvalConfig, device, out: Path, executor: Executor | None, sel
     earlier = earlier_partial(out, key)
     outcomes: dict[str, list[bool]] = earlier["outcomes"] if earlier else {}
     # only now that the splits, checkpoints and σ files are known good
-    clear_earlier_run(out, keep=frozenset(outcomes))
+    clear_earlier_run(out, keep=frozenset(outcomes), keep_partial=earlier is not None)
     results: dict = earlier["results"] if earlier else {"selection": {}, "imagination": {}}
     results |= {"config": json.loads(json.dumps(asdict(cfg), default=str)),  # plain types only
                 "code_version": code_version(), "checkpoints": meta}

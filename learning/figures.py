@@ -123,12 +123,13 @@ def draw_evolution(model, tasks: list, images: list, res, path: Path, n: int = 1
     fig, axes = plt.subplots(len(picks), len(steps), figsize=(1.6 * len(steps), 1.7 * len(picks)), squeeze=False)
     for r, k in enumerate(picks):
         task, image, obstacles = tasks[k], images[k], obstacle_union(tasks[k])
-        for c, s in enumerate(steps):
+        # the steps it took, then its final tool; after an early stop the row's last panels stay empty
+        row = [s for s in steps if s <= int(res.steps[k]) and s != last] + [last]
+        for ax in axes[r, len(row):]:
+            ax.axis("off")
+        for c, s in enumerate(row):
             ax = axes[r, c]
             show_task_image(ax, image)
-            if s > int(res.steps[k]) and c > 0 and s != last:
-                ax.set_title(f"step {s}: stopped", fontsize=6)
-                continue
             verdict = _draw_tool(ax, model, task, res.snapshots[s][k:k + 1], obstacles)
             p_s = float(res.trajectory[min(s, res.trajectory.shape[0] - 1), k])
             mark = "✓" if verdict.feasible else "✗"
@@ -137,7 +138,7 @@ def draw_evolution(model, tasks: list, images: list, res, path: Path, n: int = 1
         axes[r, 0].set_ylabel(names[k] if names else task.scenario, fontsize=7)
     fig.suptitle(f"tool evolution: {title}", fontsize=9)
     fig.tight_layout(rect=(0, 0, 1, 0.98))  # room for the suptitle
-    return save_figure(fig, path, dpi=100)
+    return save_figure(fig, path, dpi=100 if axes.size > 12 else 180)  # a few panels: drawn larger, readable
 
 
 def video_steps(max_steps: int, n: int = 60) -> tuple[int, ...]:

@@ -111,7 +111,9 @@ def write_table1(results: dict, path: Path) -> None:
                                         + (f" with the σ ensemble {v['sigmas']}, an extension" if "sigmas" in v else "")
                                         + ")"
                                         for k, v in results["checkpoints"].items()),
-            f"Evaluation wall time {t.get('total_s', float('nan')):.0f} s.", ""]
+            f"Evaluation wall time {t.get('total_s', float('nan')):.0f} s"
+            + (f", resumed: {', '.join(results['resumed'])} came from the stopped run before"
+               if results.get("resumed") else "") + ".", ""]
     write_text(path, "\n".join(text))
 
 

@@ -10,14 +10,11 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 from models.cameras import IMAGE_SIZE, task_camera
-from sim.specs import TaskSpec
+from sim.specs import WORKSPACE_DEPTH, WORKSPACE_HALF_WIDTH, TaskSpec  # the workspace's red lines [m]
 
 if TYPE_CHECKING:  # dm_control is imported where a model is built: the constants below need none of it
     from dm_control import mjcf
 
-#: Workspace delimited by the three red lines [m] (DESIGN §3): x in [-X, X], y in [y_b, y_b + DEPTH].
-WORKSPACE_HALF_WIDTH = 0.45
-WORKSPACE_DEPTH = 0.60
 #: Red line width [m] (drawn 2 px wide at the task camera's 7.8 mm per pixel).
 LINE_WIDTH = 0.012
 #: Table top half sizes [m]: covers the workspace and the robot's side of the boundary.

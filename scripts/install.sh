@@ -22,7 +22,11 @@ fi
 . .venv/bin/activate
 python -m pip install -q --upgrade pip
 # The CPU build of PyTorch first: a plain `torch` requirement could pull a multi-GB CUDA build. Its
-# index is tried briefly and quietly (machines that cannot reach it use the registry or a local wheel).
-python -m pip install -qq --retries 1 --timeout 20 --extra-index-url https://download.pytorch.org/whl/cpu "torch==2.13.0"
+# index is tried briefly and quietly (machines that cannot reach it use the registry or a local wheel):
+# pip's retry warnings are shown only if the install fails.
+pip_log=$(mktemp)
+python -m pip install -qq --retries 1 --timeout 20 --extra-index-url https://download.pytorch.org/whl/cpu \
+  "torch==2.13.0" 2>"$pip_log" || { cat "$pip_log" >&2; rm -f "$pip_log"; exit 1; }
+rm -f "$pip_log"
 python -m pip install -q -c scripts/constraints.txt -e ".[test]"
 python -c "import torch; torch.version.cuda and print(f'note: a CUDA build of torch {torch.__version__} was installed; toolsynth runs on it, on the CPU too')"

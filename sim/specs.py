@@ -22,6 +22,10 @@ TOOL_KINDS: tuple[str, ...] = ("stick", "hook")
 HOOK_SIDES: tuple[str, ...] = ("left", "right")
 #: Number of texture presets in ``models.tools.TEXTURES`` (kept here so specs need no MuJoCo).
 N_TEXTURES = 8
+#: Workspace delimited by the three red lines [m] (DESIGN §3): x in [-X, X], y in [y_b, y_b + DEPTH]
+#: (``models.world`` draws them; kept here so that a task's target can be checked against them).
+WORKSPACE_HALF_WIDTH = 0.45
+WORKSPACE_DEPTH = 0.60
 
 
 def _positive(owner: str, name: str, value: float, upper: float | None = None) -> None:
@@ -146,6 +150,11 @@ class TaskSpec:
             raise SpecError(
                 f"TaskSpec.target y ({self.target[1]}) must lie beyond the boundary y_b = {self.boundary_y}"
             )
+        x, y = self.target
+        if abs(x) + self.target_radius > WORKSPACE_HALF_WIDTH or y > self.boundary_y + WORKSPACE_DEPTH:
+            raise SpecError(f"TaskSpec.target ({x}, {y}) must lie in the workspace: the button (radius "
+                            f"{self.target_radius}) between the red side lines at x = ±{WORKSPACE_HALF_WIDTH}, its "
+                            f"centre at most {WORKSPACE_DEPTH} beyond the boundary y_b = {self.boundary_y} [m]")
         for o in self.obstacles:
             if not isinstance(o, Box):
                 raise SpecError(f"TaskSpec.obstacles must hold Box records, got {type(o).__name__}")

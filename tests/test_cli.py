@@ -114,7 +114,7 @@ def test_the_packages_give_their_names_and_submodules_on_first_use():
             "assert 'torch' not in sys.modules and 'trimesh' not in sys.modules\n"
             "assert models.tools.footprint is models.footprint and validate.hulls.DEFAULT_CACHE\n"
             "assert 'run_tool' in dir(validate) and learning.ToolSynthModel.__name__ == 'ToolSynthModel'\n"
-            "import sim.dataset\nassert sim.dataset.SPLITS['val'].n_default == 2500 and 'build' in dir(sim.dataset)\n"
+            "from sim.dataset import SPLITS, BuildConfig, SplitReader\nassert SPLITS['val'].n_default == 2500\n"
             "try:\n    models.no_such_name\nexcept AttributeError as exc:\n    print(exc)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "module 'models' has no attribute 'no_such_name'"
@@ -368,15 +368,20 @@ def test_a_stopped_eval_resumes_with_the_methods_it_finished(small_dataset, tiny
     judge_all = experiments.judge_all
     judged: list[int] = []
 
-    def stop_at_the_second_method(*a, **k):
+    def stopping(*a, **k):  # kills while tools are judged: twice at task-driven's, then at the random walk's
         judged.append(1)
-        if len(judged) == 2:
-            raise KeyboardInterrupt  # a kill while the random walk's tools are judged
+        if len(judged) in (1, 2, 4):
+            raise KeyboardInterrupt
         return judge_all(*a, **k)
 
     out = tmp_path / "stopped"
-    monkeypatch.setattr(experiments, "judge_all", stop_at_the_second_method)
+    monkeypatch.setattr(experiments, "judge_all", stopping)
     assert main([*args, "--out", str(out)]) == 130  # "interrupted; re-run the same command to resume"
+    partial = json.loads((out / "partial.json").read_text())
+    assert partial["outcomes"] == {} and "selection_s" in partial["timings"]
+    assert main([*args, "--out", str(out)]) == 130  # stopped again before any method finished: selection kept
+    assert json.loads((out / "partial.json").read_text())["timings"] == partial["timings"]
+    assert main([*args, "--out", str(out)]) == 130
     partial = json.loads((out / "partial.json").read_text())
     assert list(partial["outcomes"]) == ["task-driven"] and "selection_s" in partial["timings"]
     assert not (out / "table1.json").exists() and any((out / "meshes" / "task-driven").glob("*.obj"))
@@ -387,6 +392,7 @@ def test_a_stopped_eval_resumes_with_the_methods_it_finished(small_dataset, tiny
     assert main([*args, "--out", str(out), "--workers", "2"]) == 0  # --workers changes no result: resumed
     table = json.loads((out / "table1.json").read_text())
     assert imagined == [1] and table["resumed"] == ["selection", "task-driven"]  # only the random walk ran again
+    assert "resumed: selection, task-driven came from the stopped run" in (out / "table1.md").read_text()
     for part in ("selection", "imagination", "paired", "n_selection", "n_imagination"):
         assert table[part] == whole[part], part
     assert not (out / "partial.json").exists() and any((out / "meshes" / "task-driven").glob("*.obj"))

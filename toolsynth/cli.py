@@ -1,15 +1,17 @@
-"""The ``toolsynth`` console script: one command, one subcommand per job.
+"""toolsynth: task-driven 3D tool synthesis (Imagine That!, ICLR 2021) with a MuJoCo robot check.
+One command, one subcommand per job:
 
     toolsynth demo --out DIR                     the main job on shipped defaults
     toolsynth data build --split train --out D   build (or resume) a dataset split (--split all: every one)
     toolsynth data info D                        counts per type x label and the fingerprint
     toolsynth data show D --out sheet.png        contact sheet of examples
     toolsynth train --data D --variant both --out RUN   train the model (paper protocol)
-    toolsynth refine-decoder --checkpoint TD.pt --data D --out RUN   sharpen psi' (extension)
+    toolsynth refine-decoder --checkpoint TD.pt --data D --out RUN   sharpen ψ' (extension)
     toolsynth eval --checkpoints TD.pt TU.pt --data D --out DIR   Table 1 and figures
     toolsynth harden --checkpoint TD.pt --data D --out RUN   fine-tune σ on its imagined tools (extension)
     toolsynth ensemble --checkpoint TD.pt --members R4.pt R8.pt --out S.pt   several σ for imagination (extension)
     toolsynth imagine --checkpoint TD.pt --data D/test-imagination --index 0 --out DIR [--robot]
+    toolsynth imagine --checkpoint TD.pt --task T.json --tool W.json --out DIR   from specs (see its --help)
     toolsynth validate --mesh tool.obj --task task.json   try a tool with the JACO arm in MuJoCo
     toolsynth validate --data D --split val --n 1000 --out OUT   2D-vs-sim cross-check
     toolsynth validate --imagined EVAL_OUT --out OUT      robot check of 2D-successful imagined tools
@@ -177,7 +179,9 @@ def cmd_eval(args: argparse.Namespace) -> int:
     cfg = dataclass_from_args(EvalConfig, args)
     results = run_eval(cfg)
     print((Path(cfg.out) / "table1.md").read_text())
-    print(f"evaluation took {results['timings']['total_s']:.0f} s; wrote {cfg.out}/table1.md, table1.json and table1.png")
+    resumed = f" (resumed: {', '.join(results['resumed'])} done before)" if results.get("resumed") else ""
+    print(f"evaluation took {results['timings']['total_s']:.0f} s{resumed}; wrote {cfg.out}/table1.md, table1.json "
+          f"and table1.png")
     return 0
 
 

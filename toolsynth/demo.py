@@ -207,7 +207,7 @@ def run_demo(cfg: DemoConfig) -> Path:
 
     sim_rows = validate_in_sim(tasks, verdicts, imagined, out)
     lines = report_lines(cfg, tasks, verdicts, warm_names, imagined, sim_rows, out)
-    lines += [f"Code {code_version()}, {time.perf_counter() - t0:.1f} s.", ""]
+    lines += [f"Made by toolsynth {code_version()} (`toolsynth --version`) in {time.perf_counter() - t0:.1f} s.", ""]
     report = out / "report.md"
     write_text(report, "\n".join(lines))
     summary = {"tasks": [t.to_dict() for t in tasks], "tools": {n: t.to_dict() for n, t in DEMO_TOOLS},
@@ -273,7 +273,8 @@ def report_lines(cfg: DemoConfig, tasks: list, verdicts: list, warm_names: list[
                   (f"From each task's first infeasible toolkit tool, the {imagined[0]['variant']} model "
                   f"({cfg.checkpoint.name}) imagines a tool by activation maximisation {how}, up to "
                   f"{cfg.max_steps} steps, stop at σ ≥ {imagined[0]['threshold']}{ensemble}); the decoded mesh is "
-                  "judged by the 2D check on its top-down silhouette."), "",
+                  "judged by the 2D check on its top-down silhouette. γ only stops the search: the verdict is "
+                  "the 2D check's, so a tool whose σ stayed below γ may still pass it."), "",
                   "| type | warm start | steps | σ | 2D verdict | mesh | evolution |", "|---|---|---|---|---|---|---|"]
         for name, r in zip(warm_names, imagined):
             v = r["verdict"]
@@ -286,7 +287,8 @@ def report_lines(cfg: DemoConfig, tasks: list, verdicts: list, warm_names: list[
         lines += [f"No checkpoint at {cfg.checkpoint}: imagination skipped.", ""]
     lines += ["## Robot check", "",
               ("Each task's first 2D-feasible toolkit tool, and each 2D-feasible imagined tool, decomposed with "
-              "coacd and held by the JACO arm (mink IK), lowered onto the button in a MuJoCo rollout."), "",
+              "coacd and held by the JACO arm (mink IK), lowered onto the button in a MuJoCo rollout. Filmed, to "
+              "keep the demo short: the first toolkit tool's rollout and every imagined tool's."), "",
               "| type | tool | sim verdict | detail |", "|---|---|---|---|"]
     for r in sim_rows:
         video = f" [video]({r['video']})" if r.get("video") else ""

@@ -35,7 +35,10 @@ class ImagineArgs:
       out: directory for the evolution figure and video, the meshes and the verdict.
       data: a split directory (e.g. data/test-imagination) to take the task and tool from.
       index: task index in --data.
-      task: TaskSpec as JSON text or a .json file (instead of --data), as an earlier run's task.json.
+      task: TaskSpec as JSON text or a .json file (instead of --data), as an earlier run's task.json:
+        e.g. {"scenario": "B", "target": [0.05, 0.35], "obstacles": [{"cx": -0.23, "cy": 0.25, "hx": 0.22,
+        "hy": 0.03}, {"cx": 0.28, "cy": 0.25, "hx": 0.17, "hy": 0.03}]} (metres, the world frame: the
+        boundary at y = 0, the workspace |x| <= 0.45, y <= 0.6; boxes by centre and half sizes).
       tool: ToolSpec as JSON text or a .json file (instead of --data), as an earlier run's tool.json:
         e.g. {"kind": "hook", "handle_length": 0.3, "handle_width": 0.03, "thickness": 0.02,
         "hook_length": 0.1, "hook_side": "left", "texture": 0} (metres; stick or hook, left or right).
@@ -207,9 +210,9 @@ def imagine_one(args: ImagineArgs) -> dict:
     from learning.train_config import resolve_device
     from toolsynth.evolution import write_evolution_video
 
+    task, image, rgb, sil, tool = load_inputs(args)  # bad specs or images are named before torch loads
     model, ck = load_variant(args.checkpoint, resolve_device(args.device))
     sigmas = None if args.sigmas is None else load_sigmas(args.sigmas, model)
-    task, image, rgb, sil, tool = load_inputs(args)
     run = imagine_from_images(model, ck, rgb[None], sil[None], image[None], sigmas, method=args.method,
                               lr=args.lr, max_steps=args.max_steps, threshold=args.threshold, seed=args.seed,
                               optimizer=args.optimizer, random_walk_scale=args.random_walk_scale,

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import functools
+import hashlib
 import subprocess
 from importlib import metadata
 from pathlib import Path
@@ -26,3 +27,19 @@ def code_version() -> str:
     if not commit:
         return version
     return f"{version}+g{commit}{'.dirty' if dirty else ''}"
+
+
+#: The packages whose code makes the results (``source_digest``).
+SOURCE_PACKAGES = ("toolsynth", "sim", "models", "learning", "validate")
+
+
+@functools.cache
+def source_digest() -> str:
+    """SHA-256 of the project's Python sources as they are now, committed or not: two runs with
+    the same digest ran the same code (``code_version`` says only the commit and whether the
+    tree was dirty)."""
+    root = Path(__file__).resolve().parent.parent
+    h = hashlib.sha256()
+    for path in sorted(f for package in SOURCE_PACKAGES for f in (root / package).rglob("*.py")):
+        h.update(path.relative_to(root).as_posix().encode() + b"\0" + path.read_bytes() + b"\0")
+    return h.hexdigest()

@@ -176,6 +176,8 @@ def cli_run(ns: argparse.Namespace, argv: list[str] | None = None) -> int:
         os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
         write_json(args.out, record, sort_keys=True)
     print(json.dumps(record, indent=2, sort_keys=True))
+    print(f"robot check: {verdict.reason}" + ("" if verdict.success else f" ({verdict.detail})")
+          + (f"; rollout video {verdict.video}" if verdict.video else ""), file=sys.stderr)  # stdout stays JSON
     return 0 if verdict.success else 1
 
 

@@ -1,6 +1,7 @@
 """Datasets (DESIGN §4-5): building a split, reading it back, and the torch view of it.
 
-    from sim.dataset import BuildConfig, build, SplitReader, ToolTaskDataset
+    from sim.dataset import BuildConfig, SplitReader, ToolTaskDataset
+    from sim.dataset.build import build           # the module of that name holds the function
     build(BuildConfig("val", "data"))             # or resume it; data/val/manifest.json at the end
     with SplitReader("data/val") as reader: ...    # specs, labels, images, fingerprint
     ToolTaskDataset("data/val")[0]                 # the learning stack's item (needs torch)
@@ -16,16 +17,16 @@ from typing import TYPE_CHECKING
 from toolsynth.lazy import lazy_exports
 
 if TYPE_CHECKING:
-    from sim.dataset.build import BuildConfig, build
+    from sim.dataset.build import BuildConfig
     from sim.dataset.reader import SplitReader
     from sim.dataset.splits import SPLITS, SplitDef, get_split
     from sim.dataset.torch_data import ToolTaskDataset
 
 _MODULES = {  # module: the names it exports
-    "sim.dataset.build": ("BuildConfig", "build"),
+    "sim.dataset.build": ("BuildConfig",),
     "sim.dataset.reader": ("SplitReader",),
     "sim.dataset.splits": ("SPLITS", "SplitDef", "get_split"),
     "sim.dataset.torch_data": ("ToolTaskDataset",),
 }
-__all__ = ["SPLITS", "BuildConfig", "SplitDef", "SplitReader", "ToolTaskDataset", "build", "get_split"]
+__all__ = ["SPLITS", "BuildConfig", "SplitDef", "SplitReader", "ToolTaskDataset", "get_split"]
 __getattr__, __dir__ = lazy_exports(__name__, _MODULES)

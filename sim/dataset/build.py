@@ -113,7 +113,8 @@ class BuildConfig:
 @cache
 def sampler_digest(version: int, types: tuple[str, ...]) -> str:
     """SHA-256 (first 16 hex digits) of the specs that ``sample_tool`` and the task samplers of
-    ``version`` for ``types`` draw from fixed seeds: it changes with the samplers' code or ranges."""
+    ``version`` for ``types`` draw from fixed seeds (32 tools, 8 tasks per type): a change to the
+    samplers' code or ranges changes it unless it leaves all of those draws as they were."""
     h = hashlib.sha256()
     for j in range(32):
         h.update(dumps(sample_tool(np.random.default_rng([0, j]))).encode())
@@ -288,12 +289,15 @@ def _prepare_dir(cfg: BuildConfig) -> None:
                                f"delete {d} to build it anew, or use another --out")
         new = cfg.identity()
         old.setdefault("sampler_version", 1)  # builds from before the field were version 1
+        upgraded = any(key not in old for key in ("types", "samplers"))
         for key in ("types", "samplers"):  # not recorded before; such a build is taken to match
             old.setdefault(key, new[key])
         if old != new:
             diff = ", ".join(f"{k}: {old.get(k)!r} there, {new.get(k)!r} now"
                              for k in sorted(set(new) | set(old)) if old.get(k) != new.get(k))
             raise DatasetError(f"{d} holds a build with different settings ({diff}); use another --out or delete {d}")
+        if upgraded:  # recorded from now on, so later code is checked against this code's samplers
+            store.write_json(ident, new, sort_keys=True)
     else:
         store.write_json(ident, cfg.identity(), sort_keys=True)
     for tmp in [*d.glob("*.tmp"), *d.glob(".*.tmp*")]:  # temporaries left by a kill (older builds: *.tmp)

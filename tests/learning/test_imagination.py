@@ -385,5 +385,6 @@ def test_the_method_table_names_each_method_once_in_the_papers_column_order():
     assert {m for pair in PAIRED for m in pair} <= set(IMAGINATION_METHODS)
     with pytest.raises(LearningError, match="step must be one of"):
         ImaginationMethod("langevin", "Img. Langevin", 4, "k", "task-driven", "langevin", True)
-    with pytest.raises(LearningError, match="None for both"):
-        ImaginationMethod("search", "Img. search", 4, "k", "task-driven", None, False)
+    for variant in ("task-driven", None):  # a step without a model, or a search other than the oracle's
+        with pytest.raises(LearningError, match="None for both for the oracle's search"):
+            ImaginationMethod("search", "Img. search", 4, "k", variant, None, False)

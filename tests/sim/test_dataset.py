@@ -168,6 +168,7 @@ def test_a_build_made_by_other_task_samplers_is_refused(built, tmp_path):
 
 
 def test_a_build_whose_samplers_or_types_changed_since_is_refused(built, tmp_path, monkeypatch):
+    import json
     import shutil
 
     from sim import scenarios
@@ -175,7 +176,11 @@ def test_a_build_whose_samplers_or_types_changed_since_is_refused(built, tmp_pat
     from sim.dataset import splits
 
     shutil.copytree(built[0] / "train", tmp_path / "train")
-    build(small("train", tmp_path), progress=False)  # the same code: resumes (nothing left to do)
+    ident = tmp_path / "train" / "build.json"
+    recorded = json.loads(ident.read_text())
+    ident.write_text(json.dumps({k: v for k, v in recorded.items() if k not in ("types", "samplers")}))
+    build(small("train", tmp_path), progress=False)  # a build from before the fields: resumed, and they are recorded
+    assert json.loads(ident.read_text()) == recorded
     monkeypatch.setitem(scenarios.TOOL_RANGES, "handle_length", (0.15, 0.61))  # another tool sampler
     build_module.sampler_digest.cache_clear()
     with pytest.raises(DatasetError, match="samplers: '[0-9a-f]{16}' there, '[0-9a-f]{16}' now"):

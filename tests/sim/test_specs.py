@@ -36,6 +36,10 @@ def test_bad_task_fields():
         TaskSpec("F", (0.0, 0.3))
     with pytest.raises(SpecError, match="beyond the boundary"):
         TaskSpec("A", (0.0, -0.1))
+    for target in ((0.44, 0.3), (-2.0, 0.3), (0.0, 0.61)):  # the button past a side line, or too far out
+        with pytest.raises(SpecError, match=r"must lie in the workspace: the button \(radius 0.015\) between"):
+            TaskSpec("A", target)
+    TaskSpec("A", (-0.435, 0.6))  # the button's edge on a side line, its centre at the lines' far end
     with pytest.raises(SpecError, match="hx"):
         Box(0.0, 0.2, -0.1, 0.1)
 

@@ -113,8 +113,9 @@ def test_tool_driven_into_an_obstacle_is_a_collision(cfg):
 
 
 def test_target_out_of_reach_is_unreachable(cfg):
-    task = TaskSpec("A", (1.1, 0.3))  # the grasp would be 1.2 m from the base
-    verdict = run_tool(task, tool_mesh(STICK), pose_at(task, (0.0, 0.2), 0.0), cfg)
+    task = TaskSpec("A", (0.0, 0.3))
+    far = Pose(1.1, 0.1, 0.0, (0.0, 0.2))  # the tool held 1.1 m to the side: the grasp 1.2 m from the base
+    verdict = run_tool(task, tool_mesh(STICK), far, cfg)
     assert verdict.reason == "unreachable", verdict.detail
 
 
@@ -227,6 +228,9 @@ def test_cli_writes_verdict_and_video(cfg, tmp_path, capsys):
     verdict = json.loads(out.read_text())
     assert code == 0 and verdict["reason"] == "success", verdict
     assert video.stat().st_size > 10_000
+    printed = capsys.readouterr()
+    assert json.loads(printed.out) == verdict  # stdout is the verdict's JSON, the summary on stderr
+    assert printed.err.strip() == f"robot check: success; rollout video {video}"
     assert cli_main(["--mesh", str(tmp_path / "none.stl"), "--task", json.dumps(task.to_dict())]) == 2
     assert "does not exist" in capsys.readouterr().err
 
