@@ -105,6 +105,10 @@ class ImagineArgs:
             raise SpecError(f"--sigmas steers the gradient method only, not --method {self.method}")
         if not 0 <= self.view < N_VIEWS:
             raise SpecError(f"--view must be in [0, {N_VIEWS}), got {self.view}")
+        if self.task is not None:  # the specs are checked here, before torch and MuJoCo load
+            TaskSpec.from_dict(json_object(self.task, "--task", SpecError))
+        if self.tool is not None:
+            ToolSpec.from_dict(json_object(self.tool, "--tool", SpecError))
         from learning.config import as_flags
         from learning.imagine_config import ImagineConfig
 
@@ -210,7 +214,7 @@ def imagine_one(args: ImagineArgs) -> dict:
     from learning.train_config import resolve_device
     from toolsynth.evolution import write_evolution_video
 
-    task, image, rgb, sil, tool = load_inputs(args)  # bad specs or images are named before torch loads
+    task, image, rgb, sil, tool = load_inputs(args)  # a bad image or --index is named before the model loads
     model, ck = load_variant(args.checkpoint, resolve_device(args.device))
     sigmas = None if args.sigmas is None else load_sigmas(args.sigmas, model)
     run = imagine_from_images(model, ck, rgb[None], sil[None], image[None], sigmas, method=args.method,
