@@ -26,9 +26,9 @@ from collections.abc import Callable
 
 import numpy as np
 
-from models.world import WORKSPACE_HALF_WIDTH as XW
 from sim.errors import SpecError
 from sim.specs import HOOK_SIDES, N_TEXTURES, SCENARIO_TYPES, Box, TaskSpec, ToolSpec
+from sim.specs import WORKSPACE_HALF_WIDTH as XW
 
 #: Tool parameter ranges [m] (DESIGN §3: sticks and L-hooks of varying dimensions).
 TOOL_RANGES = {

@@ -22,9 +22,9 @@ from scipy import ndimage
 
 from models.cameras import IMAGE_SIZE, task_camera
 from models.world import LINE_WIDTH
-from models.world import WORKSPACE_HALF_WIDTH as XW
 from sim.errors import SpecError
 from sim.scenarios import B_TARGET_SPREAD, OBSTACLE_HEIGHT
+from sim.specs import WORKSPACE_HALF_WIDTH as XW
 from sim.specs import Box, TaskSpec
 
 #: How far [0-255] a pixel's own channel must stand above the others to count as that colour:

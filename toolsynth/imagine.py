@@ -14,6 +14,7 @@ proving pose (``pose.json``) for ``toolsynth validate``, and the model's input i
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
@@ -105,10 +106,7 @@ class ImagineArgs:
             raise SpecError(f"--sigmas steers the gradient method only, not --method {self.method}")
         if not 0 <= self.view < N_VIEWS:
             raise SpecError(f"--view must be in [0, {N_VIEWS}), got {self.view}")
-        if self.task is not None:  # the specs are checked here, before torch and MuJoCo load
-            TaskSpec.from_dict(json_object(self.task, "--task", SpecError))
-        if self.tool is not None:
-            ToolSpec.from_dict(json_object(self.tool, "--tool", SpecError))
+        _ = self.task_spec, self.tool_spec  # read and checked here, before torch and MuJoCo load
         from learning.config import as_flags
         from learning.imagine_config import ImagineConfig
 
@@ -118,6 +116,16 @@ class ImagineArgs:
                           random_walk_scale=self.random_walk_scale)
         except LearningError as exc:
             raise as_flags(exc) from None
+
+    @cached_property
+    def task_spec(self) -> TaskSpec | None:
+        """``--task`` read and checked (None when not given)."""
+        return None if self.task is None else TaskSpec.from_dict(json_object(self.task, "--task", SpecError))
+
+    @cached_property
+    def tool_spec(self) -> ToolSpec | None:
+        """``--tool`` read and checked (None when not given)."""
+        return None if self.tool is None else ToolSpec.from_dict(json_object(self.tool, "--tool", SpecError))
 
 
 def read_image(path: Path, what: str) -> np.ndarray:
@@ -169,7 +177,7 @@ def load_inputs(args: ImagineArgs) -> tuple[TaskSpec, np.ndarray, np.ndarray, np
     else:
         from sim.render import TaskRenderer
 
-        task = TaskSpec.from_dict(json_object(args.task, "--task", SpecError))
+        task = args.task_spec
         renderer = TaskRenderer()
         image = renderer.render(task)
         renderer.close()
@@ -185,7 +193,7 @@ def load_inputs(args: ImagineArgs) -> tuple[TaskSpec, np.ndarray, np.ndarray, np
     from models.tools import tool_mesh
     from sim.render import render_tool_views
 
-    tool = ToolSpec.from_dict(json_object(args.tool, "--tool", SpecError))
+    tool = args.tool_spec
     rgb, sil = render_tool_views(tool_mesh(tool), tool.texture)
     return task, image, rgb[args.view], sil[args.view], tool
 

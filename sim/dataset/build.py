@@ -289,14 +289,13 @@ def _prepare_dir(cfg: BuildConfig) -> None:
                                f"delete {d} to build it anew, or use another --out")
         new = cfg.identity()
         old.setdefault("sampler_version", 1)  # builds from before the field were version 1
-        upgraded = any(key not in old for key in ("types", "samplers"))
-        for key in ("types", "samplers"):  # not recorded before; such a build is taken to match
-            old.setdefault(key, new[key])
+        unrecorded = {key: new[key] for key in ("types", "samplers") if key not in old}
+        old |= unrecorded  # recorded only since then: such a build is taken to match
         if old != new:
             diff = ", ".join(f"{k}: {old.get(k)!r} there, {new.get(k)!r} now"
                              for k in sorted(set(new) | set(old)) if old.get(k) != new.get(k))
             raise DatasetError(f"{d} holds a build with different settings ({diff}); use another --out or delete {d}")
-        if upgraded:  # recorded from now on, so later code is checked against this code's samplers
+        if unrecorded:  # recorded from now on, so later code is checked against this code's samplers
             store.write_json(ident, new, sort_keys=True)
     else:
         store.write_json(ident, cfg.identity(), sort_keys=True)
