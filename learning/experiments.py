@@ -116,10 +116,11 @@ def clear_earlier_run(out: Path, keep: frozenset[str] = frozenset(), keep_partia
 def resume_key(cfg: EvalConfig, device, readers) -> str:
     """What an evaluation's results depend on: its settings (not ``--out`` or ``--workers``, which
     change none, nor the order of ``--methods``), the device, the checkpoint and σ files' contents,
-    the fingerprints of the splits it reads (train's too, for a latent region) and the source code
-    (``toolsynth.version.source_digest``). A stopped run is resumed only by a run of the same key."""
+    the fingerprints of the splits it reads (train's too, for a latent region), the source code
+    (``toolsynth.version.source_digest``) and the libraries' versions. A stopped run is resumed only
+    by a run of the same key."""
     from sim.dataset.reader import SplitReader
-    from toolsynth.version import source_digest
+    from toolsynth.version import library_versions, source_digest
 
     settings = json.loads(json.dumps(asdict(cfg), default=str))
     for name in ("out", "workers"):
@@ -133,7 +134,7 @@ def resume_key(cfg: EvalConfig, device, readers) -> str:
     if cfg.latent_region and cfg.imagination:  # the region is fitted to training latents
         with SplitReader(Path(cfg.data) / "train") as train:
             data.append(train.manifest["fingerprint"])
-    text = json.dumps([settings, str(device), files, data, source_digest()], sort_keys=True)
+    text = json.dumps([settings, str(device), files, data, source_digest(), library_versions()], sort_keys=True)
     return hashlib.sha256(text.encode()).hexdigest()
 
 
@@ -159,21 +160,32 @@ def run_eval(cfg: EvalConfig) -> dict:
     out = Path(cfg.out)
     with (judge_workers(cfg.workers) as executor, _open_split(cfg, "test-selection", cfg.selection) as sel,
           _open_split(cfg, cfg.imagination_split, cfg.imagination) as img):
-        for reader in (sel, img):
-            _check_n(cfg.n, reader)
+        _check_n(cfg.n, sel, "tasks")
+        _check_n(cfg.n, img, "infeasible items")
         out.mkdir(parents=True, exist_ok=True)
         return _run_eval(cfg, device, out, executor, sel, img)
 
 
-def _check_n(n: int, reader) -> None:
+def _check_n(n: int, reader, what: str) -> None:
     """``--n`` spreads evenly over the types a split holds, or the per-type rates would weigh them
-    unevenly."""
+    unevenly, and each type must have its share (of the split's tasks, or of its infeasible items,
+    which imagination starts from)."""
     if reader is None:
         return
-    types = [SCENARIO_TYPES[t] for t in sorted(set(reader.scenario.tolist()))]
-    if n % len(types):
-        raise LearningError(f"--n must be 0 (every instance) or a multiple of {len(types)} (the same number of each "
-                            f"type {', '.join(types)} of {reader.split}), got {n}")
+    scenario = np.asarray(reader.scenario)
+    if what == "infeasible items":
+        scenario = scenario[item_labels(reader) == 0]
+    counts = {SCENARIO_TYPES[t]: int(c) for t, c in zip(*np.unique(scenario, return_counts=True))}
+    if not counts:
+        raise LearningError(f"{reader.split} holds no {what} to evaluate on")
+    if n % len(counts):
+        raise LearningError(f"--n must be 0 (every instance) or a multiple of {len(counts)} (the same number of each "
+                            f"type {', '.join(counts)} of {reader.split}), got {n}")
+    short = {t: c for t, c in counts.items() if c < n // len(counts)}
+    if short:
+        raise LearningError(f"--n {n} takes {n // len(counts)} {what} of each type, but {reader.split} holds only "
+                            + ", ".join(f"{c} of {t}" for t, c in short.items())
+                            + f"; give at most --n {len(counts) * min(counts.values())} (or 0 for all)")
 
 
 def _open_split(cfg: EvalConfig, split: str, needed: bool):
@@ -207,8 +219,8 @@ def _selection(cfg: EvalConfig, sel, models: dict, device, idx: list[int], table
     from sim.dataset.torch_data import ToolTaskDataset
 
     t0 = time.perf_counter()
-    dataset = Subset(ToolTaskDataset(sel, seed=cfg.seed), idx)
-    for variant, model in models.items():
+    for variant, model in models.items():  # each model's tool views at the size its ψ reads
+        dataset = Subset(ToolTaskDataset(sel, tool_size=model.cfg.view_size, seed=cfg.seed), idx)
         r = select_tools(model, dataset, device=device, mirror=cfg.selection_mirror)
         table[variant] = {k: v.to_dict() for k, v in rates_by_type(r["correct"], r["types"]).items()}
     timings["selection_s"] = time.perf_counter() - t0
@@ -220,8 +232,8 @@ def _imagination_summary(success: list[bool], types: list[str], res: ImagineResu
     success given that, and the 2D check's reasons."""
     reached = res.reached.tolist()
     out: dict = {k: v.to_dict() for k, v in rates_by_type(success, types).items()}
-    out["sigma_reached"] = float(res.reached.float().mean())
-    out["median_steps"] = float(res.steps.float().median())
+    out["sigma_reached"] = float(res.reached.double().mean())
+    out["median_steps"] = float(np.median(res.steps.cpu().numpy()))  # torch's median is the lower middle value
     out["success_given_reached"] = {
         key: Rate(sum(ok for ok, r in zip(success, reached) if r == want), reached.count(want)).to_dict()
         for key, want in (("reached", True), ("not_reached", False))}
@@ -280,7 +292,6 @@ def _run_eval(cfg: EvalConfig, device, out: Path, executor: Executor | None, sel
 
     idx = imagination_instances(img, cfg.n) if img is not None else []
     types = [SCENARIO_TYPES[int(img.scenario[i])] for i in idx]
-    img_ds = Subset(ToolTaskDataset(img, seed=cfg.seed), idx) if img is not None else None
     encoded: dict[str, tuple[Tensor, Tensor, Region]] = {}
     for spec in IMAGINATION_METHOD_TABLE:
         method, variant = spec.name, spec.variant
@@ -291,6 +302,7 @@ def _run_eval(cfg: EvalConfig, device, out: Path, executor: Executor | None, sel
         model = models[variant]
         if variant not in encoded:  # the random walk reuses the task-driven encodings and region
             region = fit_region(model, Path(cfg.data), cfg.latent_region, cfg.latent_space, device, cfg.seed)
+            img_ds = Subset(ToolTaskDataset(img, tool_size=model.cfg.view_size, seed=cfg.seed), idx)
             encoded[variant] = (*encode_instances(model, img_ds, device), region)
         z0, zg, region = encoded[variant]
         icfg = cfg.imagine_config(spec.step)
@@ -330,9 +342,9 @@ def _run_eval(cfg: EvalConfig, device, out: Path, executor: Executor | None, sel
     results["peak_memory_gb"] = peak_memory_gb()
     results["n_selection"], results["n_imagination"] = len(sel_idx), len(idx)
     write_json(out / "table1.json", results)
-    (out / PARTIAL).unlink(missing_ok=True)
     write_table1(results, out / "table1.md")
     draw_table1(results, out / "table1.png")
+    (out / PARTIAL).unlink(missing_ok=True)  # last: a run stopped before here resumes with its results
     return results
 
 

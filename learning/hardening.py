@@ -105,8 +105,9 @@ def _harden(cfg: HardenConfig, executor: Executor | None) -> dict:
     model, base = load_variant(cfg.checkpoint, device)
     sigma = model.classifier
     opt = torch.optim.Adam(sigma.parameters(), lr=cfg.lr)
-    train = ToolTaskDataset(Path(cfg.data) / "train", seed=cfg.seed)
-    val = ToolTaskDataset(Path(cfg.data) / "val", seed=cfg.seed)
+    size = model.cfg.view_size
+    train = ToolTaskDataset(Path(cfg.data) / "train", tool_size=size, seed=cfg.seed)
+    val = ToolTaskDataset(Path(cfg.data) / "val", tool_size=size, seed=cfg.seed)
     infeasible = np.nonzero(item_labels(train.reader) == 0)[0]
     order = np.random.default_rng(cfg.seed).permutation(infeasible)
     if cfg.rounds * cfg.items > len(order):
@@ -206,7 +207,8 @@ def _mine(cfg: HardenConfig, model, train, items: list[int], region, pool: _Pair
     pool = _Pairs(torch.cat([pool.zg, mined.zg[torch.as_tensor(rows, device=device)]]),
                   torch.cat([pool.zt, z.to(device)]), torch.cat([pool.y, y]))
     final = slice(len(rows) - len(items), len(rows))  # each instance's final latent comes last
-    return pool, {"sigma_reached": float(res.reached.float().mean()), "median_steps": float(res.steps.float().median()),
+    return pool, {"sigma_reached": float(res.reached.double().mean()),
+                  "median_steps": float(np.median(res.steps.cpu().numpy())),
                   "judged": len(rows), "feasible_share": float(y.float().mean()),
                   "final_feasible_share": float(y[final].float().mean()), "imagine_judge_s": time.perf_counter() - t0}
 

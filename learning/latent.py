@@ -110,7 +110,7 @@ def fit_region(model, data: Path, variance: float, space: str, device, seed: int
 
     if not variance:
         return None
-    train = ToolTaskDataset(Path(data) / "train", seed=seed)
+    train = ToolTaskDataset(Path(data) / "train", tool_size=model.cfg.view_size, seed=seed)
     # evenly spaced, not stratified (learning.data.stratified): over the split's type x label order
     # some groups get half the items of others. Kept so, as the shipped hardened σ and every
     # committed evaluation in principal coordinates were made with this region.

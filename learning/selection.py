@@ -45,8 +45,11 @@ def select_tools(model: ToolSynthModel, dataset, batch_size: int = 32, device: s
 
 
 def _scores(model: ToolSynthModel, task: torch.Tensor, rgb: torch.Tensor, sil: torch.Tensor) -> torch.Tensor:
-    """(B, T) σ's success probability of T tools (views (B, T, 3, S, S)) on B task images."""
+    """(B, T) σ's success probability of T tools (views (B, T, 3, S, S)) on B task images, in float64:
+    in float32 it is exactly 1 beyond a logit margin of about 17, and argmax would pick the first of
+    two such tools."""
     B, T = rgb.shape[:2]
     z_tool = model.encode_tool(rgb.flatten(0, 1), sil.flatten(0, 1))  # (B*T, D)
     z_task = model.encode_task(task)  # (B, 256)
-    return model.success_probability(z_task.repeat_interleave(T, 0), z_tool).view(B, T).cpu()
+    logits = model.logits(z_task.repeat_interleave(T, 0), z_tool).double()
+    return torch.sigmoid(logits[:, 1] - logits[:, 0]).view(B, T).cpu()  # = softmax's success share

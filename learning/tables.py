@@ -41,7 +41,7 @@ def table1_markdown(results: dict) -> str:
         cells = []
         for exp, method, _ in COLUMNS:
             d = results[exp].get(method, {}).get(r)
-            cells.append(_rate(d).percent() if d else "n/a")
+            cells.append(_rate(d).percent() if d else "n/a" if method not in results[exp] else "–")  # ran, N = 0
             extreme |= bool(d) and int(d["n"]) > 0 and int(d["successes"]) in (0, int(d["n"]))
         name = "**total**" if r == "total" else r
         lines.append(f"| {name} | {n_sel} | {n_img} | " + " | ".join(cells) + " |")
@@ -105,7 +105,7 @@ def write_table1(results: dict, path: Path) -> None:
     mirror = "; selection scores each tool on the pair and on its mirror image (an extension)"
     text = ["# Table 1: tool selection and tool imagination", "",
             "Success in percent, mean ± 95% confidence interval (normal approximation, as the paper). "
-            + imagination + (mirror if cfg.get("selection_mirror") else "") + "; n/a = not run.", "",
+            + imagination + (mirror if cfg.get("selection_mirror") else "") + "; n/a = not run, – = no instances of the type.", "",
             table1_markdown(results), "",
             "Checkpoints: " + ", ".join(f"{k} step {v['step']} ({v['path']}"
                                         + (f" with the σ ensemble {v['sigmas']}, an extension" if "sigmas" in v else "")

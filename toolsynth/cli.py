@@ -32,7 +32,7 @@ from pathlib import Path
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 from toolsynth.cliutil import OutPathError, add_dataclass_args, check_out, dataclass_from_args
-from toolsynth.version import code_version
+from toolsynth.version import code_version, library_versions
 
 
 def cmd_data_build(args: argparse.Namespace) -> int:
@@ -98,8 +98,6 @@ def cmd_data_show(args: argparse.Namespace) -> int:
 
 
 def cmd_doctor(args: argparse.Namespace) -> int:
-    from importlib import metadata
-
     import numpy as np
 
     from sim.render import TaskRenderer
@@ -109,11 +107,8 @@ def cmd_doctor(args: argparse.Namespace) -> int:
     print(f"toolsynth {code_version()}")
     img = TaskRenderer().render(sample_task("A", np.random.default_rng(0)))
     print(f"MUJOCO_GL={backend}: rendered a {img.shape[0]}x{img.shape[1]} task image")
-    for pkg in ("mujoco", "dm-control", "torch", "coacd", "mink", "trimesh", "shapely", "h5py"):
-        try:
-            print(f"{pkg} {metadata.version(pkg)}")
-        except metadata.PackageNotFoundError:
-            print(f"{pkg} not installed")
+    for pkg, version in library_versions().items():
+        print(f"{pkg} {version or 'not installed'}")
     return 0
 
 

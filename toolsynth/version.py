@@ -43,3 +43,18 @@ def source_digest() -> str:
     for path in sorted(f for package in SOURCE_PACKAGES for f in (root / package).rglob("*.py")):
         h.update(path.relative_to(root).as_posix().encode() + b"\0" + path.read_bytes() + b"\0")
     return h.hexdigest()
+
+
+#: The libraries whose versions ``toolsynth doctor`` prints and a resumed evaluation must share.
+LIBRARIES = ("mujoco", "dm-control", "torch", "numpy", "coacd", "mink", "trimesh", "shapely", "h5py")
+
+
+def library_versions() -> dict[str, str | None]:
+    """{library: installed version, or None where it is not installed} of ``LIBRARIES``."""
+    out: dict[str, str | None] = {}
+    for pkg in LIBRARIES:
+        try:
+            out[pkg] = metadata.version(pkg)
+        except metadata.PackageNotFoundError:
+            out[pkg] = None
+    return out
