@@ -140,7 +140,7 @@ class TaskSpec:
 
     def __post_init__(self) -> None:
         _choice("TaskSpec", "scenario", self.scenario, SCENARIO_TYPES)
-        if len(self.target) != 2:
+        if not isinstance(self.target, (tuple, list)) or len(self.target) != 2:
             raise SpecError(f"TaskSpec.target must be (x, y) [m], got {self.target!r}")
         for v in self.target:
             _finite("TaskSpec", "target", v)
@@ -176,7 +176,13 @@ class TaskSpec:
         obstacles = d.get("obstacles", ())
         if not isinstance(obstacles, list | tuple):
             raise SpecError(f"TaskSpec: obstacles must be a list of boxes, got {type(obstacles).__name__}")
-        d["obstacles"] = tuple(_from_dict(Box, o) for o in obstacles)
+        boxes = []
+        for i, o in enumerate(obstacles):
+            try:
+                boxes.append(_from_dict(Box, o))
+            except SpecError as exc:
+                raise SpecError(f"TaskSpec.obstacles[{i}]: {exc}") from None
+        d["obstacles"] = tuple(boxes)
         return _from_dict(cls, d)
 
 

@@ -434,19 +434,20 @@ def main(argv: list[str] | None = None) -> int:
                         "%(message)s", force=True)
     for package in PACKAGES:
         logging.getLogger(package).setLevel(logging.DEBUG if args.verbose else logging.INFO)
-    if args.command == "validate":
-        import validate
-
-        return validate.cli_main(argv[argv.index("validate") + 1:])
     try:
+        if args.command == "validate":  # its own parser and errors (validate.cli)
+            import validate
+
+            return validate.cli_main(argv[argv.index("validate") + 1:])
         if getattr(args, "out", None) is not None:
             check_out(args.out, getattr(args, "out_kind", "dir"))
         return int(args.func(args) or 0)
     except _errors() as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print("interrupted; re-run the same command to resume", file=sys.stderr)
+    except KeyboardInterrupt:  # the robot check keeps its hull cache, not its verdicts
+        print("interrupted" + ("" if args.command == "validate" else "; re-run the same command to resume"),
+              file=sys.stderr)
         return 130
 
 

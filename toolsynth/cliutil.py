@@ -190,6 +190,17 @@ def json_object(value: str, flag: str, error: type[Exception] = ValueError, form
     return data
 
 
+def spec_from_json(cls: type, value: str, flag: str, error: type[Exception] = ValueError, forms: str = ""):
+    """``cls.from_dict`` of ``json_object(value, flag, ...)``; a spec it refuses raises ``error``
+    naming the flag and its file (or "inline JSON") before what is wrong."""
+    data = json_object(value, flag, error, forms)
+    try:
+        return cls.from_dict(data)
+    except ValueError as exc:  # sim.specs.SpecError
+        source = value if os.path.isfile(value) else "inline JSON"
+        raise error(f"{flag} {source}: {exc}") from None
+
+
 def command_line(argv: list[str] | None = None) -> str:
     """``python`` and ``argv`` (default ``sys.argv``) as one shell-quoted line, the command a
     result file records: pasted back into a shell it runs the same, empty arguments included."""

@@ -24,7 +24,7 @@ from models.cameras import N_TOOL_VIEWS as N_VIEWS
 from sim.dataset.store import atomic_path
 from sim.errors import SpecError
 from sim.specs import TaskSpec, ToolSpec
-from toolsynth.cliutil import json_object
+from toolsynth.cliutil import spec_from_json
 
 
 @dataclass(frozen=True)
@@ -120,12 +120,12 @@ class ImagineArgs:
     @cached_property
     def task_spec(self) -> TaskSpec | None:
         """``--task`` read and checked (None when not given)."""
-        return None if self.task is None else TaskSpec.from_dict(json_object(self.task, "--task", SpecError))
+        return None if self.task is None else spec_from_json(TaskSpec, self.task, "--task", SpecError)
 
     @cached_property
     def tool_spec(self) -> ToolSpec | None:
         """``--tool`` read and checked (None when not given)."""
-        return None if self.tool is None else ToolSpec.from_dict(json_object(self.tool, "--tool", SpecError))
+        return None if self.tool is None else spec_from_json(ToolSpec, self.tool, "--tool", SpecError)
 
 
 def read_image(path: Path, what: str) -> np.ndarray:

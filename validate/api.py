@@ -71,7 +71,8 @@ def run_tool(task: TaskSpec, mesh: Any, pose: Pose | None = None, cfg: ValidateC
       pose: the planar pose to try, typically the 2D check's proving pose; None searches the
         2D check's pose set (``validate.poses``).
       cfg: the configs of every stage.
-      video: write the reported attempt's rollout to this MP4 path.
+      video: write the reported attempt's rollout to this MP4 path (when that fails, the verdict
+        has no video and a note goes to stderr).
       footprint: the tool's top-down polygon for the pose search (default: from the hulls).
 
     Returns:
@@ -120,7 +121,12 @@ def run_tool(task: TaskSpec, mesh: Any, pose: Pose | None = None, cfg: ValidateC
         which = " and ".join(([] if pose is None else ["the given pose"])
                              + ([f"{ranked_before} ranked pose{'s' * (ranked_before > 1)}"] if ranked_before else []))
         detail += f"; at pose {len(attempts)} tried: {which} failed ({', '.join(before)})"
-    path = _record(scene, task, fp, chosen, z_min, cfg, video) if video else None
+    path = None
+    if video:
+        try:
+            path = _record(scene, task, fp, chosen, z_min, cfg, video)
+        except Exception as exc:  # noqa: BLE001 - a video is a by-product: the verdict stands without it
+            print(f"toolsynth validate: no video {video}: {type(exc).__name__}: {exc}", file=sys.stderr)
     stats["total"] = clock.total()
     return SimVerdict(chosen.reason == SUCCESS, chosen.reason, detail, chosen.pose, stats, path)
 

@@ -40,7 +40,8 @@ class ArmConfig:
     """Where the arm stands and how its hand is closed.
 
     Attributes:
-      base_xy: base position on the table [m], behind the boundary (y < y_b). 0.45 m behind it
+      base_xy: base position on the table [m] from the boundary's centre (0, y_b), so the arm
+        stands behind the boundary of any task (y < 0). 0.45 m behind it
         the IK reached all of 110 random grasps 6.5-18 cm behind y_b across x in [-0.45, 0.45]
         (yaw within 57 deg); at 0.35 m the elbow had to cross y_b for a quarter of those in front
         of the base.
@@ -59,6 +60,8 @@ class ArmConfig:
     def __post_init__(self) -> None:
         if len(self.base_xy) != 2 or not np.isfinite(self.base_xy).all():
             raise ConfigError(f"ArmConfig.base_xy must be a finite (x, y) [m], got {self.base_xy!r}")
+        if not self.base_xy[1] < 0:
+            raise ConfigError(f"ArmConfig.base_xy y must be negative, behind the boundary [m], got {self.base_xy[1]}")
         if not 0.0 <= self.finger_close <= 1.0:
             raise ConfigError(f"ArmConfig.finger_close must be in [0, 1], got {self.finger_close}")
 

@@ -1,9 +1,10 @@
 """Validate many (task, mesh, pose) items in worker processes; a bad item never stops the batch.
 
 Each item runs ``validate.run_tool`` in a worker; a ``ValidateError`` (bad mesh, scene that does not
-compile) or any other exception becomes an ``error`` verdict for that item. A worker that dies
-outright (a crash in native code) is replaced, and the items it may have held are retried one at
-a time, so the one that kills a worker is the only one marked. Any ``concurrent.futures``
+compile) or any other exception becomes an ``error`` verdict for that item, and so does a failure of
+the executor itself. A worker that dies outright (a crash in native code) breaks the pool: the
+items it may have held are rerun in a fresh one, and the first alone where none finishes before the
+next crash, so the one that kills a worker is the only one marked. Any ``concurrent.futures``
 executor can be passed in (a distributed one included); items and configs are plain, picklable
 records.
 """
@@ -61,13 +62,18 @@ def validate_item(item: BatchItem, cfg: ValidateConfig, video_dir: str | None = 
     video = None if video_dir is None else os.path.join(video_dir, f"{_safe(item.key)}.mp4")
     try:
         verdict = run_tool(item.task, item.mesh, item.pose, cfg, video=video, footprint=item.footprint)
-    except ValidateError as exc:
-        verdict = SimVerdict(False, ERROR, f"{type(exc).__name__}: {exc}", item.pose)
-    except Exception as exc:  # noqa: BLE001 - a batch must finish: report the failure with where it happened
-        where = traceback.extract_tb(exc.__traceback__)[-1]
-        verdict = SimVerdict(False, ERROR, f"internal {type(exc).__name__}: {exc} ({where.filename}:{where.lineno})",
-                             item.pose)
+    except Exception as exc:  # noqa: BLE001 - a batch must finish
+        verdict = error_verdict(exc, item.pose)
     return BatchResult(item.key, verdict)
+
+
+def error_verdict(exc: Exception, pose: Pose | None) -> SimVerdict:
+    """The ``error`` verdict of a tool whose check raised: a ``ValidateError`` (bad input) by its
+    message, anything else as internal, with where it happened."""
+    if isinstance(exc, ValidateError):
+        return SimVerdict(False, ERROR, f"{type(exc).__name__}: {exc}", pose)
+    where = traceback.extract_tb(exc.__traceback__)[-1]
+    return SimVerdict(False, ERROR, f"internal {type(exc).__name__}: {exc} ({where.filename}:{where.lineno})", pose)
 
 
 def run_batch(items: Iterable[BatchItem], workers: int = 1, cfg: ValidateConfig | None = None,
@@ -108,28 +114,46 @@ def run_batch(items: Iterable[BatchItem], workers: int = 1, cfg: ValidateConfig 
 
 def _run_pool(items: list[BatchItem], workers: int, cfg: ValidateConfig, video_dir: str | None,
               done: Callable[[BatchResult], None], executor: Executor | None) -> None:
-    pool = executor if executor is not None else _new_pool(workers)
-    suspects: list[BatchItem] = []
+    """Runs the items in ``executor`` (or a pool of ``workers``), then reruns those a dying worker took
+    with it in fresh pools of ``workers``; when no item of a rerun finishes before the next crash,
+    the first is run alone, so every round settles at least one item and only a culprit is marked."""
+    suspects = _run_round(executor if executor is not None else _new_pool(workers), items, cfg, video_dir, done,
+                          shutdown=executor is None)
+    while suspects:
+        broken = _run_round(_new_pool(workers), suspects, cfg, video_dir, done, shutdown=True)
+        if len(broken) == len(suspects):
+            first, *broken = broken
+            if _run_round(_new_pool(1), [first], cfg, video_dir, done, shutdown=True):
+                done(BatchResult(first.key, SimVerdict(False, ERROR, "the worker process died (a crash in native code)",
+                                                       first.pose)))
+        suspects = broken
+
+
+def _run_round(pool: Executor, items: list[BatchItem], cfg: ValidateConfig, video_dir: str | None,
+               done: Callable[[BatchResult], None], shutdown: bool) -> list[BatchItem]:
+    """Runs the items in ``pool``; returns those lost to a worker that died (the pool is then broken).
+    Any other failure of the executor (a lost remote worker, a timeout) is that item's error verdict."""
+    broken: list[BatchItem] = []
     try:
-        futures: dict[Future, BatchItem] = {pool.submit(validate_item, it, cfg, video_dir): it for it in items}
-        for fut, it in futures.items():
+        futures: list[tuple[Future, BatchItem]] = []
+        for k, it in enumerate(items):
+            try:
+                futures.append((pool.submit(validate_item, it, cfg, video_dir), it))
+            except BrokenProcessPool:  # a worker died while the rest were being submitted
+                broken += items[k:]
+                break
+        for fut, it in futures:
             try:
                 done(fut.result())
             except BrokenProcessPool:
-                suspects.append(it)
+                broken.append(it)
+            except Exception as exc:  # noqa: BLE001 - the executor's failure, not the item's: keep the rest
+                done(BatchResult(it.key, SimVerdict(False, ERROR, f"the executor failed on this item: "
+                                                                  f"{type(exc).__name__}: {exc}", it.pose)))
     finally:
-        if executor is None:
+        if shutdown:
             pool.shutdown(wait=True, cancel_futures=True)
-    # A dead worker breaks every pending future: retry each alone, so only the culprit is marked.
-    for it in suspects:
-        solo = _new_pool(1)
-        try:
-            done(solo.submit(validate_item, it, cfg, video_dir).result())
-        except BrokenProcessPool:
-            done(BatchResult(it.key, SimVerdict(False, ERROR, "the worker process died (a crash in native code)",
-                                                it.pose)))
-        finally:
-            solo.shutdown(wait=True, cancel_futures=True)
+    return broken
 
 
 def _new_pool(workers: int) -> ProcessPoolExecutor:

@@ -25,7 +25,7 @@ from typing import TYPE_CHECKING
 
 from sim.dataset.store import json_safe, write_json
 from sim.specs import Pose, TaskSpec
-from toolsynth.cliutil import add_dataclass_args, check_out, dataclass_from_args, json_object
+from toolsynth.cliutil import add_dataclass_args, check_out, dataclass_from_args, spec_from_json
 from validate.errors import ConfigError, ValidateError
 
 if TYPE_CHECKING:
@@ -186,7 +186,7 @@ def _run_single(args: ValidateArgs):
     from validate.dataset import open_split, pair_at, parse_task_ref
 
     ref = parse_task_ref(args.task)
-    pose = None if args.pose is None else Pose.from_dict(json_object(args.pose, "--pose", ConfigError))
+    pose = None if args.pose is None else spec_from_json(Pose, args.pose, "--pose", ConfigError)
     if ref is not None:
         reader = open_split(ref[0])
         pair = pair_at(reader, ref[1], ref[2])
@@ -198,7 +198,7 @@ def _run_single(args: ValidateArgs):
     if args.mesh is None:
         raise ConfigError("--mesh FILE is required unless --task names a dataset task (SPLIT_DIR:INDEX); got "
                           f"--task {args.task[:60]!r}")
-    task = TaskSpec.from_dict(json_object(args.task, "--task", ConfigError, " or SPLIT_DIR:INDEX"))
+    task = spec_from_json(TaskSpec, args.task, "--task", ConfigError, " or SPLIT_DIR:INDEX")
     return run_tool(task, args.mesh, pose, args.config(), video=args.video)
 
 

@@ -15,9 +15,10 @@ from typing import Any
 from sim.dataset.store import write_json
 from sim.specs import Pose, TaskSpec
 from validate.api import ValidateConfig, run_tool
-from validate.errors import ConfigError, ValidateError
+from validate.batch import error_verdict
+from validate.errors import ConfigError
 from validate.poses import PoseSearchConfig
-from validate.verdict import ERROR, SimVerdict
+from validate.verdict import SimVerdict
 
 #: Name of the rollout video and the verdict file in ``out_dir``.
 VIDEO_NAME = "rollout.mp4"
@@ -55,8 +56,8 @@ def demo_validate(tasks_and_tools: Sequence[tuple[TaskSpec, Any, Pose | None]], 
         video = os.path.join(out_dir, videos[k]) if k in videos else None
         try:
             v = run_tool(task, mesh, pose, cfg, video=video, footprint=None if footprints is None else footprints[k])
-        except ValidateError as exc:
-            v = SimVerdict(False, ERROR, f"{type(exc).__name__}: {exc}", pose)
+        except Exception as exc:  # noqa: BLE001 - one tool's failure must not lose the others' verdicts
+            v = error_verdict(exc, pose)
         verdicts.append(v)
     write_json(os.path.join(out_dir, VERDICTS_NAME),
                [{"task": t.to_dict(), **v.to_dict()} for (t, _, _), v in zip(items, verdicts)])

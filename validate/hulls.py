@@ -102,13 +102,18 @@ class Hulls:
         return float(sum(trimesh.convex.convex_hull(p).volume for p in self.parts))
 
 
+#: Version of what ``_decompose`` does with CoACD's parts (which it drops), in every cache key:
+#: raise it when that changes, so no cached decomposition of the old code is read.
+CACHE_FORMAT = 1
+
+
 def mesh_key(mesh: trimesh.Trimesh, cfg: HullConfig) -> str:
     """SHA-256 of the mesh content and every parameter that changes the decomposition."""
     h = hashlib.sha256()
     h.update(np.ascontiguousarray(mesh.vertices, dtype=np.float64).tobytes())
     h.update(np.ascontiguousarray(mesh.faces, dtype=np.int64).tobytes())
     params = {k: v for k, v in asdict(cfg).items() if k != "cache_dir"}
-    params["coacd"] = _coacd_version()
+    params["coacd"], params["format"] = _coacd_version(), CACHE_FORMAT
     h.update(json.dumps(params, sort_keys=True).encode())
     return h.hexdigest()
 

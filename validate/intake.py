@@ -86,6 +86,9 @@ def load_mesh(source: Any) -> trimesh.Trimesh:
             raise MeshError(f"could not read mesh file {path!r}: {exc}") from exc
         if not isinstance(loaded, trimesh.Trimesh):
             raise MeshError(f"mesh file {path!r} holds no triangle mesh (got {type(loaded).__name__})")
+        if len(loaded.faces) == 0:  # trimesh reads text it does not understand as an empty mesh
+            raise MeshError(f"mesh file {path!r} holds no triangle faces that trimesh could read; expected a closed "
+                            f"triangle mesh in one of {list(MESH_SUFFIXES)}")
         return loaded
     if isinstance(source, tuple) and len(source) == 2:
         vertices, faces = source
@@ -102,8 +105,18 @@ def load_mesh(source: Any) -> trimesh.Trimesh:
 
 
 def intake(source: Any, cfg: IntakeConfig = IntakeConfig()) -> ToolMesh:
-    """Loads, checks and repairs a tool mesh; raises ``MeshError`` naming what is wrong."""
+    """Loads, checks and repairs a tool mesh; raises ``MeshError`` naming what is wrong (and the
+    file, for a path)."""
     mesh = load_mesh(source)
+    if not isinstance(source, (str, os.PathLike)):
+        return _checked(mesh, cfg)
+    try:
+        return _checked(mesh, cfg)
+    except MeshError as exc:
+        raise MeshError(f"mesh file {os.fspath(source)!r}: {exc}") from None
+
+
+def _checked(mesh: trimesh.Trimesh, cfg: IntakeConfig) -> ToolMesh:
     v = np.asarray(mesh.vertices, dtype=float)
     f = np.asarray(mesh.faces)
     if len(v) == 0 or len(f) == 0:

@@ -7,8 +7,9 @@ limited to the datasheet's peak torque) turns it into torque. The button counts 
 slide joint is pushed down past ``press_threshold`` while the tool touches its cap.
 
 Every physics step the contacts are classified: tool or arm against an obstacle, the arm against
-the table or the button cap (``collision``), the arm against the boundary guard (``boundary``).
-The tool may touch the table and the cap. A non-finite state or MuJoCo's bad-acceleration
+the table (``collision``), the arm against the boundary guard (``boundary``). The tool may touch
+the table and the cap; the cap collides with the tool alone (``validate.scene``), so nothing else
+can press it. A non-finite state or MuJoCo's bad-acceleration
 warning ends the rollout as ``unstable``.
 """
 
@@ -177,6 +178,6 @@ def _classify(scene: Scene, g1: int, g2: int) -> str | None:
         return COLLISION
     if pair == {"arm", "guard"}:
         return BOUNDARY
-    if pair in ({"arm", "table"}, {"arm", "button"}):
+    if pair == {"arm", "table"}:
         return COLLISION
     return None

@@ -50,7 +50,8 @@ class SceneConfig:
         looking; only the arm's tracking load depends on it).
       timestep: physics step [s]; 2 ms is MuJoCo's default and stable with the JACO's armature.
       video_size: width and height [px] of the video camera's images.
-      camera_pos, camera_lookat: the video camera [m] (front right, above the workspace).
+      camera_pos, camera_lookat: the video camera [m] (front right, above the workspace), from
+        the boundary's centre (0, y_b, 0) as the arm's base is.
       camera_fovy: its vertical field of view [deg].
     """
 
@@ -121,7 +122,7 @@ def build_scene(task: TaskSpec, parts: tuple[np.ndarray, ...], visual: trimesh.T
         raise SceneError("models.world.task_model(sprung_button=True) made no joint 'button_slide'")
     slide.solreflimit = (BUTTON_STOP_SOLREF_STEPS * cfg.timestep, 1.0)
     _add_guard(root, task.boundary_y)
-    _add_camera(root, cfg)
+    _add_camera(root, cfg, task.boundary_y)
 
     arm_root = build_arm(cfg.arm)
     hand = arm_root.find("body", HAND_BODY[len("jaco_arm/"):])
@@ -140,7 +141,7 @@ def build_scene(task: TaskSpec, parts: tuple[np.ndarray, ...], visual: trimesh.T
     for body in arm_root.find_all("body"):
         if getattr(body, "name", None) and body.name.startswith("b_finger"):
             root.contact.add("exclude", body1=tool, body2=body)
-    frame.pos = (cfg.arm.base_xy[0], cfg.arm.base_xy[1], 0.0)
+    frame.pos = (cfg.arm.base_xy[0], task.boundary_y + cfg.arm.base_xy[1], 0.0)
     frame.euler = (0.0, 0.0, cfg.arm.base_yaw)
     try:
         model = mujoco.MjModel.from_xml_string(root.to_xml_string(), root.get_assets())
@@ -155,9 +156,9 @@ def _add_guard(root: mjcf.RootElement, boundary_y: float) -> None:
                        pos=(0.0, boundary_y + GUARD_DEPTH / 2, GUARD_HEIGHT / 2), rgba=(1, 0, 0, 0.1))
 
 
-def _add_camera(root: mjcf.RootElement, cfg: SceneConfig) -> None:
-    pos = np.asarray(cfg.camera_pos, dtype=float)
-    forward = np.asarray(cfg.camera_lookat, dtype=float) - pos
+def _add_camera(root: mjcf.RootElement, cfg: SceneConfig, boundary_y: float) -> None:
+    pos = np.asarray(cfg.camera_pos, dtype=float) + (0.0, boundary_y, 0.0)
+    forward = np.asarray(cfg.camera_lookat, dtype=float) + (0.0, boundary_y, 0.0) - pos
     forward /= np.linalg.norm(forward)
     right = np.cross(forward, (0.0, 0.0, 1.0))
     right /= np.linalg.norm(right)

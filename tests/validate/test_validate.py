@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 import math
+import os
+from concurrent.futures import Executor, Future
 
 import mujoco
 import numpy as np
@@ -81,6 +83,26 @@ def test_press_is_detected_by_the_sprung_button(cfg):
     touched = run_tool(task, tool_mesh(STICK), pose, shallow)
     assert touched.reason == "not-pressed", touched.detail
     assert 0.0 < touched.stats["press_depth"] < cfg.rollout.press_threshold
+
+
+@pytest.mark.parametrize("boundary_y", [-0.3, 0.25])
+def test_the_arm_stands_behind_the_boundary_wherever_it_is(cfg, boundary_y):
+    """A task moved in y with its boundary (as ``imagine --task-image`` may read one) is the same task."""
+    task = TaskSpec("A", (0.1, boundary_y + 0.25), boundary_y=boundary_y)
+    verdict = run_tool(task, tool_mesh(STICK), pose_at(task, (0.0, 0.2), 0.3), cfg)
+    assert verdict.success, verdict.detail
+    scene = build_scene(task, convex_hulls(intake(tool_mesh(STICK)), cfg.hulls).parts, None, cfg.scene)
+    base = scene.model.body("jaco_arm/").pos  # the frame the arm is attached at
+    assert base[1] == pytest.approx(boundary_y + cfg.scene.arm.base_xy[1])
+
+
+def test_a_video_that_cannot_be_written_keeps_the_verdict(cfg, tmp_path, capsys):
+    task = TaskSpec("A", (0.1, 0.25))
+    (tmp_path / "a-file").write_text("")
+    video = tmp_path / "a-file" / "rollout.mp4"  # under a file: no video can be written there
+    verdict = run_tool(task, tool_mesh(STICK), pose_at(task, (0.0, 0.2), 0.3), cfg, video=str(video))
+    assert verdict.success and verdict.video is None, verdict.detail
+    assert f"no video {video}" in capsys.readouterr().err
 
 
 def test_underside_over_the_cap_is_that_of_the_hull_above_it():
@@ -216,6 +238,45 @@ def test_batch_continues_past_bad_meshes(cfg, tmp_path):
     assert SimVerdict.from_dict(json.loads(json.dumps(by_key["good"].to_dict()))) == by_key["good"]
 
 
+class _Crash:
+    """A mesh whose unpickling kills the worker process, as a crash in native code would."""
+
+    def __reduce__(self):
+        return os._exit, (1,)
+
+
+def test_a_worker_crash_marks_only_its_item(cfg, tmp_path):
+    task = TaskSpec("A", (0.1, 0.25))
+    missing = str(tmp_path / "nope.obj")  # fails fast in the worker, with its own reason
+    items = [BatchItem("crash", task, _Crash()), *(BatchItem(f"ok{i}", task, missing) for i in range(4))]
+    by_key = {r.key: r.verdict for r in run_batch(items, workers=2, cfg=cfg)}
+    assert by_key.pop("crash").detail == "the worker process died (a crash in native code)"
+    assert len(by_key) == 4 and all("does not exist" in v.detail for v in by_key.values())
+
+
+class _LosesOne(Executor):
+    """An executor (a distributed one, say) that loses the item keyed ``lost`` and runs the rest here."""
+
+    def submit(self, fn, /, *args, **kwargs) -> Future:
+        future: Future = Future()
+        if args[0].key == "lost":
+            future.set_exception(TimeoutError("the remote worker stopped answering"))
+        else:
+            future.set_result(fn(*args, **kwargs))
+        return future
+
+
+def test_an_executor_failure_is_that_items_error(cfg, tmp_path):
+    task = TaskSpec("A", (0.1, 0.25))
+    items = [BatchItem(key, task, str(tmp_path / "nope.obj")) for key in ("a", "lost", "b")]
+    results = run_batch(items, cfg=cfg, executor=_LosesOne())
+    assert [r.key for r in results] == ["a", "lost", "b"]
+    lost = results[1].verdict
+    assert lost.reason == "error" and lost.detail == ("the executor failed on this item: TimeoutError: "
+                                                      "the remote worker stopped answering")
+    assert all("does not exist" in r.verdict.detail for r in (results[0], results[2]))
+
+
 def test_cli_writes_verdict_and_video(cfg, tmp_path, capsys):
     mesh_path = tmp_path / "stick.stl"
     tool_mesh(STICK).export(mesh_path)
@@ -233,6 +294,19 @@ def test_cli_writes_verdict_and_video(cfg, tmp_path, capsys):
     assert printed.err.strip() == f"robot check: success; rollout video {video}"
     assert cli_main(["--mesh", str(tmp_path / "none.stl"), "--task", json.dumps(task.to_dict())]) == 2
     assert "does not exist" in capsys.readouterr().err
+    junk = tmp_path / "junk.obj"
+    junk.write_text("not a mesh\n")
+    assert cli_main(["--mesh", str(junk), "--task", json.dumps(task.to_dict())]) == 2
+    assert f"mesh file '{junk}' holds no triangle faces" in capsys.readouterr().err
+    bad = tmp_path / "task.json"  # each refusal names the flag, the file and the field
+    for spec, message in (({"scenario": "A", "target": 5}, "TaskSpec.target must be (x, y) [m], got 5"),
+                          ({"scenario": "A", "target": [0, 0.3], "obstacles": [{"cx": 0, "cy": 0.1, "hx": -1, "hy": 1}]},
+                           "TaskSpec.obstacles[0]: Box.hx must be")):
+        bad.write_text(json.dumps(spec))
+        assert cli_main(["--mesh", str(mesh_path), "--task", str(bad)]) == 2
+        assert f"error: --task {bad}: {message}" in capsys.readouterr().err
+    assert cli_main(["--mesh", str(mesh_path), "--task", json.dumps({"scenario": "A", "target": 5})]) == 2
+    assert "error: --task inline JSON: TaskSpec.target" in capsys.readouterr().err
 
 
 def test_crosscheck_confusion_matrix(tmp_path):
