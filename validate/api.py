@@ -96,9 +96,10 @@ def run_tool(task: TaskSpec, mesh: Any, pose: Pose | None = None, cfg: ValidateC
     if pose is None or (cfg.search.retry_given_pose and attempts[0].reason != SUCCESS):
         # the ranked pose set is computed only when needed: it costs about 0.3 s (4,900 placements)
         need = cfg.grasp.boundary_clearance + cfg.grasp.inset
-        ranked = [p for p in ranked_poses(task, fp, need, cfg.search.attempts, cfg.search.min_spacing) if p != pose]
+        ranked = ranked_poses(task, fp, need, cfg.search.attempts - len(attempts), cfg.search.min_spacing,
+                              tried=(pose,) if pose is not None else ())
         clock.lap("search")
-        for p in ranked[:cfg.search.attempts - len(attempts)]:
+        for p in ranked:
             attempts.append(_attempt(scene, task, fp, p, z_min, hull, cfg, clock))
             if attempts[-1].reason == SUCCESS:
                 break

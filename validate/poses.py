@@ -61,10 +61,13 @@ class PoseSearchConfig:
 
 
 def ranked_poses(task: TaskSpec, footprint: Polygon, need_behind: float, n: int,
-                 min_spacing: float = 0.03) -> list[Pose]:
+                 min_spacing: float = 0.03, tried: tuple[Pose, ...] = ()) -> list[Pose]:
     """Up to ``n`` poses of ``footprint`` (tool frame) on ``task``'s target, best first (see module doc).
 
-    ``need_behind`` is the tool length [m] the hand needs behind the boundary.
+    ``need_behind`` is the tool length [m] the hand needs behind the boundary; ``tried`` are poses
+    already tried, which none of the returned ones repeats (up to float rounding). A neighbour of a
+    tried pose is kept: the same contact point turned by 2.5 degrees pressed the button for 4 of
+    the 5 2D-feasible val tools whose proving pose collided (``docs/results/crosscheck.md``).
     """
     from sim.feasibility import CheckConfig, contact_points, obstacle_union, placed_copies, pose_angles, rotations
 
@@ -95,7 +98,7 @@ def ranked_poses(task: TaskSpec, footprint: Polygon, need_behind: float, n: int,
     for k in _interleave(margin_first, behind_first):
         pose = Pose(float(offsets[k, 0]), float(offsets[k, 1]), float(thetas[a_idx[k]]),
                     (float(pts[p_idx[k], 0]), float(pts[p_idx[k], 1])))
-        if all(_distinct(pose, other, min_spacing) for other in chosen):
+        if not any(_same(pose, t) for t in tried) and all(_distinct(pose, other, min_spacing) for other in chosen):
             chosen.append(pose)
         if len(chosen) == n:
             break
@@ -107,6 +110,11 @@ def _interleave(a: np.ndarray, b: np.ndarray):
     for x, y in zip(a, b):
         yield int(x)
         yield int(y)
+
+
+def _same(a: Pose, b: Pose, tol: float = 1e-9) -> bool:
+    """The same pose up to float rounding [m, rad]."""
+    return max(abs(a.x - b.x), abs(a.y - b.y), abs(a.theta - b.theta), *(abs(u - v) for u, v in zip(a.contact, b.contact))) <= tol
 
 
 def _distinct(a: Pose, b: Pose, spacing: float) -> bool:

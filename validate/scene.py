@@ -97,9 +97,12 @@ class Scene:
     geoms: dict[str, frozenset[int]]
 
     def set_grasp(self, grasp: Grasp) -> None:
-        """Moves the tool in the hand to ``grasp`` (edits the compiled model's fixed body pose)."""
+        """Moves the tool in the hand to ``grasp`` (edits the compiled model's fixed body pose) and
+        recomputes the constants MuJoCo derives from the bodies' placement at compile time (the
+        inverse inertias that scale contact softness, ``mj_setConst``)."""
         self.model.body_pos[self.tool_body] = grasp.pos
         self.model.body_quat[self.tool_body] = grasp.quat
+        mujoco.mj_setConst(self.model, mujoco.MjData(self.model))
 
     def group_of(self, geom: int) -> str:
         """The group name of a geom id ("other" when in none)."""

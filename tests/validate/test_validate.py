@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -142,8 +143,6 @@ def test_target_out_of_reach_is_unreachable(cfg):
 
 
 def test_a_success_at_a_later_pose_says_the_given_one_failed(cfg):
-    import dataclasses
-
     from validate.poses import PoseSearchConfig
 
     task = TaskSpec("A", (0.0, 0.25))
@@ -151,6 +150,21 @@ def test_a_success_at_a_later_pose_says_the_given_one_failed(cfg):
     verdict = run_tool(task, tool_mesh(STICK), Pose(5.0, 0.0, 0.0), retry)  # 5 m off the table
     assert verdict.success and verdict.pose != Pose(5.0, 0.0, 0.0)
     assert "at pose 2 tried: the given pose failed (unreachable)" in verdict.detail, verdict.detail
+
+
+def test_ranked_poses_differ_from_the_pose_already_tried():
+    from models.tools import footprint
+    from validate.poses import ranked_poses
+
+    task = TaskSpec("C", (0.0, 0.3), (Box(0.0, 0.22, 0.12, 0.02),))
+    fp = footprint(HOOK)
+    best = ranked_poses(task, fp, 0.06, 3)
+    assert len(best) == 3
+    after = ranked_poses(task, fp, 0.06, 2, tried=(best[0],))
+    assert len(after) == 2 and best[0] not in after
+    assert after[0] not in best  # a neighbour of the tried pose, which spacing would have kept out
+    again = dataclasses.replace(best[0], x=best[0].x + 1e-12)  # the same pose but for rounding
+    assert again != best[0] and ranked_poses(task, fp, 0.06, 2, tried=(again,)) == after
 
 
 def test_plan_needing_the_arm_past_the_boundary_is_boundary(cfg):
