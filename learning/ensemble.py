@@ -51,6 +51,8 @@ def build_ensemble(checkpoint: str | os.PathLike, members: list[str | os.PathLik
     """
     if not members:
         raise LearningError("an ensemble needs at least one --members checkpoint besides --checkpoint")
+    if Path(out).resolve() in {Path(p).resolve() for p in (checkpoint, *members)}:
+        raise LearningError(f"--out {out} is one of its own inputs (--checkpoint or --members); give another file")
     base, ck = load_variant(checkpoint)
     digest = encoder_digest(base)
     seen = {weights_digest(base.classifier): checkpoint}

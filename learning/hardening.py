@@ -102,6 +102,9 @@ def _harden(cfg: HardenConfig, executor: Executor | None) -> dict:
 
     device = resolve_device(cfg.device)
     out = Path(cfg.out)
+    if Path(cfg.checkpoint).resolve().parent == out.resolve():  # harden writes round<k>.pt and hardened.pt there
+        raise LearningError(f"--checkpoint {cfg.checkpoint} lies in --out {out}, whose checkpoints hardening "
+                            f"writes; give another --out")
     model, base = load_variant(cfg.checkpoint, device)
     sigma = model.classifier
     opt = torch.optim.Adam(sigma.parameters(), lr=cfg.lr)

@@ -5,6 +5,7 @@ quickly (``toolsynth train --help``).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 from learning.config import from_dict, to_dict
@@ -87,7 +88,10 @@ class MeshDecoderConfig:
 
     def __post_init__(self) -> None:
         _ints("MeshDecoderConfig.hidden", self.hidden, 1)
-        if len(self.bound) != 3 or not all(b > 0 for b in self.bound):
+        for name in ("centroid_scale", "bias_scale"):
+            if not 0 < getattr(self, name) < math.inf:
+                raise LearningError(f"MeshDecoderConfig.{name} must be positive and finite, got {getattr(self, name)!r}")
+        if len(self.bound) != 3 or not all(0 < b < math.inf for b in self.bound):
             raise LearningError(f"MeshDecoderConfig.bound must be three positive half sizes [m], got {self.bound!r}")
         if any(h >= b for h, b in zip(self.template.half_extents, self.bound)):
             raise LearningError(
@@ -160,8 +164,8 @@ class ModelConfig:
             raise LearningError(
                 f"decoder.latent ({self.decoder.latent}) must equal tool_encoder.latent ({self.tool_encoder.latent})"
             )
-        if not self.sigma_ndc > 0:
-            raise LearningError(f"ModelConfig.sigma_ndc must be positive [NDC^2], got {self.sigma_ndc!r}")
+        if not 0 < self.sigma_ndc < math.inf:
+            raise LearningError(f"ModelConfig.sigma_ndc must be positive and finite [NDC^2], got {self.sigma_ndc!r}")
 
     @property
     def view_size(self) -> int:

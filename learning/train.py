@@ -153,33 +153,43 @@ class _Run:
         check_dataset(val_set, cfg.model.view_size, "val split")
         self.device = resolve_device(cfg.device)
         self.fingerprint = data_fingerprint(train_set)
+        self.val_fingerprint = data_fingerprint(val_set)  # best.pt is chosen on it: a resume must keep it
         self.code = code_version()
-        self.writer = None
+        self.writers: dict[str, Any] = {}
 
-    def _writer(self):
-        if self.cfg.tensorboard and self.writer is None:
+    def _writer(self, stage: str, purge_step: int | None = None):
+        """The stage's TensorBoard writer (``out/tensorboard/<stage>``; None without ``tensorboard``).
+        A resumed stage passes the step it resumes at: the steps a killed run logged from there on
+        are dropped, as the resume logs them again."""
+        if self.cfg.tensorboard and stage not in self.writers:
             from torch.utils.tensorboard import SummaryWriter
 
-            self.writer = SummaryWriter(str(self.out / "tensorboard"))
-        return self.writer
+            self.writers[stage] = SummaryWriter(str(self.out / "tensorboard" / stage), purge_step=purge_step)
+        return self.writers.get(stage)
+
+    def close(self) -> None:
+        for w in self.writers.values():
+            w.close()
 
     def _loader(self, dataset: Dataset, **kw: Any) -> DataLoader:
         return DataLoader(dataset, num_workers=self.cfg.num_workers, pin_memory=self.device.type == "cuda",
                           persistent_workers=False, **kw)
 
-    def validate(self, model: ToolSynthModel, stage: str, step: int, items: int) -> dict[str, float]:
+    def validate(self, model: ToolSynthModel, stage: str, step: int, items: int, tag: str = "val") -> dict[str, float]:
+        """Metrics on ``items`` val items, logged as ``<stage>/<tag>/*`` (the final report on more
+        items than during training: ``final_val``)."""
         subset = Subset(self.val_set, balanced_items(self.val_set, items))
         loader = self._loader(subset, batch_size=self.cfg.val_batch_size, shuffle=False)
         t0 = time.perf_counter()
         metrics, images = evaluate(model, loader, self.device, task=stage != "recon",
                                    select_scenarios=self.cfg.select_scenarios)
         metrics["seconds"] = time.perf_counter() - t0
-        w = self._writer()
+        w = self._writer(stage)
         if w is not None:
             for k, v in metrics.items():
                 if not k.startswith("n_"):
-                    w.add_scalar(f"{stage}/val/{k}", v, step)
-            w.add_image(f"{stage}/val/input_pred_target", image_grid(images), step)
+                    w.add_scalar(f"{stage}/{tag}/{k}", v, step)
+            w.add_image(f"{stage}/{tag}/input_pred_target", image_grid(images), step)
         log.info("%s step %d validation: %s", stage, step, {k: round(v, 4) for k, v in metrics.items()})
         return metrics
 
@@ -190,11 +200,24 @@ class _Run:
                           model=model.state_dict(), optimizer=opt.state_dict() if opt else None, trainer=trainer,
                           metrics=metrics or {})
 
-    def _resume_state(self, path: Path, model: ToolSynthModel, opt: torch.optim.Optimizer) -> tuple[int, dict]:
-        ck = load_checkpoint(path, self.device)
+    def _check_resumable(self, path: Path, ck: Checkpoint) -> None:
+        """A stage checkpoint a resume continues from or skips on must be this run's: the same
+        config (but for ``_RESUMABLE_CHANGES``), train data and, for its choice of ``best.pt``, val data."""
         if ck.data_fingerprint != self.fingerprint:
             raise CheckpointError(f"{path} was trained on data {ck.data_fingerprint}, now given {self.fingerprint}; "
                                   f"use another --out or --no-resume")
+        diff = _config_changes(ck.config, self.cfg)
+        if diff:
+            raise CheckpointError(f"{path} comes from a run with another config (fields {diff} differ); "
+                                  f"use another --out, or --no-resume to start over")
+        val = (ck.trainer or {}).get("val_fingerprint", self.val_fingerprint)  # not recorded before: as now
+        if val != self.val_fingerprint:
+            raise CheckpointError(f"{path} chose its best step on val data {val}, now given {self.val_fingerprint}; "
+                                  f"give the same --data, or use another --out or --no-resume")
+
+    def _resume_state(self, path: Path, model: ToolSynthModel, opt: torch.optim.Optimizer) -> tuple[int, dict]:
+        ck = load_checkpoint(path, self.device)
+        self._check_resumable(path, ck)
         load_weights(model, ck.model, str(path))
         if ck.optimizer is None or ck.trainer is None:
             raise CheckpointError(f"{path} has no optimizer / trainer state to resume from")
@@ -206,8 +229,9 @@ class _Run:
         checkpoint at ``path``: the stage's fresh weights (seed ``cfg.seed``) elsewhere."""
         cfg, final = self.cfg, self.out / "recon" / "final.pt"
         if cfg.resume and final.is_file():
+            self._check_resumable(final, load_checkpoint(final))
             return final
-        ck = load_checkpoint(path, self.device)
+        ck = _flagged_load("--recon-from", path, self.device)
         if ck.stage == ENSEMBLE_STAGE:
             raise CheckpointError(f"--recon-from {path} is a σ ensemble file, not a model; give a checkpoint of "
                                   f"the curriculum, e.g. {ck.config['ensemble']['checkpoint']}")
@@ -236,6 +260,7 @@ class _Run:
         cfg, sdir = self.cfg, self.out / stage
         final = sdir / "final.pt"
         if cfg.resume and final.is_file():
+            self._check_resumable(final, load_checkpoint(final))
             log.info("%s: already finished (%s)", stage, final)
             return final
         if begin is None:
@@ -249,7 +274,8 @@ class _Run:
             for name in ("latest.pt", "best.pt", "final.pt", "model.pt"):
                 (sdir / name).unlink(missing_ok=True)
         opt = adam(_trainable(model, stage), cfg.lr)
-        step, state = begin, {"best_loss": math.inf, "best_step": -1, "seconds": 0.0}
+        step, state = begin, {"best_loss": math.inf, "best_step": -1, "seconds": 0.0,
+                              "val_fingerprint": self.val_fingerprint}
         latest = sdir / "latest.pt"
         if cfg.resume and latest.is_file():
             step, state = self._resume_state(latest, model, opt)
@@ -257,7 +283,7 @@ class _Run:
         sampler = StepBatchSampler(len(self.train_set), cfg.batch_size, cfg.seed, step, end)  # type: ignore[arg-type]
         val_every = cfg.recon_val_every if stage == "recon" else cfg.val_every
         val_items = cfg.recon_val_items if stage == "recon" else cfg.val_items
-        w = self._writer()
+        w = self._writer(stage, purge_step=step + 1 if step > begin else None)
 
         def losses(raw: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
             _set_mode(model, stage)
@@ -294,7 +320,7 @@ class _Run:
         ck = load_checkpoint(sdir / "best.pt", self.device)
         model = ToolSynthModel(self.cfg.model).to(self.device)
         load_weights(model, ck.model, str(sdir / "best.pt"))
-        metrics = self.validate(model, variant, ck.step, self.cfg.final_val_items)
+        metrics = self.validate(model, variant, ck.step, self.cfg.final_val_items, "final_val")
         ck.metrics = metrics
         save_checkpoint(sdir / "model.pt", ck, half=True)
         final = load_checkpoint(sdir / "final.pt")
@@ -318,29 +344,52 @@ def _differing(old: dict[str, Any], new: dict[str, Any]) -> list[str]:
     return sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k))
 
 
+def _config_changes(old: dict[str, Any], cfg: TrainConfig) -> list[str]:
+    """The fields of a run's recorded config that ``cfg`` changes and a resume may not (fields
+    added since the run started take their defaults)."""
+    old = to_dict(from_dict(TrainConfig, TrainConfig.upgrade(old)))
+    return [k for k in _differing(old, to_dict(cfg)) if k not in _RESUMABLE_CHANGES]
+
+
 def _check_run_dir(cfg: TrainConfig, out: Path) -> None:
     """Writes ``out/config.json``, unless ``out`` holds checkpoints of a run with another config.
     A run that stopped before its first checkpoint (a refused ``--init``, say) leaves nothing to
-    resume, so its config is replaced."""
+    resume, so its config is replaced. A start over (``--no-resume``) first removes the earlier
+    run's stage checkpoints, but for an ``--init`` or ``--recon-from`` among them, which its stage
+    reads before it removes them."""
     path = out / "config.json"
     started = any(any((out / stage).glob("[!.]*.pt")) for stage in STAGES)
     if cfg.resume and path.is_file() and started:
-        try:  # fields added since the run started take their defaults
-            old = to_dict(from_dict(TrainConfig, TrainConfig.upgrade(json.loads(path.read_text()))))
+        try:
+            diff = _config_changes(json.loads(path.read_text()), cfg)
         except (LearningError, ValueError, TypeError) as exc:
             raise LearningError(f"{path} is not a config this code can resume ({exc}); use another --out") from exc
-        diff = [k for k in _differing(old, to_dict(cfg)) if k not in _RESUMABLE_CHANGES]
         if diff:
             raise LearningError(f"{out} holds a run with another config (fields {diff} differ); "
                                 f"use another --out, or --no-resume to start over")
+    if not cfg.resume:  # a later resume must not take them for this run's
+        inputs = {Path(p).resolve() for p in (cfg.init, cfg.recon_from) if p}
+        for stage in STAGES:
+            for f in (out / stage).glob("[!.]*.pt"):
+                if f.resolve() not in inputs:
+                    f.unlink()
+        (out / "metrics.json").unlink(missing_ok=True)
     out.mkdir(parents=True, exist_ok=True)
     write_json(path, to_dict(cfg))
+
+
+def _flagged_load(flag: str, path, map_location="cpu") -> Checkpoint:
+    """``load_checkpoint`` whose errors name the flag that gave the file."""
+    try:
+        return load_checkpoint(path, map_location)
+    except CheckpointError as exc:
+        raise CheckpointError(f"{flag}: {exc}") from None
 
 
 def _check_init(cfg: TrainConfig, fingerprint: str) -> int:
     """The step of ``cfg.init`` once it is known to fit the run: a checkpoint of ``cfg.variant``,
     trained on the same data, with the same model config."""
-    ck = load_checkpoint(cfg.init)
+    ck = _flagged_load("--init", cfg.init)
     if ck.stage != cfg.variant:
         raise CheckpointError(f"--init {cfg.init} is a {ck.stage!r} checkpoint; --variant is {cfg.variant!r}")
     if ck.data_fingerprint != fingerprint:
@@ -386,14 +435,13 @@ def train(cfg: TrainConfig, train_set: Dataset, val_set: Dataset,
             rck = load_checkpoint(init)
             model = ToolSynthModel(cfg.model).to(run.device)
             load_weights(model, rck.model, str(init))
-            results["recon"] = run.validate(model, "recon", rck.step, cfg.final_val_items)
+            results["recon"] = run.validate(model, "recon", rck.step, cfg.final_val_items, "final_val")
         for variant in (("task-driven", "task-unaware") if cfg.variant == "both" else (cfg.variant,)):
             t1 = time.perf_counter()
             run.stage(variant, init, begin)
             results[variant] = run.finish_variant(variant, time.perf_counter() - t1)
         results["seconds"] = time.perf_counter() - t0
     finally:
-        if run.writer is not None:
-            run.writer.close()
+        run.close()
     write_json(out / "metrics.json", results)
     return results

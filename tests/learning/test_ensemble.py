@@ -87,6 +87,10 @@ def test_ensemble_file_round_trip_and_refusals(tiny_run, tmp_path):
         with pytest.raises(LearningError, match=f"its σ is the one of {first}"):
             build_ensemble(td, twice, tmp_path / "bad.pt")
     assert not (tmp_path / "bad.pt").exists()
+    for own in (td, members[1]):  # the ensemble file in place of one of its inputs
+        with pytest.raises(LearningError, match="is one of its own inputs"):
+            build_ensemble(td, members, own)
+    assert load_checkpoint(td).stage == "task-driven" and load_checkpoint(members[1]).stage == "task-driven"
 
 
 def test_eval_and_imagine_use_an_ensemble(tiny_run, small_dataset, tmp_path, capsys):

@@ -97,9 +97,13 @@ def test_harden_changes_only_sigma_and_resumes(small_dataset, tiny_run, tmp_path
     chained = load_checkpoint(tmp_path.parent / f"{tmp_path.name}-again" / "hardened.pt").config["hardening"]
     assert chained["round"] == 1 and chained["previous_hardening"]["round"] == 3
     assert chained["previous_hardening"]["previous_hardening"] is None
-    resumed = [a if a != str(base) else str(moved / "hardened.pt") for a in moved_args]
+    elsewhere = shutil.copy(moved / "hardened.pt", tmp_path.parent / "hardened-elsewhere.pt")
+    resumed = [a if a != str(base) else str(elsewhere) for a in moved_args]
     assert main([*resumed, "--rounds", "4"]) == 2  # the plain checkpoint's run is not resumed with it
     assert "previous_hardening" in capsys.readouterr().err
+    inside = [a if a != str(base) else str(moved / "hardened.pt") for a in moved_args]
+    assert main([*inside, "--rounds", "4"]) == 2  # nor is a checkpoint taken from the folder it would write
+    assert "lies in --out" in capsys.readouterr().err and load_checkpoint(moved / "hardened.pt").step >= 0
 
 
 

@@ -11,6 +11,7 @@ import dataclasses
 import itertools
 import json
 import math
+import shutil
 
 import numpy as np
 import pytest
@@ -170,7 +171,7 @@ def test_resume_after_a_kill_continues_where_it_stopped(tmp_path, data):
     straight = TrainConfig.tiny(str(tmp_path / "straight"), **common)
     train(straight, train_set, val_set)
 
-    killed = TrainConfig.tiny(str(tmp_path / "killed"), **common)
+    killed = TrainConfig.tiny(str(tmp_path / "killed"), **common | {"tensorboard": True, "log_every": 1})
 
     class Kill(Exception):
         pass
@@ -189,12 +190,48 @@ def test_resume_after_a_kill_continues_where_it_stopped(tmp_path, data):
     assert seen[0] == ("task-driven", 16)  # recon was finished and is skipped; steps 16.. re-run
     with pytest.raises(LearningError, match=r"another config \(fields \['select_scenarios'\]"):
         train(dataclasses.replace(killed, select_scenarios=("A", "B")), train_set, val_set)
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    events = EventAccumulator(str(tmp_path / "killed" / "tensorboard" / "task-driven"))
+    steps = [e.step for e in events.Reload().Scalars("task-driven/train/total")]
+    assert steps == list(range(11, 19))  # each step once: the killed run's 16 and 17 were logged again
     for name in ("final.pt", "best.pt"):
         a, b = _weights(tmp_path / "straight" / "task-driven" / name), _weights(tmp_path / "killed" / "task-driven" / name)
         assert load_checkpoint(tmp_path / "killed" / "task-driven" / name).step == \
             load_checkpoint(tmp_path / "straight" / "task-driven" / name).step
         for k in a:
             assert torch.equal(a[k], b[k]), (name, k)
+
+
+def test_a_killed_start_over_keeps_nothing_of_the_run_before(tmp_path, data, views):
+    train_set, val_set = data
+    common = {"view_size": VIEW, "variant": "task-driven", "recon_steps": 6, "predictor_steps": 4, "tensorboard": False}
+    first = TrainConfig.tiny(str(tmp_path / "run"), **common)
+    train(first, train_set, val_set)
+    stale = tmp_path / "first-final.pt"
+    shutil.copy(tmp_path / "run" / "task-driven" / "final.pt", stale)
+    again = dataclasses.replace(first, lr=3 * first.lr, resume=False)
+
+    class Kill(Exception):
+        pass
+
+    def kill(stage: str, step: int) -> None:
+        if stage == "recon" and step == 2:
+            raise Kill
+
+    with pytest.raises(Kill):
+        train(again, train_set, val_set, callback=kill)
+    assert not any((tmp_path / "run" / "task-driven").glob("*.pt"))  # the first run's stage files are gone
+    resumed = dataclasses.replace(again, resume=True)
+    train(resumed, train_set, val_set)
+    for name in ("final.pt", "best.pt", "model.pt"):
+        assert load_checkpoint(tmp_path / "run" / "task-driven" / name).config["lr"] == again.lr
+    final = tmp_path / "run" / "task-driven" / "final.pt"
+    with pytest.raises(CheckpointError, match="chose its best step on val data"):  # selection needs the same val
+        train(resumed, train_set, SyntheticToolData(20, views, seed=2, scenarios=(0, 1, 2, 3, 4)))
+    shutil.copy(stale, final)  # a stage file of another run in its place is refused, not skipped on
+    with pytest.raises(CheckpointError, match=r"comes from a run with another config \(fields \['lr'\]"):
+        train(resumed, train_set, val_set)
 
 
 def test_an_empty_or_misshapen_split_is_refused_before_training(tmp_path, data):
@@ -212,8 +249,8 @@ def test_best_pt_holds_the_step_of_the_lowest_validation_task_loss(tmp_path, dat
     seen: list[tuple[str, int, float]] = []
     real = train_module._Run.validate
 
-    def spy(self, model, stage, step, items):  # records every validation, changes none
-        metrics = real(self, model, stage, step, items)
+    def spy(self, model, stage, step, items, tag="val"):  # records every validation, changes none
+        metrics = real(self, model, stage, step, items, tag)
         seen.append((stage, step, metrics.get("task_loss", math.nan)))
         return metrics
 
@@ -252,7 +289,8 @@ def test_tiny_preset_trains_both_variants_end_to_end(tmp_path, data):
     assert all(torch.equal(recon[k], unaware[k]) for k in recon if k.startswith(("tool_encoder", "decoder")))
     assert not all(torch.equal(recon[k], driven[k]) for k in recon if k.startswith("tool_encoder"))
     assert json.loads((run / "metrics.json").read_text())["task-driven"]["best_step"] == metrics["task-driven"]["best_step"]
-    assert list((run / "tensorboard").glob("events.out.tfevents.*"))
+    logs = {p.parent.name for p in (run / "tensorboard").glob("*/events.out.tfevents.*")}
+    assert logs == {"recon", "task-driven", "task-unaware"}  # a TensorBoard log per stage
     seconds = stage_seconds(run)
     assert list(seconds) == ["recon", "task-driven", "task-unaware"] and all(s > 0 for s in seconds.values())
 
