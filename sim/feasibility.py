@@ -11,7 +11,9 @@ Departures from the paper, each for a stated reason:
   borderline tool depend on the draw, and the two judges (exact polygon, silhouette) would
   draw different points. We use the polygon's vertices pulled 1 mm inside (the tips, where
   reaching tools touch) plus a regular grid filling the rest of the 100: deterministic and
-  stable under small changes of the polygon.
+  stable under small changes of the polygon. At most a quarter of the points are vertices, the
+  first in ring order: all corners of an exact stick or hook (4 or 6), but for a decoded mesh's
+  silhouette of 50-130 vertices one stretch of its outline, with the grid covering the rest.
 - "Behind the boundary" needs at least ``min_behind`` (6.5 cm) of tool behind the line: the
   robot needs something to hold. The JACO hand of dm_control's jaco_hand.xml is about 5 cm in
   radius around its grasp point and may not cross the line itself, so a tool that grazes the

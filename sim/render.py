@@ -12,7 +12,7 @@ import sys
 import numpy as np
 import trimesh
 
-from models.cameras import IMAGE_SIZE
+from models.cameras import IMAGE_SIZE, TASK_VIEW_CENTER, TASK_VIEW_EXTENT
 from sim.errors import RenderError
 
 _GL_CONTEXT = None
@@ -196,6 +196,11 @@ class TaskRenderer:
         """(size, size, 3) uint8 top-down image of ``task`` (a ``TaskSpec``)."""
         if len(task.obstacles) > MAX_OBSTACLES:
             raise RenderError(f"a task may have at most {MAX_OBSTACLES} obstacles, got {len(task.obstacles)}")
+        lo, hi = TASK_VIEW_CENTER[1] - TASK_VIEW_EXTENT / 2, TASK_VIEW_CENTER[1] + TASK_VIEW_EXTENT / 2
+        if not lo < task.boundary_y < task.target[1] + task.target_radius < hi:
+            raise RenderError(f"the task camera sees y in ({lo:g}, {hi:g}) m: the task's front boundary y_b = "
+                              f"{task.boundary_y:g} and its button's far edge y = "
+                              f"{task.target[1] + task.target_radius:g} must lie within it")
         m = self._r.model
         for i, gid in enumerate(self._obstacles):
             if i < len(task.obstacles):

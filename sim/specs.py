@@ -15,6 +15,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
+from models.cameras import TOOL_VIEW_EXTENT
 from sim.errors import SpecError
 
 SCENARIO_TYPES: tuple[str, ...] = ("A", "B", "C", "D", "E")
@@ -84,6 +85,11 @@ class ToolSpec:
                 )
         elif self.hook_length != 0.0:
             raise SpecError(f"ToolSpec.hook_length must be 0 for a {self.kind}, got {self.hook_length!r}")
+        span = math.hypot(self.handle_width + self.hook_length, self.handle_length)  # the footprint's diagonal
+        if span >= TOOL_VIEW_EXTENT:  # centred in its views, a tool within it is seen whole from every side
+            raise SpecError(f"ToolSpec: the tool's footprint is {span:.3f} m across its diagonal (handle_width + "
+                            f"hook_length by handle_length); the tool cameras frame {TOOL_VIEW_EXTENT} m, so it must "
+                            f"be less")
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)

@@ -99,15 +99,52 @@ class BuildConfig:
 
     def identity(self) -> dict:
         """Everything that determines the content (not the worker count): the settings, the split's
-        types and a digest of what the samplers draw (``sampler_digest``), so that a build is not
-        resumed by code that would fill the rest of it differently."""
+        types, digests of what the samplers draw (``sampler_digest``) and of how the 2D check labels
+        it (``labels_digest``), and the versions of the libraries that render and judge, so that a
+        build is not resumed by code that would fill the rest of it differently."""
+        from toolsynth.version import library_versions
+
         d = asdict(self)
         d.pop("workers")
         d.pop("out")
         d["format_version"] = store.FORMAT_VERSION
         d["types"] = "".join(self.split_def.types)
         d["samplers"] = sampler_digest(self.sampler_version, self.split_def.types)
+        d["labels"] = labels_digest(self.sampler_version, self.split_def.types)
+        d["libraries"] = {pkg: version for pkg, version in library_versions().items() if pkg in RENDER_LIBRARIES}
         return d
+
+
+#: The libraries whose versions a build records (``BuildConfig.identity``): MuJoCo renders the
+#: images, shapely computes the 2D check.
+RENDER_LIBRARIES = ("mujoco", "shapely")
+#: Identity fields recorded only since a later version of the code: a build that lacks them is
+#: taken to match (and gets them written back), so older builds resume.
+LATER_FIELDS = ("types", "samplers", "labels", "libraries")
+
+
+def _draws(version: int, types: tuple[str, ...]) -> tuple[list[ToolSpec], dict[str, list[TaskSpec]]]:
+    """The fixed-seed draws the build digests are taken over: 32 tools, 8 tasks per type."""
+    tools = [sample_tool(np.random.default_rng([0, j])) for j in range(32)]
+    return tools, {t: [sample_task(t, np.random.default_rng([1, k]), version) for k in range(8)] for t in types}
+
+
+@cache
+def labels_digest(version: int, types: tuple[str, ...]) -> str:
+    """SHA-256 (first 16 hex digits) of the 2D check's verdicts (feasible, reason, proving pose) on
+    the draws of ``sampler_digest``, each task with 4 of the tools (0.4 s): a change to the check
+    or to the tools' footprints changes it unless it leaves all of those verdicts as they were."""
+    from models.tools import footprint
+
+    tools, tasks = _draws(version, types)
+    h = hashlib.sha256()
+    for t in types:
+        for k, task in enumerate(tasks[t]):
+            for j in range(4):
+                v = check(task, footprint(tools[(4 * k + j) % len(tools)]), CheckConfig())
+                h.update(json.dumps({"feasible": v.feasible, "reason": v.reason,
+                                     "pose": None if v.pose is None else v.pose.to_dict()}, sort_keys=True).encode())
+    return h.hexdigest()[:16]
 
 
 @cache
@@ -115,12 +152,13 @@ def sampler_digest(version: int, types: tuple[str, ...]) -> str:
     """SHA-256 (first 16 hex digits) of the specs that ``sample_tool`` and the task samplers of
     ``version`` for ``types`` draw from fixed seeds (32 tools, 8 tasks per type): a change to the
     samplers' code or ranges changes it unless it leaves all of those draws as they were."""
+    tools, tasks = _draws(version, types)
     h = hashlib.sha256()
-    for j in range(32):
-        h.update(dumps(sample_tool(np.random.default_rng([0, j]))).encode())
+    for tool in tools:
+        h.update(dumps(tool).encode())
     for t in types:
-        for k in range(8):
-            h.update(dumps(sample_task(t, np.random.default_rng([1, k]), version)).encode())
+        for task in tasks[t]:
+            h.update(dumps(task).encode())
     return h.hexdigest()[:16]
 
 
@@ -289,7 +327,7 @@ def _prepare_dir(cfg: BuildConfig) -> None:
                                f"delete {d} to build it anew, or use another --out")
         new = cfg.identity()
         old.setdefault("sampler_version", 1)  # builds from before the field were version 1
-        unrecorded = {key: new[key] for key in ("types", "samplers") if key not in old}
+        unrecorded = {key: new[key] for key in LATER_FIELDS if key not in old}
         old |= unrecorded  # recorded only since then: such a build is taken to match
         if old != new:
             diff = ", ".join(f"{k}: {old.get(k)!r} there, {new.get(k)!r} now"
@@ -303,6 +341,18 @@ def _prepare_dir(cfg: BuildConfig) -> None:
         tmp.unlink()
 
 
+def _other_build(path: Path, identity: dict) -> str | None:
+    """Why a complete shard is not of the build ``identity`` (a shard left by a build with other
+    settings, its ``build.json`` deleted since), or None; fields it predates are taken to match."""
+    import h5py
+
+    with h5py.File(path, "r") as f:
+        recorded = json.loads(f.attrs.get("config", "{}"))
+    recorded |= {key: identity[key] for key in LATER_FIELDS if key not in recorded}
+    diff = sorted(k for k in set(recorded) | set(identity) if recorded.get(k) != identity.get(k))
+    return f"built with other settings ({', '.join(diff)})" if diff else None
+
+
 def build(cfg: BuildConfig, progress: bool = True) -> dict:
     """Builds (or resumes) a split and returns its manifest, with ``build_stats`` for this run."""
     from tqdm import tqdm
@@ -311,8 +361,9 @@ def build(cfg: BuildConfig, progress: bool = True) -> dict:
     d = cfg.split_dir
     all_units = units(cfg)
     pending = []
+    identity = cfg.identity()
     for u in all_units:
-        why = store.shard_status(d / u.filename, u.stop - u.start)
+        why = store.shard_status(d / u.filename, u.stop - u.start) or _other_build(d / u.filename, identity)
         if why is not None:
             if why != "missing":
                 log.warning("%s: %s, rebuilding it", d / u.filename, why)

@@ -148,15 +148,25 @@ class SplitReader:
         return out
 
     def verify(self) -> str:
-        """Recomputes every shard's content digest and returns the fingerprint of the content."""
-        digests = []
-        for s in self.manifest["shards"]:
+        """Recomputes every shard's content digest and returns the fingerprint of the content,
+        checked against the manifest's, as is that the shards cover its tasks and tools once each."""
+        m, digests = self.manifest, []
+        for kind, rows in (("tasks", m["n_tasks"]), ("tools", m["library"])):
+            spans = sorted((s["start"], s["stop"]) for s in m["shards"] if s["kind"] == kind)
+            if [a for a, _ in spans] != [0, *(b for _, b in spans[:-1])] or (spans[-1][1] if spans else 0) != rows:
+                raise DatasetError(f"{self.dir / store.MANIFEST}: its {kind} shards cover {spans}, not rows 0..{rows} "
+                                   f"once each; re-run `toolsynth data build` on it")
+        for s in m["shards"]:
             d = store.verify_shard(self.dir / s["file"])
             if d != s["digest"]:
                 raise DatasetError(f"{self.dir / s['file']}: digest {d[:12]} differs from the manifest's "
                                    f"{s['digest'][:12]}")
             digests.append(d)
-        return store.fingerprint(self.split, digests)
+        fp = store.fingerprint(self.split, digests)
+        if fp != m["fingerprint"]:
+            raise DatasetError(f"{self.dir / store.MANIFEST}: fingerprint {m['fingerprint'][:12]} differs from the "
+                               f"content's {fp[:12]}; re-run `toolsynth data build` on it")
+        return fp
 
     def close(self) -> None:
         if self._pid == os.getpid():  # a forked worker leaves its parent's handles open

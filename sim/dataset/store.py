@@ -8,7 +8,8 @@ without a manifest is never taken for a finished one.
 
 Each shard carries a content digest (SHA-256 over its arrays and strings in a fixed order);
 the dataset fingerprint is the digest of the shard digests. Neither includes the code version
-or any timestamp, so equal content gives an equal fingerprint.
+or any timestamp, so equal content in equal shards gives an equal fingerprint (the same rows cut
+into shards of another size give another one).
 """
 
 from __future__ import annotations

@@ -15,7 +15,7 @@ from sim.dataset.build import BuildConfig, build
 from sim.dataset.reader import SplitReader
 from sim.dataset.torch_data import ToolTaskDataset
 from sim.errors import DatasetError, SpecError
-from sim.feasibility import check
+from sim.feasibility import CheckConfig, check
 from sim.specs import SCENARIO_TYPES
 from tests.conftest import SMALL
 from toolsynth.cli import main
@@ -178,7 +178,7 @@ def test_a_build_whose_samplers_or_types_changed_since_is_refused(built, tmp_pat
     shutil.copytree(built[0] / "train", tmp_path / "train")
     ident = tmp_path / "train" / "build.json"
     recorded = json.loads(ident.read_text())
-    ident.write_text(json.dumps({k: v for k, v in recorded.items() if k not in ("types", "samplers")}))
+    ident.write_text(json.dumps({k: v for k, v in recorded.items() if k not in build_module.LATER_FIELDS}))
     build(small("train", tmp_path), progress=False)  # a build from before the fields: resumed, and they are recorded
     assert json.loads(ident.read_text()) == recorded
     monkeypatch.setitem(scenarios.TOOL_RANGES, "handle_length", (0.15, 0.61))  # another tool sampler
@@ -187,10 +187,41 @@ def test_a_build_whose_samplers_or_types_changed_since_is_refused(built, tmp_pat
         build(small("train", tmp_path), progress=False)
     monkeypatch.undo()
     build_module.sampler_digest.cache_clear()
+    monkeypatch.setattr(build_module, "CheckConfig", lambda: CheckConfig(max_angle=0.5))  # another 2D check
+    build_module.labels_digest.cache_clear()
+    with pytest.raises(DatasetError, match="labels: '[0-9a-f]{16}' there, '[0-9a-f]{16}' now"):
+        build(small("train", tmp_path), progress=False)
+    monkeypatch.undo()
+    build_module.labels_digest.cache_clear()
     reordered = dataclasses.replace(splits.SPLITS["train"], types=("D", "C", "B", "A"))
     monkeypatch.setitem(splits.SPLITS, "train", reordered)  # task i would now be of another type
     with pytest.raises(DatasetError, match="types: 'ABCD' there, 'DCBA' now"):
         build(small("train", tmp_path), progress=False)
+
+
+def test_shards_of_another_build_are_rebuilt_not_taken(built, tmp_path):
+    import shutil
+
+    shutil.copytree(built[0] / "train", tmp_path / "train")
+    (tmp_path / "train" / "build.json").unlink()  # nothing left to say which build the shards are of
+    moved = build(small("train", tmp_path, seed=1), progress=False)
+    assert moved["build_stats"]["units_built"] == len(moved["shards"])
+    assert moved["fingerprint"] == build(small("train", tmp_path / "fresh", seed=1), progress=False)["fingerprint"]
+
+
+def test_verify_checks_the_manifest_against_the_shards(built, tmp_path):
+    import json
+    import shutil
+
+    shutil.copytree(built[0] / "val", tmp_path / "val")
+    path = tmp_path / "val" / "manifest.json"
+    good = json.loads(path.read_text())
+    for change, message in ((lambda m: m | {"fingerprint": "0" * 64}, "fingerprint 000000000000 differs"),
+                            (lambda m: m | {"shards": m["shards"][:-1]}, "shards cover"),
+                            (lambda m: m | {"n_tasks": m["n_tasks"] + 1}, "shards cover")):
+        path.write_text(json.dumps(change(dict(good))))
+        with pytest.raises(DatasetError, match=message):
+            SplitReader(tmp_path / "val").verify()
 
 
 def test_bad_build_options(tmp_path):

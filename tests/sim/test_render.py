@@ -36,6 +36,11 @@ def test_task_image_shows_button_boundary_and_obstacles():
     assert dominant(img2[_pixel(cam, -0.2, 0.3)], 1)
     assert not dominant(img2[_pixel(cam, 0.1, 0.4)], 1)
     assert not dominant(img2[_pixel(cam, -0.15, 0.25)], 2)
+    shifted = r.render(TaskSpec("A", (-0.2, 0.2), boundary_y=-0.1)).astype(int)  # the lines move with y_b
+    assert dominant(shifted[_pixel(cam, 0.2, -0.1)], 0) and not dominant(shifted[_pixel(cam, 0.2, 0.0)], 0)
+    for unseen in (TaskSpec("A", (0.0, 0.7), boundary_y=0.2), TaskSpec("A", (0.0, 0.1), boundary_y=-0.4)):
+        with pytest.raises(RenderError, match=r"the task camera sees y in \(-0.35, 0.65\) m"):
+            r.render(unseen)  # a button or front line off the image: refused, not drawn without it
     r.close()
 
 

@@ -31,6 +31,18 @@ def test_stick_with_a_hook_length_is_rejected():
         ToolSpec("stick", 0.4, 0.03, 0.02, hook_length=0.1)
 
 
+def test_a_tool_must_fit_its_views():
+    from models.cameras import TOOL_VIEW_EXTENT
+    from models.tools import footprint
+    from sim.scenarios import TOOL_RANGES
+
+    widest = ToolSpec("hook", *(TOOL_RANGES[k][1] for k in ("handle_length", "handle_width", "thickness", "hook_length")))
+    x0, y0, x1, y1 = footprint(widest).bounds  # the sampler's largest tool, centred, within the frame
+    assert max(abs(v) for v in (x0, y0, x1, y1)) < TOOL_VIEW_EXTENT / 2 and np.hypot(x1 - x0, y1 - y0) < TOOL_VIEW_EXTENT
+    with pytest.raises(SpecError, match=r"footprint is 0\.76[0-9] m across its diagonal.*frame 0\.75 m"):
+        ToolSpec("hook", 0.7, 0.05, 0.02, 0.26)  # each dimension allowed, together too large to be seen whole
+
+
 def test_bad_task_fields():
     with pytest.raises(SpecError, match="scenario"):
         TaskSpec("F", (0.0, 0.3))
