@@ -631,3 +631,21 @@ def test_bad_values_are_named_before_any_work(small_dataset, tmp_path, capsys):
     assert main(["data", "build", "--split", "all", "--n", "8", "--library", "30", "--out", str(tmp_path / "ds")]) == 2
     assert "--n 8 must be a multiple of 10 for split val" in capsys.readouterr().err  # before train is built
     assert not (tmp_path / "ds").exists()
+
+
+def test_imagine_reads_grey_rgb_and_rgba_images_alike(tmp_path):
+    import imageio.v3 as iio
+
+    from sim.errors import SpecError
+    from toolsynth.imagine import read_image
+
+    grey = np.arange(128 * 128, dtype=np.uint32).reshape(128, 128).astype(np.uint8)
+    forms = {"L": grey, "LA": np.stack([grey, np.full_like(grey, 255)], -1), "RGB": np.repeat(grey[..., None], 3, -1),
+             "RGBA": np.concatenate([np.repeat(grey[..., None], 3, -1), np.full_like(grey, 255)[..., None]], -1)}
+    for name, pixels in forms.items():
+        iio.imwrite(tmp_path / f"{name}.png", pixels)
+        got = read_image(tmp_path / f"{name}.png", "--tool-image")
+        assert got.shape == (128, 128, 3) and (got == grey[..., None]).all(), name
+    iio.imwrite(tmp_path / "wide.png", np.zeros((128, 256, 3), np.uint8))
+    with pytest.raises(SpecError, match=r"--tool-image .*wide.png: expected a square 8-bit grey, RGB or RGBA image"):
+        read_image(tmp_path / "wide.png", "--tool-image")

@@ -416,6 +416,10 @@ def _errors() -> tuple[type[BaseException], ...]:
     return (SimError, ModelError, LearningError, ValidateError, OutPathError)
 
 
+#: The commands that resume where a stopped run of the same command left off (and ``data build``).
+RESUMING = frozenset({"train", "eval", "harden", "refine-decoder"})
+
+
 def main(argv: list[str] | None = None) -> int:
     from sim import gl
     from sim.errors import RenderError
@@ -445,9 +449,9 @@ def main(argv: list[str] | None = None) -> int:
     except _errors() as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:  # the robot check keeps its hull cache, not its verdicts
-        print("interrupted" + ("" if args.command == "validate" else "; re-run the same command to resume"),
-              file=sys.stderr)
+    except KeyboardInterrupt:
+        resumes = args.command in RESUMING or getattr(args, "data_command", None) == "build"
+        print("interrupted" + ("; re-run the same command to resume" if resumes else ""), file=sys.stderr)
         return 130
 
 

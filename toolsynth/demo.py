@@ -191,6 +191,8 @@ def run_demo(cfg: DemoConfig) -> Path:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise DatasetError(f"--out {out}: cannot create the report directory ({exc.strerror or exc})") from exc
+    for name in ("report.md", "report.json"):  # an earlier run's: written again last, once all they link is new
+        (out / name).unlink(missing_ok=True)
     tasks = demo_tasks(cfg.seed)
     renderer = TaskRenderer()
     images = [renderer.render(t) for t in tasks]

@@ -26,6 +26,9 @@ from sim.errors import SpecError
 from sim.specs import TaskSpec, ToolSpec
 from toolsynth.cliutil import spec_from_json
 
+#: What ``imagine`` writes about the run once its outputs are in place: removed when a run starts.
+SUMMARY_FILES = ("verdict.json", "task.json", "tool.json", "pose.json", "robot.json", "robot.mp4")
+
 
 @dataclass(frozen=True)
 class ImagineArgs:
@@ -139,10 +142,13 @@ def read_image(path: Path, what: str) -> np.ndarray:
     except Exception as exc:  # image plugins raise what they like on files they cannot parse
         raise SpecError(f"{what} {path}: cannot read it as an image ({type(exc).__name__}: {exc})") from exc
     if img.ndim == 2:
-        img = np.repeat(img[..., None], 3, axis=-1)
-    if img.ndim != 3 or img.shape[0] != img.shape[1] or img.shape[0] % IMAGE_SIZE or img.dtype != np.uint8:
-        raise SpecError(f"{what} {path}: expected a square 8-bit image {IMAGE_SIZE} px wide (or a multiple), "
-                        f"got shape {img.shape} {img.dtype}")
+        img = img[..., None]
+    if img.ndim == 3 and img.shape[-1] in (1, 2):  # grey, grey + alpha
+        img = np.repeat(img[..., :1], 3, axis=-1)
+    if (img.ndim != 3 or img.shape[-1] not in (3, 4) or img.shape[0] != img.shape[1] or img.shape[0] % IMAGE_SIZE
+            or img.dtype != np.uint8):
+        raise SpecError(f"{what} {path}: expected a square 8-bit grey, RGB or RGBA image {IMAGE_SIZE} px wide (or a "
+                        f"multiple), got shape {img.shape} {img.dtype}")
     return img[..., :3]
 
 
@@ -173,14 +179,23 @@ def load_inputs(args: ImagineArgs) -> tuple[TaskSpec, np.ndarray, np.ndarray, np
         from sim.task_image import task_from_image
 
         full = read_image(args.task_image, "--task-image")
-        task, image = task_from_image(full), dataset_size(full)  # the geometry at full resolution
+        try:
+            task = task_from_image(full)  # the geometry at full resolution
+        except SpecError as exc:
+            raise SpecError(f"--task-image {args.task_image}: {exc}") from None
+        image = dataset_size(full)
     else:
+        from sim.errors import RenderError
         from sim.render import TaskRenderer
 
         task = args.task_spec
         renderer = TaskRenderer()
-        image = renderer.render(task)
-        renderer.close()
+        try:
+            image = renderer.render(task)
+        except RenderError as exc:  # a task the camera cannot show whole
+            raise SpecError(f"--task: {exc}") from None
+        finally:
+            renderer.close()
     if args.tool_image is not None:
         view, mask = read_image(args.tool_image, "--tool-image"), read_image(args.tool_silhouette, "--tool-silhouette")
         if view.shape != mask.shape:
@@ -235,6 +250,8 @@ def imagine_one(args: ImagineArgs) -> dict:
     after, _ = judge_mesh(task, final, faces, template)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    for name in SUMMARY_FILES:  # an earlier run's: until this run's verdict.json, the folder holds none
+        (out / name).unlink(missing_ok=True)
     write_inputs(out, image, rgb, sil)
     for name, vertices in (("imagined.obj", final), ("warm_start.obj", start)):
         with atomic_path(out / name) as tmp:
@@ -250,8 +267,6 @@ def imagine_one(args: ImagineArgs) -> dict:
     write_json(out / "task.json", task.to_dict())  # for ``toolsynth validate --task``
     if tool is not None:
         write_json(out / "tool.json", tool.to_dict())  # the warm start, for ``--tool``: the run repeats from its files
-    for name in ("pose.json", "robot.json", "robot.mp4") + (("tool.json",) if tool is None else ()):
-        (out / name).unlink(missing_ok=True)  # not an earlier run's
     write_json(out / "verdict.json", summary)  # this run's, should the robot check be stopped
     if after.pose is not None:
         write_json(out / "pose.json", after.pose.to_dict())  # the proving pose, in the mesh's frame
