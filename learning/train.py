@@ -159,8 +159,8 @@ class _Run:
 
     def _writer(self, stage: str, purge_step: int | None = None):
         """The stage's TensorBoard writer (``out/tensorboard/<stage>``; None without ``tensorboard``).
-        A resumed stage passes the step it resumes at: the steps a killed run logged from there on
-        are dropped, as the resume logs them again."""
+        A resumed stage passes the first step it runs again: what a killed run logged from there
+        on is dropped, as the resume logs it again."""
         if self.cfg.tensorboard and stage not in self.writers:
             from torch.utils.tensorboard import SummaryWriter
 

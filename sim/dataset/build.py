@@ -326,9 +326,8 @@ def _prepare_dir(cfg: BuildConfig) -> None:
             raise DatasetError(f"{ident}: expected a JSON object of build settings, got {type(old).__name__}; "
                                f"delete {d} to build it anew, or use another --out")
         new = cfg.identity()
-        old.setdefault("sampler_version", 1)  # builds from before the field were version 1
-        unrecorded = {key: new[key] for key in LATER_FIELDS if key not in old}
-        old |= unrecorded  # recorded only since then: such a build is taken to match
+        unrecorded = [key for key in LATER_FIELDS if key not in old]
+        old = _upgraded(old, new)
         if old != new:
             diff = ", ".join(f"{k}: {old.get(k)!r} there, {new.get(k)!r} now"
                              for k in sorted(set(new) | set(old)) if old.get(k) != new.get(k))
@@ -341,14 +340,19 @@ def _prepare_dir(cfg: BuildConfig) -> None:
         tmp.unlink()
 
 
+def _upgraded(recorded: dict, identity: dict) -> dict:
+    """A build's recorded identity with the fields it predates: builds from before the sampler
+    version were version 1, and those from before a ``LATER_FIELDS`` field are taken to match."""
+    return {"sampler_version": 1, **recorded, **{key: identity[key] for key in LATER_FIELDS if key not in recorded}}
+
+
 def _other_build(path: Path, identity: dict) -> str | None:
     """Why a complete shard is not of the build ``identity`` (a shard left by a build with other
     settings, its ``build.json`` deleted since), or None; fields it predates are taken to match."""
     import h5py
 
     with h5py.File(path, "r") as f:
-        recorded = json.loads(f.attrs.get("config", "{}"))
-    recorded |= {key: identity[key] for key in LATER_FIELDS if key not in recorded}
+        recorded = _upgraded(json.loads(f.attrs.get("config", "{}")), identity)
     diff = sorted(k for k in set(recorded) | set(identity) if recorded.get(k) != identity.get(k))
     return f"built with other settings ({', '.join(diff)})" if diff else None
 
