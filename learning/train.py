@@ -184,6 +184,10 @@ class _Run:
         metrics, images = evaluate(model, loader, self.device, task=stage != "recon",
                                    select_scenarios=self.cfg.select_scenarios)
         metrics["seconds"] = time.perf_counter() - t0
+        if stage != "recon" and math.isnan(metrics["task_loss"]):  # best.pt would be chosen on nothing
+            raise LearningError(f"{stage}: the {len(subset)} validation items hold no task of the types "
+                                f"{list(self.cfg.select_scenarios)} that best.pt is chosen on; give more --val-items "
+                                f"(and --final-val-items) or other --select-scenarios")
         w = self._writer(stage)
         if w is not None:
             for k, v in metrics.items():

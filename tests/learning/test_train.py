@@ -266,6 +266,13 @@ def test_best_pt_holds_the_step_of_the_lowest_validation_task_loss(tmp_path, dat
     assert (best.step, best.metrics["task_loss"]) == min(during, key=lambda sl: sl[1]) and best.step < during[-1][0]
 
 
+def test_validation_without_the_selected_types_is_refused(tmp_path, data):
+    cfg = TrainConfig.tiny(str(tmp_path / "run"), view_size=VIEW, variant="task-driven", recon_steps=2,
+                           predictor_steps=2, val_items=2, select_scenarios=("D",), tensorboard=False)
+    with pytest.raises(LearningError, match=r"the 2 validation items hold no task of the types \['D'\]"):
+        train(cfg, *data)  # items 0 and 19, of types A and E: best.pt would be chosen on nothing
+
+
 def test_tiny_preset_trains_both_variants_end_to_end(tmp_path, data):
     train_set, val_set = data
     cfg = TrainConfig.tiny(str(tmp_path / "run"), view_size=VIEW)
