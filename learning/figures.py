@@ -124,7 +124,7 @@ def draw_evolution(model, tasks: list, images: list, res, path: Path, n: int = 1
     for r, k in enumerate(picks):
         task, image, obstacles = tasks[k], images[k], obstacle_union(tasks[k])
         # the steps it took, then its final tool; after an early stop the row's last panels stay empty
-        row = [s for s in steps if s <= int(res.steps[k]) and s != last] + [last]
+        row = [s for s in steps if s < int(res.steps[k]) and s != last] + [last]  # its stop step: the final
         for ax in axes[r, len(row):]:
             ax.axis("off")
         for c, s in enumerate(row):

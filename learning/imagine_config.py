@@ -52,10 +52,12 @@ class ImagineConfig:
                                 f"got {self.random_walk_scale!r}")
         if not 0 < self.lr < math.inf:
             raise LearningError(f"ImagineConfig.lr must be positive and finite, got {self.lr}")
-        if not isinstance(self.max_steps, int) or self.max_steps < 0:
-            raise LearningError(f"ImagineConfig.max_steps must be an int >= 0, got {self.max_steps!r}")
-        if not isinstance(self.seed, int) or self.seed < 0:
-            raise LearningError(f"ImagineConfig.seed must be an int >= 0, got {self.seed!r}")
+        for name in ("max_steps", "seed"):
+            v = getattr(self, name)
+            if not isinstance(v, int) or isinstance(v, bool) or v < 0:
+                raise LearningError(f"ImagineConfig.{name} must be an int >= 0, got {v!r}")
+        if not all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in self.snapshots):
+            raise LearningError(f"ImagineConfig.snapshots must be steps (ints >= 0), got {self.snapshots!r}")
         if not 0 < self.threshold <= 1:
             raise LearningError(f"ImagineConfig.threshold must be in (0, 1], got {self.threshold}")
 

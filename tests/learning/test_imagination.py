@@ -231,6 +231,9 @@ def test_bad_config():
         ImagineConfig(optimizer="rmsprop")
     with pytest.raises(LearningError, match="threshold"):
         ImagineConfig(threshold=1.5)
+    for bad in ({"max_steps": True}, {"seed": False}, {"snapshots": (0, -10)}, {"snapshots": (2.5,)}):
+        with pytest.raises(LearningError, match=next(iter(bad))):  # steps are ints, not flags or fractions
+            ImagineConfig(**bad)
     with pytest.raises(LearningError, match="B >= 1"):  # nothing to imagine: said, not an obscure reduction error
         imagine(linear_predictor(torch.ones(4)), torch.zeros(0, 4))
 

@@ -12,6 +12,7 @@ import itertools
 import json
 import math
 import shutil
+import time
 
 import numpy as np
 import pytest
@@ -186,6 +187,7 @@ def test_resume_after_a_kill_continues_where_it_stopped(tmp_path, data):
     recorded = tmp_path / "killed" / "config.json"  # as written before select_scenarios took letters
     recorded.write_text(json.dumps({**json.loads(recorded.read_text()), "select_scenarios": [0, 1, 2, 3]}))
     seen: list[tuple[str, int]] = []
+    time.sleep(1.1)  # TensorBoard orders a log's event files by the second in their names, as a resume's come later
     train(killed, train_set, val_set, callback=lambda s, k: seen.append((s, k)))
     assert seen[0] == ("task-driven", 16)  # recon was finished and is skipped; steps 16.. re-run
     with pytest.raises(LearningError, match=r"another config \(fields \['select_scenarios'\]"):
