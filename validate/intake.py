@@ -108,12 +108,12 @@ def intake(source: Any, cfg: IntakeConfig = IntakeConfig()) -> ToolMesh:
     """Loads, checks and repairs a tool mesh; raises ``MeshError`` naming what is wrong (and the
     file, for a path)."""
     mesh = load_mesh(source)
-    if not isinstance(source, (str, os.PathLike)):
-        return _checked(mesh, cfg)
     try:
         return _checked(mesh, cfg)
     except MeshError as exc:
-        raise MeshError(f"mesh file {os.fspath(source)!r}: {exc}") from None
+        if isinstance(source, (str, os.PathLike)):
+            raise MeshError(f"mesh file {os.fspath(source)!r}: {exc}") from None
+        raise
 
 
 def _checked(mesh: trimesh.Trimesh, cfg: IntakeConfig) -> ToolMesh:

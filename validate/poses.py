@@ -66,8 +66,8 @@ def ranked_poses(task: TaskSpec, footprint: Polygon, need_behind: float, n: int,
 
     ``need_behind`` is the tool length [m] the hand needs behind the boundary; ``tried`` are poses
     already tried, which none of the returned ones repeats (up to float rounding). A neighbour of a
-    tried pose is kept: the same contact point turned by 2.5 degrees pressed the button for 4 of
-    the 5 2D-feasible val tools whose proving pose collided (``docs/results/crosscheck.md``).
+    tried pose is kept: in the val cross-check (``docs/results/crosscheck.md``), the same contact
+    point turned by 2.5 degrees pressed the button for 4 tools whose proving pose collided.
     """
     from sim.feasibility import CheckConfig, contact_points, obstacle_union, placed_copies, pose_angles, rotations
 
