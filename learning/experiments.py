@@ -65,10 +65,15 @@ def balanced_subset(scenarios: np.ndarray, n: int) -> list[int]:
     return sorted(out)
 
 
+def infeasible_items(reader) -> np.ndarray:
+    """Indices of the split's infeasible (task, tool) items, which imagination starts from. Every
+    test-imagination item is one; in val they are the items labelled infeasible."""
+    return np.nonzero(item_labels(reader) == 0)[0]
+
+
 def imagination_instances(reader, n: int) -> list[int]:
-    """Indices of the split's infeasible (task, tool) items, n spread evenly over the types (0 = all).
-    Every test-imagination item is one; in val they are the items labelled infeasible."""
-    infeasible = np.nonzero(item_labels(reader) == 0)[0]
+    """Indices of the split's ``infeasible_items``, n spread evenly over the types (0 = all)."""
+    infeasible = infeasible_items(reader)
     if len(infeasible) == 0:
         raise LearningError(f"{reader.split}: no infeasible (task, tool) items to imagine from")
     return [int(infeasible[k]) for k in balanced_subset(np.asarray(reader.scenario)[infeasible], n)]
@@ -160,30 +165,27 @@ def run_eval(cfg: EvalConfig) -> dict:
     out = Path(cfg.out)
     with (judge_workers(cfg.workers) as executor, _open_split(cfg, "test-selection", cfg.selection) as sel,
           _open_split(cfg, cfg.imagination_split, cfg.imagination) as img):
-        _check_n(cfg.n, sel, "tasks")
-        _check_n(cfg.n, img, "infeasible items")
+        if sel is not None:
+            _check_n(cfg.n, sel.split, np.asarray(sel.scenario), "tasks")
+        if img is not None:
+            _check_n(cfg.n, img.split, np.asarray(img.scenario)[infeasible_items(img)], "infeasible items")
         out.mkdir(parents=True, exist_ok=True)
         return _run_eval(cfg, device, out, executor, sel, img)
 
 
-def _check_n(n: int, reader, what: str) -> None:
-    """``--n`` spreads evenly over the types a split holds, or the per-type rates would weigh them
-    unevenly, and each type must have its share (of the split's tasks, or of its infeasible items,
-    which imagination starts from)."""
-    if reader is None:
-        return
-    scenario = np.asarray(reader.scenario)
-    if what == "infeasible items":
-        scenario = scenario[item_labels(reader) == 0]
+def _check_n(n: int, split: str, scenario: np.ndarray, what: str) -> None:
+    """``--n`` spreads evenly over the types of the ``what`` (their scenario indices) an experiment
+    draws from ``split``, or the per-type rates would weigh them unevenly, and each type must have
+    its share."""
     counts = {SCENARIO_TYPES[t]: int(c) for t, c in zip(*np.unique(scenario, return_counts=True))}
     if not counts:
-        raise LearningError(f"{reader.split} holds no {what} to evaluate on")
+        raise LearningError(f"{split} holds no {what} to evaluate on")
     if n % len(counts):
         raise LearningError(f"--n must be 0 (every instance) or a multiple of {len(counts)} (the same number of each "
-                            f"type {', '.join(counts)} of {reader.split}), got {n}")
+                            f"type {', '.join(counts)} of {split}), got {n}")
     short = {t: c for t, c in counts.items() if c < n // len(counts)}
     if short:
-        raise LearningError(f"--n {n} takes {n // len(counts)} {what} of each type, but {reader.split} holds only "
+        raise LearningError(f"--n {n} takes {n // len(counts)} {what} of each type, but {split} holds only "
                             + ", ".join(f"{c} of {t}" for t, c in short.items())
                             + f"; give at most --n {len(counts) * min(counts.values())} (or 0 for all)")
 
@@ -232,8 +234,7 @@ def _imagination_summary(success: list[bool], types: list[str], res: ImagineResu
     success given that, and the 2D check's reasons."""
     reached = res.reached.tolist()
     out: dict = {k: v.to_dict() for k, v in rates_by_type(success, types).items()}
-    out["sigma_reached"] = float(res.reached.double().mean())
-    out["median_steps"] = float(np.median(res.steps.cpu().numpy()))  # torch's median is the lower middle value
+    out |= res.stop_summary()
     out["success_given_reached"] = {
         key: Rate(sum(ok for ok, r in zip(success, reached) if r == want), reached.count(want)).to_dict()
         for key, want in (("reached", True), ("not_reached", False))}

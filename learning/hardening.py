@@ -210,9 +210,7 @@ def _mine(cfg: HardenConfig, model, train, items: list[int], region, pool: _Pair
     pool = _Pairs(torch.cat([pool.zg, mined.zg[torch.as_tensor(rows, device=device)]]),
                   torch.cat([pool.zt, z.to(device)]), torch.cat([pool.y, y]))
     final = slice(len(rows) - len(items), len(rows))  # each instance's final latent comes last
-    return pool, {"sigma_reached": float(res.reached.double().mean()),
-                  "median_steps": float(np.median(res.steps.cpu().numpy())),
-                  "judged": len(rows), "feasible_share": float(y.float().mean()),
+    return pool, {**res.stop_summary(), "judged": len(rows), "feasible_share": float(y.float().mean()),
                   "final_feasible_share": float(y[final].float().mean()), "imagine_judge_s": time.perf_counter() - t0}
 
 

@@ -72,6 +72,12 @@ class ImagineResult:
     trajectory: Tensor
     snapshots: dict[int, Tensor] = field(default_factory=dict)
 
+    def stop_summary(self) -> dict[str, float]:
+        """{"sigma_reached": share of instances whose σ reached the threshold, "median_steps": the
+        median of the steps taken (the mean of the two middle values; torch's is the lower one)}."""
+        return {"sigma_reached": float(self.reached.double().mean()),
+                "median_steps": float(self.steps.double().quantile(0.5))}
+
 
 def _loss_and_grad(logits_fn: LogitsFn, z: Tensor, idx: Tensor) -> tuple[Tensor, Tensor]:
     """Per-instance success probability and ∂L/∂z of L = -log σ_success: from the function's own

@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from learning.errors import LearningError
-from learning.experiments import _check_n, _imagination_summary, imagination_instances
+from learning.experiments import _check_n, _imagination_summary, imagination_instances, infeasible_items
 from learning.imagination import ImagineResult
 from learning.selection import _scores
 from learning.stats import Rate
@@ -15,7 +15,7 @@ from learning.tables import table1_markdown
 
 
 class _Reader:
-    """What ``_check_n`` and ``imagination_instances`` read of a split: types and labels."""
+    """What ``infeasible_items`` and ``imagination_instances`` read of a split: types and labels."""
 
     def __init__(self, scenario: list[int], labels: list[int], split: str = "test-imagination") -> None:
         self.scenario, self.labels, self.split = np.asarray(scenario), np.asarray(labels)[:, None], split
@@ -26,19 +26,20 @@ class _Reader:
 
 def test_n_must_split_evenly_and_fit_every_type():
     sel = _Reader([0, 1, 0, 1, 0, 1], [1, 0, 1, 0, 0, 0], "test-selection")  # 3 tasks each of A and B
-    _check_n(6, sel, "tasks")
-    _check_n(0, sel, "tasks")
+    tasks, infeasible = sel.scenario, sel.scenario[infeasible_items(sel)]
+    _check_n(6, sel.split, tasks, "tasks")
+    _check_n(0, sel.split, tasks, "tasks")
     with pytest.raises(LearningError, match="multiple of 2"):
-        _check_n(3, sel, "tasks")
+        _check_n(3, sel.split, tasks, "tasks")
     with pytest.raises(LearningError, match=r"--n 8 takes 4 tasks of each type, but test-selection holds only "
                                             r"3 of A, 3 of B; give at most --n 6"):
-        _check_n(8, sel, "tasks")
+        _check_n(8, sel.split, tasks, "tasks")
     # imagination starts from the infeasible items: A has one, B three
     with pytest.raises(LearningError, match="holds only 1 of A; give at most --n 2"):
-        _check_n(4, sel, "infeasible items")
+        _check_n(4, sel.split, infeasible, "infeasible items")
     assert imagination_instances(sel, 2) == [1, 4]  # the first infeasible item of each type
     with pytest.raises(LearningError, match="holds no tasks"):
-        _check_n(0, _Reader([], []), "tasks")
+        _check_n(0, "test-selection", np.zeros(0, dtype=int), "tasks")
 
 
 def test_summary_takes_the_median_of_an_even_count():
