@@ -73,6 +73,9 @@ BUTTON_CONTYPE = 4
 #: 10 g never sags it and a press of 4 mm takes 200 * (0.003 + 0.004) = 1.4 N.
 BUTTON_STIFFNESS = 200.0
 BUTTON_PRELOAD = 0.003
+#: Damping of the button's slide [N s/m]: 0.71 of critical, 2 sqrt(200 N/m x 0.01 kg) = 2.83, so
+#: the cap follows a press without ringing.
+BUTTON_DAMPING = 2.0
 BUTTON_TRAVEL = 0.8 * BUTTON_HEIGHT
 
 
@@ -86,7 +89,7 @@ def add_button(root: mjcf.RootElement, task: TaskSpec, sprung: bool = False) -> 
     body = root.worldbody.add("body", name="button", pos=(x, y, 0.0))
     if sprung:
         body.add("joint", name="button_slide", type="slide", axis=(0, 0, 1), range=(-BUTTON_TRAVEL, 0),
-                 limited=True, stiffness=BUTTON_STIFFNESS, damping=2.0, springref=BUTTON_PRELOAD)
+                 limited=True, stiffness=BUTTON_STIFFNESS, damping=BUTTON_DAMPING, springref=BUTTON_PRELOAD)
     body.add("geom", name="button_cap", type="cylinder", size=(task.target_radius, BUTTON_HEIGHT / 2),
              pos=(0, 0, BUTTON_HEIGHT / 2), rgba=GREEN, mass=0.01, contype=BUTTON_CONTYPE, conaffinity=0)
     return body

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import sys
 import time
 from dataclasses import dataclass, field
@@ -15,7 +16,7 @@ from validate.errors import ConfigError
 from validate.grasp import GraspConfig, choose_grasp, footprint_of_hulls
 from validate.hulls import HullConfig, convex_hulls
 from validate.intake import IntakeConfig, intake
-from validate.plan import Plan, PlanConfig, hull_planes, plan_press, underside_at
+from validate.plan import Plan, PlanConfig, hull_planes, plan_press, press_tilt, underside_at
 from validate.poses import PoseSearchConfig, ranked_poses
 from validate.rollout import RolloutConfig, RolloutResult, rollout
 from validate.scene import Scene, SceneConfig, build_scene
@@ -51,6 +52,7 @@ class _Attempt:
     plan: Plan
     result: RolloutResult | None
     setback: float
+    tilt: float = 0.0  # [rad], press_tilt's angle
 
     @property
     def reason(self) -> str:
@@ -89,7 +91,7 @@ def run_tool(task: TaskSpec, mesh: Any, pose: Pose | None = None, cfg: ValidateC
     clock.lap("hulls")
     fp = footprint if footprint is not None else footprint_of_hulls(hulls.parts)
     z_min = float(min(p[:, 2].min() for p in hulls.parts))
-    hull = hull_planes(hulls.parts)
+    hull = (hulls.parts, hull_planes(hulls.parts))
     scene = build_scene(task, hulls.parts, tool.mesh, cfg.scene)
     clock.lap("scene")
     attempts = [] if pose is None else [_attempt(scene, task, fp, pose, z_min, hull, cfg, clock)]
@@ -109,6 +111,7 @@ def run_tool(task: TaskSpec, mesh: Any, pose: Pose | None = None, cfg: ValidateC
     chosen = attempts[-1] if attempts[-1].reason == SUCCESS else attempts[0]
     stats = {**clock.stats, "attempts": float(len(attempts)), "hulls": float(len(hulls.parts)),
              "hull_cache_hit": float(hulls.cached), "grasp_setback": chosen.setback,
+             "press_tilt_deg": math.degrees(chosen.tilt),
              "ik_error": chosen.plan.ik_error, "ik_iterations": float(chosen.plan.iterations)}
     if chosen.result is not None:
         stats.update(press_depth=chosen.result.press_depth, sim_time=chosen.result.sim_time,
@@ -152,19 +155,32 @@ def example_video(key: str, task: TaskSpec, mesh: Any, pose: Pose | None, cfg: V
 
 def _attempt(scene: Scene, task: TaskSpec, fp: Polygon, pose: Pose, z_min: float, hull, cfg: ValidateConfig,
              clock: _Clock) -> _Attempt:
+    """One pose: grasp, plan and rollout. ``hull``: the hulls' vertex arrays and their planes
+    (``hull_planes``). A tool that ``press_tilt`` tilts and that fails tilted is tried flat as well
+    (it may rest on the table and still press), and the flat attempt is kept if it succeeds."""
     grasp = choose_grasp(fp, pose, task.boundary_y, z_min, cfg.scene.arm.base_xy, cfg.scene.arm.finger_close,
                          cfg.grasp)
     scene.set_grasp(grasp)
     if grasp.setback <= 0:  # no part of the tool behind y_b: the hand would have to cross it
         plan = Plan(False, BOUNDARY, f"no part of the tool at this pose lies behind the boundary for the hand "
                     f"(its rearmost grasp point is {-grasp.setback * 1000:.0f} mm in front of y_b)")
-    else:
-        under = underside_at(hull, pose.contact, task.target_radius)
-        plan = plan_press(scene, task, pose, z_min if under is None else under, cfg.plan)
-    clock.lap("plan")
-    result = rollout(scene, plan, cfg.rollout) if plan.ok else None
-    clock.lap("rollout")
-    return _Attempt(pose, plan, result, grasp.setback)
+        clock.lap("plan")
+        return _Attempt(pose, plan, None, grasp.setback)
+    parts, planes = hull
+    under = underside_at(planes, pose.contact, task.target_radius)
+    under = z_min if under is None else under
+    tilt = press_tilt(parts, pose.contact, under, cfg.plan)
+    first = None
+    for t in [tilt] if tilt is None else [tilt, None]:
+        plan = plan_press(scene, task, pose, under, cfg.plan, t)
+        clock.lap("plan")
+        result = rollout(scene, plan, cfg.rollout) if plan.ok else None
+        clock.lap("rollout")
+        attempt = _Attempt(pose, plan, result, grasp.setback, 0.0 if t is None else float(np.linalg.norm(t.log())))
+        if attempt.reason == SUCCESS:
+            return attempt
+        first = first or attempt
+    return first
 
 
 def _record(scene: Scene, task: TaskSpec, fp: Polygon, attempt: _Attempt, z_min: float, cfg: ValidateConfig,

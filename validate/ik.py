@@ -33,6 +33,11 @@ AVOID: tuple[str, ...] = ("table", "obstacles", "guard")
 class IKConfig:
     """IK tolerances, step control and collision margins.
 
+    The damping, the margin ``min_distance`` and the position tolerance are set by hand: the
+    damping taken 4 times smaller or larger, the margin halved or doubled and the tolerance halved
+    change none of 100 val pairs' verdicts and at most 1 of 100 imagined tools'
+    (``docs/benchmarks/robot_constants.json``).
+
     Attributes:
       position_tolerance [m], orientation_tolerance [rad]: a target counts as reached within both;
         the position tolerance is the issue's 5 mm. Iterations stop at a fifth of each.

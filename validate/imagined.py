@@ -247,7 +247,7 @@ def run_imagined(run: ImaginedRun, cfg: ValidateConfig | None = None, progress: 
     t0 = time.perf_counter()
     root, _ = meshes_root(run.meshes)
     entries = load_entries(run.meshes, run.methods)
-    chosen = _to_run(entries, run.only_feasible, run.per_type)
+    chosen = entries_to_run(entries, run.only_feasible, run.per_type)
     todo = [e for e in entries if e.key in chosen and e.problem is None]
     items = [BatchItem(e.key, e.task, e.mesh, e.pose, mesh_footprint(e.mesh)) for e in todo]
     seen: Counter = Counter()
@@ -279,7 +279,7 @@ def run_imagined(run: ImaginedRun, cfg: ValidateConfig | None = None, progress: 
     return write_imagined_report(rows, run.out, meta)
 
 
-def _to_run(entries: list[Entry], only_feasible: bool, per_type: int | None) -> set[str]:
+def entries_to_run(entries: list[Entry], only_feasible: bool, per_type: int | None) -> set[str]:
     """Keys of the entries to validate: the 2D-feasible ones (and the others unless ``only_feasible``),
     at most ``per_type`` per method x type x 2D verdict, in index order."""
     count: Counter = Counter()

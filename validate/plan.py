@@ -5,7 +5,10 @@ the target) solved by ``validate.ik`` (mink, with the arm's configuration limits
 avoidance against the table, the obstacles and the boundary guard), each warm-started from the
 one before. Segment times follow the tool speed and the JACO's joint speed limits. The heights
 are those of the tool's underside over the button cap (``underside_at``), which for a decoded
-mesh can lie a few millimetres above its lowest point elsewhere.
+mesh can lie a few millimetres above its lowest point elsewhere. Where it lies so far above that
+the tool, held flat, would meet the table before its underside over the cap reaches the press
+height, the tool is tilted about a horizontal axis by the least angle that lifts every hull clear
+of the table there (``press_tilt``), as a hand would tip a warped ruler onto a button.
 
 A waypoint IK fails to converge for one of three reasons, found by relaxing the constraints in
 turn from the last good configuration: reachable without the guard (``boundary``), reachable
@@ -34,6 +37,11 @@ from validate.verdict import BOUNDARY, COLLISION, UNREACHABLE
 class PlanConfig:
     """Waypoints and speeds.
 
+    The speeds and the settle time are set by hand, not taken from a datasheet: each halved or
+    doubled (``benchmarks/robot_constants_probe.py``, ``docs/benchmarks/robot_constants.json``)
+    changes none of 100 val pairs' verdicts and at most 2 of 100 imagined tools' (tight fits on E
+    that then touch an obstacle); holding every tool flat (``max_tilt`` 0) changes 4.
+
     Attributes:
       carry_clearance: tool underside above the tallest obstacle while carried [m].
       press_depth: how far below the cap's top the tool's underside is driven [m]; the cap
@@ -42,6 +50,9 @@ class PlanConfig:
       descent_speed, press_speed: tool speeds while lowering and pressing [m/s].
       speed_fraction: share of the JACO's peak joint speeds a segment may use.
       settle_time: pause before lowering [s].
+      max_tilt: largest tilt [rad] of a tool whose underside over the cap lies above its lowest
+        point elsewhere (``press_tilt``); 0 holds every tool flat.
+      table_clearance: least height [m] of a tilted tool's hulls above the table at the press.
       ik: the IK's tolerances and margins.
     """
 
@@ -52,6 +63,8 @@ class PlanConfig:
     press_speed: float = 0.03
     speed_fraction: float = 0.8
     settle_time: float = 0.2
+    max_tilt: float = math.radians(8.0)
+    table_clearance: float = 0.001
     ik: IKConfig = field(default_factory=IKConfig)
 
     def __post_init__(self) -> None:
@@ -65,6 +78,11 @@ class PlanConfig:
             raise ConfigError(f"PlanConfig.speed_fraction must be in (0, 1], got {self.speed_fraction}")
         if self.settle_time < 0:
             raise ConfigError(f"PlanConfig.settle_time must be >= 0 s, got {self.settle_time}")
+        if not 0 <= self.max_tilt < math.pi / 2:
+            raise ConfigError(f"PlanConfig.max_tilt must be in [0, pi/2) rad, got {self.max_tilt}")
+        if not 0 <= self.table_clearance < BUTTON_HEIGHT - self.press_depth:
+            raise ConfigError(f"PlanConfig.table_clearance must be in [0, {BUTTON_HEIGHT - self.press_depth:.4f}) m "
+                              f"(the press height of the tool's underside), got {self.table_clearance}")
         if not isinstance(self.ik, IKConfig):
             raise ConfigError(f"PlanConfig.ik must be an IKConfig, got {type(self.ik).__name__}")
 
@@ -137,26 +155,66 @@ def underside_at(planes: list[tuple[np.ndarray, np.ndarray]], point: tuple[float
     return best
 
 
-def tool_targets(task: TaskSpec, pose: Pose, z_min: float, cfg: PlanConfig) -> tuple[list[mink.SE3], int]:
-    """Tool-frame targets from the carry height down to the press; returns them and the press index.
+def press_tilt(hulls, contact: tuple[float, float], under: float, cfg: PlanConfig) -> mink.SO3 | None:
+    """The least tilt of the tool frame that lets its underside over the cap reach the press height.
 
-    ``z_min`` is the tool-frame z [m] of the underside that is driven onto the cap (``underside_at``;
-    the lowest point of a flat-bottomed tool): it is at ``z - z_min`` in the world.
+    Held flat with its underside at ``under`` (tool-frame z [m]) over ``contact`` (tool frame) at
+    the press height ``BUTTON_HEIGHT - press_depth``, a tool whose hulls (vertex arrays, tool
+    frame [m]) reach lower elsewhere would go through the table. It is then turned about a
+    horizontal axis through that underside point, raising the side of direction u by the angle
+    alpha (a hull point w from it ends at z = sin(alpha) u . w + cos(alpha) w_z), for the least
+    alpha on a 0.25 deg grid (72 directions) that keeps every hull ``table_clearance`` above the
+    table. Returns that rotation (applied before the yaw), or None where the flat tool clears
+    the table, or no tilt up to ``max_tilt`` does (the tool is then held flat).
+    """
+    w = np.concatenate([np.asarray(h, dtype=float) for h in hulls]) - [contact[0], contact[1], under]
+    press = BUTTON_HEIGHT - cfg.press_depth
+    if press + w[:, 2].min() >= cfg.table_clearance:
+        return None
+    phi = np.linspace(0.0, 2 * math.pi, 72, endpoint=False)
+    u = np.stack([np.cos(phi), np.sin(phi)], axis=1)
+    along = u @ w[:, :2].T  # (directions, points)
+    for alpha in np.arange(1, int(math.degrees(cfg.max_tilt) / 0.25 + 1e-9) + 1) * math.radians(0.25):
+        lowest = (math.sin(alpha) * along + math.cos(alpha) * w[:, 2]).min(axis=1)
+        best = int(np.argmax(lowest))
+        if press + lowest[best] >= cfg.table_clearance:
+            axis = np.array([math.sin(phi[best]), -math.cos(phi[best]), 0.0])  # raises the u side
+            return mink.SO3.exp(alpha * axis)
+    return None
+
+
+def tool_targets(task: TaskSpec, pose: Pose, z_min: float, cfg: PlanConfig, tilt: mink.SO3 | None = None
+                 ) -> tuple[list[mink.SE3], list[float], int]:
+    """Tool-frame targets from the carry height down to the press; returns them, the world height
+    [m] of the underside driven onto the cap at each, and the press index.
+
+    ``z_min`` is the tool-frame z [m] of that underside (``underside_at``; the lowest point of a
+    flat-bottomed tool): held flat it is at ``z - z_min`` in the world. ``tilt`` (``press_tilt``)
+    turns the tool about that underside point, which stays over the target.
     """
     top = max([b.height for b in task.obstacles], default=0.0) + cfg.carry_clearance
     heights = list(np.arange(top, BUTTON_HEIGHT + 0.5 * cfg.descent_step, -cfg.descent_step))
     heights.append(BUTTON_HEIGHT + 0.002)  # just above the cap
     press_index = len(heights)
     heights.append(BUTTON_HEIGHT - cfg.press_depth)
-    rot = mink.SO3.from_z_radians(pose.theta)
-    return [mink.SE3.from_rotation_and_translation(rot, np.array([pose.x, pose.y, h - z_min])) for h in heights], \
+    yaw = mink.SO3.from_z_radians(pose.theta)
+    if tilt is None:
+        origins = [np.array([pose.x, pose.y, h - z_min]) for h in heights]
+        rot = yaw
+    else:
+        rot = yaw @ tilt
+        point = np.array([*pose.contact, z_min])
+        over = np.array([pose.x, pose.y, 0.0]) + yaw.apply(point * [1.0, 1.0, 0.0])  # the point, flat, at z = 0
+        origins = [over + [0.0, 0.0, h] - rot.apply(point) for h in heights]
+    return [mink.SE3.from_rotation_and_translation(rot, o) for o in origins], [float(h) for h in heights], \
         press_index
 
 
-def plan_press(scene: Scene, task: TaskSpec, pose: Pose, z_min: float, cfg: PlanConfig = PlanConfig()) -> Plan:
-    """Plans the carry, the lowering and the press for the tool at ``pose``."""
+def plan_press(scene: Scene, task: TaskSpec, pose: Pose, z_min: float, cfg: PlanConfig = PlanConfig(),
+               tilt: mink.SO3 | None = None) -> Plan:
+    """Plans the carry, the lowering and the press for the tool at ``pose`` (``tool_targets``)."""
     ik = ToolIK(scene, cfg.ik)
-    targets, press_index = tool_targets(task, pose, z_min, cfg)
+    targets, heights, press_index = tool_targets(task, pose, z_min, cfg, tilt)
     q = ik.home.copy()
     waypoints, worst, total = [], 0.0, 0
     for k, target in enumerate(targets):
@@ -170,8 +228,7 @@ def plan_press(scene: Scene, task: TaskSpec, pose: Pose, z_min: float, cfg: Plan
                 break
         if not ok:
             reason, detail, q_best = _diagnose(ik, target, seeds, iters)
-            height = target.translation()[2] + z_min
-            return Plan(False, reason, f"waypoint {k} (tool underside at z = {height:.3f} m): {detail}; "
+            return Plan(False, reason, f"waypoint {k} (tool underside at z = {heights[k]:.3f} m): {detail}; "
                         f"with all constraints the IK error was {pos_err * 1000:.1f} mm / "
                         f"{math.degrees(rot_err):.1f} deg",
                         ik_error=pos_err, iterations=total, q_best=q_best)

@@ -32,6 +32,9 @@ from validate.verdict import BOUNDARY, COLLISION, NOT_PRESSED, SUCCESS, UNSTABLE
 class RolloutConfig:
     """Tracking gains and what counts as a press.
 
+    ``kp`` is set by hand: halved or doubled it changes none of 100 val pairs' verdicts and 1 of
+    100 imagined tools' (``docs/benchmarks/robot_constants.json``).
+
     Attributes:
       kp: proportional gain of the joint tracking [1/s].
       blend: width of the window [s] over which the piecewise-linear plan is averaged. The wrist

@@ -14,6 +14,7 @@ import pytest
 import trimesh
 
 from models.tools import tool_mesh
+from models.world import BUTTON_HEIGHT
 from sim.specs import Box, Pose, TaskSpec, ToolSpec
 from validate import (
     BatchItem,
@@ -30,7 +31,7 @@ from validate.grasp import choose_grasp, footprint_of_hulls
 from validate.hulls import HullConfig, convex_hulls
 from validate.ik import ToolIK
 from validate.intake import IntakeConfig, intake
-from validate.plan import PlanConfig, hull_planes, tool_targets, underside_at
+from validate.plan import PlanConfig, hull_planes, press_tilt, tool_targets, underside_at
 from validate.scene import build_scene
 
 STICK = ToolSpec("stick", 0.45, 0.03, 0.02)
@@ -126,6 +127,39 @@ def test_tip_above_the_lowest_point_still_presses(cfg):
     verdict = run_tool(task, tool, pose_at(task, (0.0, 0.2), 0.3), cfg)
     assert verdict.success, verdict.detail
     assert verdict.stats["press_depth"] >= cfg.rollout.press_threshold
+
+
+def test_press_tilt_lifts_every_hull_clear_of_the_table_by_the_least_angle():
+    cfg = PlanConfig()
+    shaft = trimesh.creation.box((0.03, 0.4, 0.02)).vertices  # underside z = -0.01 over the tip at y = 0.15
+    keel = trimesh.creation.box((0.03, 0.05, 0.02)).vertices + [0.0, -0.15, -0.012]  # 12 mm lower at the back
+    assert press_tilt([shaft], (0.0, 0.15), -0.01, cfg) is None  # flat: nothing goes lower
+    tilt = press_tilt([shaft, keel], (0.0, 0.15), -0.01, cfg)
+    assert tilt is not None
+    w = np.concatenate([shaft, keel]) - [0.0, 0.15, -0.01]
+    lowest = (tilt.as_matrix() @ w.T)[2].min()
+    press = BUTTON_HEIGHT - cfg.press_depth
+    assert press + lowest >= cfg.table_clearance
+    # the keel's far corner, 0.325 m behind the tip, must rise by 12 mm + clearance - press height
+    need = math.asin((0.012 + cfg.table_clearance - press) / 0.325)
+    angle = np.linalg.norm(tilt.log())
+    assert need <= angle < need + math.radians(0.5)
+    assert press_tilt([shaft, keel], (0.0, 0.15), -0.01, PlanConfig(max_tilt=0.0)) is None
+
+
+def test_a_tool_too_deep_behind_its_tip_presses_tilted_not_flat(cfg):
+    # Its keel 12 mm deeper than the tip: held flat, the keel lands on the table with the tip
+    # level with the cap's top, so the cap hardly moves; tilted by about 2 deg, the tip presses it.
+    task = TaskSpec("A", (0.1, 0.25))
+    keel = trimesh.creation.box((0.03, 0.05, 0.02))
+    keel.apply_translation([0.0, -0.15, -0.012])
+    tool = trimesh.util.concatenate([tool_mesh(STICK), keel])
+    pose = pose_at(task, (0.0, 0.2), 0.3)
+    flat = run_tool(task, tool, pose, dataclasses.replace(cfg, plan=PlanConfig(max_tilt=0.0)))
+    assert flat.reason == "not-pressed", flat.detail
+    tilted = run_tool(task, tool, pose, cfg)
+    assert tilted.success, tilted.detail
+    assert tilted.stats["attempts"] == 1 and 1.0 < tilted.stats["press_tilt_deg"] < 3.0
 
 
 def test_tool_driven_into_an_obstacle_is_a_collision(cfg):
