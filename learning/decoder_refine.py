@@ -76,6 +76,10 @@ def refine_decoder(cfg: DecoderRefineConfig, train_set: Dataset, val_set: Datase
     if (out / LATEST).is_file():
         step, state = _resume(out / LATEST, base, cfg.settings(), model, opt, device)
         log.info("resuming at step %d of %d", step, cfg.steps)
+        best = load_checkpoint(out / BEST, "cpu") if (out / BEST).is_file() else None
+        if best is not None and best.config[KEY]["step"] > state["best_step"] and "iou_heldout" in best.metrics:
+            # a kill between a validation's best.pt and its latest.pt (as in learning.train)
+            state.update(best_iou=best.metrics["iou_heldout"], best_step=best.config[KEY]["step"])
 
     writer = None
     if cfg.tensorboard:

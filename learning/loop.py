@@ -75,9 +75,9 @@ def run_steps(name: str, batches: Iterable[Any], step: int, schedule: Schedule, 
         if validating:
             validate(step)
         if validating or step % schedule.checkpoint_every == 0:
-            # a kill between the two saves replays that step, which rewrites the selection's file
-            # where steps are deterministic: on the CPU (CUDA's atomic reductions in the
-            # rasterizer differ in the last bits)
+            # a kill between the two saves replays that step; its resume takes the selection's
+            # file as the best so far, as a replay's loss may differ in its last bits where steps
+            # are not deterministic (CUDA's atomic reductions in the rasterizer)
             save(step)
         if after is not None:
             after(step)

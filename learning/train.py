@@ -284,6 +284,11 @@ class _Run:
         if cfg.resume and latest.is_file():
             step, state = self._resume_state(latest, model, opt)
             log.info("%s: resuming at step %d from %s", stage, step, latest)
+            best = load_checkpoint(sdir / "best.pt", "cpu") if (sdir / "best.pt").is_file() else None
+            if best is not None and best.step > state["best_step"] and "task_loss" in best.metrics:
+                # a kill between a validation's best.pt and its latest.pt: the replayed step's loss may
+                # differ in its last bits (CUDA), so the best so far is the one best.pt holds
+                state.update(best_loss=best.metrics["task_loss"], best_step=best.step)
         sampler = StepBatchSampler(len(self.train_set), cfg.batch_size, cfg.seed, step, end)  # type: ignore[arg-type]
         val_every = cfg.recon_val_every if stage == "recon" else cfg.val_every
         val_items = cfg.recon_val_items if stage == "recon" else cfg.val_items

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from toolsynth.cli import build_parser, main
-from toolsynth.cliutil import add_dataclass_args, command_line, dataclass_from_args, json_object
+from toolsynth.cliutil import LOCK_FILE, add_dataclass_args, command_line, dataclass_from_args, json_object
 from toolsynth.demo import CHECKPOINTS
 from toolsynth.version import code_version
 
@@ -91,6 +91,31 @@ def test_demo_into_an_unwritable_place(tmp_path, capsys):
 def test_an_out_path_that_cannot_be_written_is_refused_before_any_work(command, capsys):
     assert main(command) == 2
     assert f"{command[-2]} {command[-1]}: cannot write in /proc" in capsys.readouterr().err  # the flag named
+
+
+def test_a_second_command_on_a_busy_out_folder_stops_at_once(tmp_path, capsys):
+    import fcntl
+
+    out = tmp_path / "run"
+    out.mkdir()
+    fd = os.open(out / LOCK_FILE, os.O_RDWR | os.O_CREAT)  # another process's lock, as lock_out takes it
+    os.write(fd, b"toolsynth eval (pid 1)")
+    fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    command = ["eval", "--checkpoints", "a.pt", "b.pt", "--data", str(tmp_path / "nodata"), "--out", str(out)]
+    try:
+        assert main(command) == 2
+        err = capsys.readouterr().err
+        assert f"--out {out}: toolsynth eval (pid 1) is writing there" in err
+        assert "nodata" not in err  # refused before the command reads anything
+    finally:
+        os.close(fd)  # the other process ends: the lock goes with it
+    assert main(command) == 2
+    assert "nodata" in capsys.readouterr().err  # past the lock, to the command's own check
+    fd = os.open(out / LOCK_FILE, os.O_RDWR)  # and main gave its own lock back
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    finally:
+        os.close(fd)
 
 
 def test_a_demo_given_a_wrong_sigma_file_writes_nothing(tmp_path, capsys):

@@ -31,7 +31,14 @@ from pathlib import Path
 # training steps 5-10x slower. Must be set before torch is imported.
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
-from toolsynth.cliutil import OutPathError, add_dataclass_args, check_out, dataclass_from_args
+from toolsynth.cliutil import (
+    OutPathError,
+    add_dataclass_args,
+    check_out,
+    dataclass_from_args,
+    lock_out,
+    release_out_locks,
+)
 from toolsynth.version import code_version, library_versions
 
 
@@ -117,6 +124,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
     cfg = dataclass_from_args(DemoConfig, args)
     check_out(cfg.out, "dir")  # the default --out too
+    lock_out(cfg.out, "toolsynth demo")
     report = run_demo(cfg)
     print(f"wrote {report}")
     return 0
@@ -146,6 +154,7 @@ def cmd_train(args: argparse.Namespace, open_split=_open_split) -> int:
     except LearningError as exc:
         raise as_flags(exc, TrainConfig) from None
     check_out(cfg.out, "dir")  # the default --out too
+    lock_out(cfg.out, "toolsynth train")
     size = cfg.model.view_size
     metrics = train(cfg, open_split(args.data, "train", size, cfg.seed), open_split(args.data, "val", size, 0))
     print(json.dumps(json_safe(metrics), indent=2))
@@ -444,7 +453,11 @@ def main(argv: list[str] | None = None) -> int:
 
             return validate.cli_main(argv[argv.index("validate") + 1:])
         if getattr(args, "out", None) is not None:
-            check_out(args.out, getattr(args, "out_kind", "dir"))
+            kind = getattr(args, "out_kind", "dir")
+            check_out(args.out, kind)
+            if kind == "dir":
+                lock_out(args.out, "toolsynth " + " ".join(a for a in (args.command, getattr(args, "data_command", None))
+                                                          if a))
         return int(args.func(args) or 0)
     except _errors() as exc:
         print(f"error: {exc}", file=sys.stderr)
@@ -453,6 +466,8 @@ def main(argv: list[str] | None = None) -> int:
         resumes = args.command in RESUMING or getattr(args, "data_command", None) == "build"
         print("interrupted" + ("; re-run the same command to resume" if resumes else ""), file=sys.stderr)
         return 130
+    finally:
+        release_out_locks()
 
 
 if __name__ == "__main__":

@@ -6,7 +6,7 @@ flags. A field's help text is its ``help`` metadata or else its line in the clas
 types come from the annotations (bool fields become on/off switches, tuples take several
 values). Flags that are not given parse to None, so ``dataclass_from_args`` keeps the defaults
 of the class, or of a ``base`` instance (``toolsynth train --tiny``).
-Also the checks of ``--out``, JSON-object flags (``json_object``) and the command line that results record (``command_line``).
+Also the checks and the lock of ``--out``, JSON-object flags (``json_object``) and the command line that results record (``command_line``).
 """
 
 from __future__ import annotations
@@ -172,6 +172,54 @@ def check_out(path: Path, kind: str, flag: str = "--out") -> None:
             except OSError as exc:
                 raise OutPathError(f"{flag} {path}: cannot write in {parent} ({exc.strerror or exc})") from None
             break
+
+
+#: The file in an output folder whose lock a command holds while it writes there (``lock_out``).
+LOCK_FILE = ".toolsynth.lock"
+_held: dict[Path, int] = {}
+_created: set[Path] = set()
+
+
+def lock_out(path: Path, command: str, flag: str = "--out") -> None:
+    """Takes the lock of output folder ``path`` (created if missing) for the rest of the command.
+
+    A second command given the same folder stops at once with ``OutPathError`` instead of
+    interleaving its writes (shards, checkpoints, a resumable evaluation) with the first's. The
+    lock is the OS's (``flock``), so it ends with the process however that ends, a kill included,
+    and never outlives it; ``release_out_locks`` ends it sooner, and removes a folder it created
+    that holds nothing else (a command refused before any work leaves nothing). Taking a lock
+    already held here does nothing.
+    """
+    import fcntl
+
+    path = Path(path).resolve()
+    if path in _held:
+        return
+    if not path.exists():
+        _created.add(path)
+    path.mkdir(parents=True, exist_ok=True)
+    fd = os.open(path / LOCK_FILE, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        holder = os.pread(fd, 300, 0).decode(errors="replace").strip() or "another process"
+        os.close(fd)
+        raise OutPathError(f"{flag} {path}: {holder} is writing there; wait for it to end or give another "
+                           f"folder") from None
+    os.ftruncate(fd, 0)
+    os.pwrite(fd, f"{command} (pid {os.getpid()})".encode(), 0)
+    _held[path] = fd
+
+
+def release_out_locks() -> None:
+    """Ends the locks ``lock_out`` took in this process."""
+    while _held:
+        path, fd = _held.popitem()
+        if path in _created and [p.name for p in path.iterdir()] == [LOCK_FILE]:
+            (path / LOCK_FILE).unlink()
+            path.rmdir()
+        os.close(fd)
+    _created.clear()
 
 
 def json_object(value: str, flag: str, error: type[Exception] = ValueError, forms: str = "") -> dict[str, Any]:

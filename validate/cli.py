@@ -25,7 +25,14 @@ from typing import TYPE_CHECKING
 
 from sim.dataset.store import json_safe, write_json
 from sim.specs import Pose, TaskSpec
-from toolsynth.cliutil import add_dataclass_args, check_out, dataclass_from_args, spec_from_json
+from toolsynth.cliutil import (
+    add_dataclass_args,
+    check_out,
+    dataclass_from_args,
+    lock_out,
+    release_out_locks,
+    spec_from_json,
+)
 from validate.errors import ConfigError, ValidateError
 
 if TYPE_CHECKING:
@@ -34,6 +41,8 @@ if TYPE_CHECKING:
 SINGLE = ("mesh", "task", "pose", "video")
 BATCH = ("data", "split", "n", "types", "examples", "videos_per_category", "notes")
 IMAGINED = ("imagined", "methods", "per_type")
+#: The report folder of each form without --out.
+DEFAULT_OUT = {"batch": "crosscheck", "imagined": "imagined"}
 #: Fields of both the batch and the imagined form.
 POOL = ("workers", "media")
 
@@ -159,6 +168,8 @@ def cli_run(ns: argparse.Namespace, argv: list[str] | None = None) -> int:
         form = args.form
         if args.out:  # before any rollout: the single-tool form writes one JSON file, the others a folder
             check_out(Path(args.out), "file" if form == "single" else "dir")
+        if form != "single":
+            lock_out(Path(args.out or DEFAULT_OUT[form]), f"toolsynth validate ({form})")
         if args.video:
             if Path(args.video).suffix.lower() != ".mp4":
                 raise ConfigError(f"--video {args.video}: the rollout video is written as MP4; give a path ending in .mp4")
@@ -171,6 +182,8 @@ def cli_run(ns: argparse.Namespace, argv: list[str] | None = None) -> int:
     except (ValidateError, ValueError, OSError) as exc:  # SpecError, OutPathError: ValueErrors; DatasetError: OSError
         print(f"error: {exc}", file=sys.stderr)  # as every other subcommand
         return 2
+    finally:
+        release_out_locks()
     record = json_safe(verdict.to_dict())
     if args.out:
         os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
@@ -206,7 +219,7 @@ def _run_batch(args: ValidateArgs, argv: list[str] | None) -> int:
     from validate.crossrun import DatasetRun, run_dataset
 
     given = {k: getattr(args, k) for k in BATCH + POOL if getattr(args, k) is not None}
-    run = DatasetRun(**given, out=args.out or "crosscheck")
+    run = DatasetRun(**given, out=args.out or DEFAULT_OUT["batch"])
     summary = run_dataset(run, args.config(), progress=not args.quiet, command=_command(argv))
     t = summary["types"]["all"]
     print(f"{t['pairs']} pairs, {t['errors']} errors: agreement {100 * t['agreement']:.1f}% "
@@ -218,7 +231,7 @@ def _run_batch(args: ValidateArgs, argv: list[str] | None) -> int:
 def _run_imagined(args: ValidateArgs, argv: list[str] | None) -> int:
     from validate.imagined import ImaginedRun, run_imagined
 
-    run = ImaginedRun(args.imagined, out=args.out or "imagined", workers=1 if args.workers is None else args.workers,
+    run = ImaginedRun(args.imagined, out=args.out or DEFAULT_OUT["imagined"], workers=1 if args.workers is None else args.workers,
                       methods=args.methods_tuple(), media=args.media, per_type=args.per_type)
     summary = run_imagined(run, args.config(), progress=not args.quiet, command=_command(argv))
     for method, types in summary["methods"].items():

@@ -99,9 +99,10 @@ class BuildConfig:
 
     def identity(self) -> dict:
         """Everything that determines the content (not the worker count): the settings, the split's
-        types, digests of what the samplers draw (``sampler_digest``) and of how the 2D check labels
-        it (``labels_digest``), and the versions of the libraries that render and judge, so that a
-        build is not resumed by code that would fill the rest of it differently."""
+        types, digests of what the samplers draw (``sampler_digest``), of how the 2D check labels
+        it (``labels_digest``) and of how it is rendered (``render_digest``), and the versions of
+        the libraries that render and judge, so that a build is not resumed by code that would
+        fill the rest of it differently."""
         from toolsynth.version import library_versions
 
         d = asdict(self)
@@ -111,6 +112,7 @@ class BuildConfig:
         d["types"] = "".join(self.split_def.types)
         d["samplers"] = sampler_digest(self.sampler_version, self.split_def.types)
         d["labels"] = labels_digest(self.sampler_version, self.split_def.types)
+        d["renders"] = render_digest(self.sampler_version, self.split_def.types)
         d["libraries"] = {pkg: version for pkg, version in library_versions().items() if pkg in RENDER_LIBRARIES}
         return d
 
@@ -120,7 +122,7 @@ class BuildConfig:
 RENDER_LIBRARIES = ("mujoco", "shapely")
 #: Identity fields recorded only since a later version of the code: a build that lacks them is
 #: taken to match (and gets them written back), so older builds resume.
-LATER_FIELDS = ("types", "samplers", "labels", "libraries")
+LATER_FIELDS = ("types", "samplers", "labels", "libraries", "renders")
 
 
 def _draws(version: int, types: tuple[str, ...]) -> tuple[list[ToolSpec], dict[str, list[TaskSpec]]]:
@@ -144,6 +146,28 @@ def labels_digest(version: int, types: tuple[str, ...]) -> str:
                 v = check(task, footprint(tools[(4 * k + j) % len(tools)]), CheckConfig())
                 h.update(json.dumps({"feasible": v.feasible, "reason": v.reason,
                                      "pose": None if v.pose is None else v.pose.to_dict()}, sort_keys=True).encode())
+    return h.hexdigest()[:16]
+
+
+@cache
+def render_digest(version: int, types: tuple[str, ...]) -> str:
+    """SHA-256 (first 16 hex digits) of the images the build's renderers make of the first tool of
+    the draws of ``sampler_digest`` (its 13 views and silhouettes) and of each type's first task: a
+    change to the meshes, textures, cameras or renderer, or to the GL library beneath MuJoCo,
+    changes it unless those images stay as they were."""
+    from models.tools import tool_mesh
+    from sim.render import TaskRenderer, render_tool_views
+
+    tools, tasks = _draws(version, types)
+    h = hashlib.sha256()
+    for images in render_tool_views(tool_mesh(tools[0]), tools[0].texture):
+        h.update(np.ascontiguousarray(images).tobytes())
+    renderer = TaskRenderer()
+    try:
+        for t in types:
+            h.update(np.ascontiguousarray(renderer.render(tasks[t][0])).tobytes())
+    finally:
+        renderer.close()
     return h.hexdigest()[:16]
 
 

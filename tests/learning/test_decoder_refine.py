@@ -110,3 +110,29 @@ def test_refine_resumes_where_it_stopped(small_dataset, tiny_run, tmp_path):
     with pytest.raises(LearningError, match="sigma_px2"):
         refine_decoder(DecoderRefineConfig(**{**cut.__dict__, "sigma_px2": 0.5}), train, val)
     assert math.isfinite(resumed["val"]["iou_heldout"])
+
+
+def test_a_resume_takes_a_best_pt_newer_than_its_state_as_the_best_so_far(small_dataset, tiny_run, tmp_path):
+    # as in training (tests/learning/test_train.py): a kill between a validation's best.pt and
+    # the latest.pt after it
+    root = small_dataset[0]
+    cfg = DecoderRefineConfig(tiny_run / "task-unaware" / "model.pt", root, tmp_path / "run", steps=6, val_every=2,
+                              checkpoint_every=2, val_items=10, lr=1e-3)
+    train, val = ToolTaskDataset(root / "train"), ToolTaskDataset(root / "val")
+
+    class Killed(Exception):
+        pass
+
+    def kill(step):
+        if step == 3:
+            raise Killed
+
+    with pytest.raises(Killed):
+        refine_decoder(cfg, train, val, callback=kill)
+    best = tmp_path / "run" / "best.pt"
+    ahead = load_checkpoint(best)
+    ahead.config[KEY]["step"], ahead.metrics = 3, {**ahead.metrics, "iou_heldout": 0.999}
+    save_checkpoint(best, ahead)
+    resumed = refine_decoder(cfg, train, val)
+    assert resumed["best_step"] == 3  # no replayed validation beat it
+    assert load_checkpoint(tmp_path / "run" / "latest.pt").trainer["best_step"] == 3

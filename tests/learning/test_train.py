@@ -205,6 +205,32 @@ def test_resume_after_a_kill_continues_where_it_stopped(tmp_path, data):
             assert torch.equal(a[k], b[k]), (name, k)
 
 
+def test_a_resume_takes_a_best_pt_newer_than_its_state_as_the_best_so_far(tmp_path, data):
+    # A kill between a validation's best.pt and the latest.pt after it leaves best.pt a step ahead
+    # of the state the resume starts from. Where the replayed step's loss comes out a little worse
+    # (CUDA), the state must not keep the older best loss while best.pt holds the newer weights.
+    train_set, val_set = data
+    cfg = TrainConfig.tiny(str(tmp_path / "run"), view_size=VIEW, variant="task-driven", recon_steps=10,
+                           predictor_steps=8, tensorboard=False)
+
+    class Kill(Exception):
+        pass
+
+    def kill(stage: str, step: int) -> None:
+        if stage == "task-driven" and step == 17:  # latest.pt and best.pt at step 15
+            raise Kill
+
+    with pytest.raises(Kill):
+        train(cfg, train_set, val_set, callback=kill)
+    best = tmp_path / "run" / "task-driven" / "best.pt"
+    ahead = load_checkpoint(best)
+    ahead.step, ahead.metrics = 16, {**ahead.metrics, "task_loss": 1e-6}  # as if validated at 16, before the kill
+    save_checkpoint(best, ahead)
+    train(cfg, train_set, val_set)
+    assert load_checkpoint(best).step == 16  # no replayed validation beat it
+    assert load_checkpoint(tmp_path / "run" / "task-driven" / "final.pt").trainer["best_step"] == 16
+
+
 def test_a_killed_start_over_keeps_nothing_of_the_run_before(tmp_path, data, views):
     train_set, val_set = data
     common = {"view_size": VIEW, "variant": "task-driven", "recon_steps": 6, "predictor_steps": 4, "tensorboard": False}

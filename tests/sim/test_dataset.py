@@ -167,11 +167,11 @@ def test_a_build_made_by_other_task_samplers_is_refused(built, tmp_path):
         build(small("train", tmp_path), progress=False)
 
 
-def test_a_build_whose_samplers_or_types_changed_since_is_refused(built, tmp_path, monkeypatch):
+def test_a_build_whose_samplers_check_renderer_or_types_changed_since_is_refused(built, tmp_path, monkeypatch):
     import json
     import shutil
 
-    from sim import scenarios
+    from sim import render, scenarios
     from sim.dataset import build as build_module
     from sim.dataset import splits
 
@@ -193,6 +193,13 @@ def test_a_build_whose_samplers_or_types_changed_since_is_refused(built, tmp_pat
         build(small("train", tmp_path), progress=False)
     monkeypatch.undo()
     build_module.labels_digest.cache_clear()
+    shade = render.TaskRenderer.render
+    monkeypatch.setattr(render.TaskRenderer, "render", lambda self, task: shade(self, task) // 2)  # another renderer
+    build_module.render_digest.cache_clear()
+    with pytest.raises(DatasetError, match="renders: '[0-9a-f]{16}' there, '[0-9a-f]{16}' now"):
+        build(small("train", tmp_path), progress=False)
+    monkeypatch.undo()
+    build_module.render_digest.cache_clear()
     reordered = dataclasses.replace(splits.SPLITS["train"], types=("D", "C", "B", "A"))
     monkeypatch.setitem(splits.SPLITS, "train", reordered)  # task i would now be of another type
     with pytest.raises(DatasetError, match="types: 'ABCD' there, 'DCBA' now"):
