@@ -13,7 +13,15 @@ import numpy as np
 import pytest
 
 from toolsynth.cli import build_parser, main
-from toolsynth.cliutil import LOCK_FILE, add_dataclass_args, command_line, dataclass_from_args, json_object
+from toolsynth.cliutil import (
+    LOCK_FILE,
+    add_dataclass_args,
+    command_line,
+    dataclass_from_args,
+    json_object,
+    lock_out,
+    out_locks,
+)
 from toolsynth.demo import CHECKPOINTS
 from toolsynth.version import code_version
 
@@ -116,6 +124,22 @@ def test_a_second_command_on_a_busy_out_folder_stops_at_once(tmp_path, capsys):
         fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
     finally:
         os.close(fd)
+    deep = tmp_path / "new" / "a" / "b"
+    assert main([*command[:-1], str(deep)]) == 2
+    assert not (tmp_path / "new").exists()  # refused before any work: the folders the lock made are gone
+
+
+def test_an_out_folder_that_cannot_be_locked_is_written_unlocked_with_a_warning(tmp_path, monkeypatch, caplog):
+    import errno
+    import fcntl
+
+    def no_locks(fd, op):
+        raise OSError(errno.ENOLCK, "No locks available")
+
+    monkeypatch.setattr(fcntl, "flock", no_locks)  # as on a network file system without a lock daemon
+    with out_locks():
+        lock_out(tmp_path / "run", "toolsynth eval")
+    assert "cannot lock it (No locks available)" in caplog.text and (tmp_path / "run").is_dir()
 
 
 def test_a_demo_given_a_wrong_sigma_file_writes_nothing(tmp_path, capsys):

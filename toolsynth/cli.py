@@ -37,7 +37,7 @@ from toolsynth.cliutil import (
     check_out,
     dataclass_from_args,
     lock_out,
-    release_out_locks,
+    out_locks,
 )
 from toolsynth.version import code_version, library_versions
 
@@ -447,28 +447,26 @@ def main(argv: list[str] | None = None) -> int:
                         "%(message)s", force=True)
     for package in PACKAGES:
         logging.getLogger(package).setLevel(logging.DEBUG if args.verbose else logging.INFO)
-    try:
-        if args.command == "validate":  # its own parser and errors (validate.cli)
-            import validate
+    with out_locks():
+        try:
+            if args.command == "validate":  # its own parser and errors (validate.cli)
+                import validate
 
-            return validate.cli_main(argv[argv.index("validate") + 1:])
-        if getattr(args, "out", None) is not None:
-            kind = getattr(args, "out_kind", "dir")
-            check_out(args.out, kind)
-            if kind == "dir":
-                lock_out(args.out, "toolsynth " + " ".join(a for a in (args.command, getattr(args, "data_command", None))
-                                                          if a))
-        return int(args.func(args) or 0)
-    except _errors() as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        resumes = args.command in RESUMING or getattr(args, "data_command", None) == "build"
-        print("interrupted" + ("; re-run the same command to resume" if resumes else ""), file=sys.stderr)
-        return 130
-    finally:
-        release_out_locks()
-
+                return validate.cli_main(argv[argv.index("validate") + 1:])
+            if getattr(args, "out", None) is not None:
+                kind = getattr(args, "out_kind", "dir")
+                check_out(args.out, kind)
+                if kind == "dir":
+                    lock_out(args.out, " ".join(["toolsynth", args.command, getattr(args, "data_command", None) or ""])
+                             .strip())
+            return int(args.func(args) or 0)
+        except _errors() as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+        except KeyboardInterrupt:
+            resumes = args.command in RESUMING or getattr(args, "data_command", None) == "build"
+            print("interrupted" + ("; re-run the same command to resume" if resumes else ""), file=sys.stderr)
+            return 130
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -12,6 +12,7 @@ Also the checks and the lock of ``--out``, JSON-object flags (``json_object``) a
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import json
 import os
@@ -177,26 +178,24 @@ def check_out(path: Path, kind: str, flag: str = "--out") -> None:
 #: The file in an output folder whose lock a command holds while it writes there (``lock_out``).
 LOCK_FILE = ".toolsynth.lock"
 _held: dict[Path, int] = {}
-_created: set[Path] = set()
+_created: dict[Path, Path] = {}  # a locked folder: the highest folder lock_out created for it
 
 
 def lock_out(path: Path, command: str, flag: str = "--out") -> None:
-    """Takes the lock of output folder ``path`` (created if missing) for the rest of the command.
+    """Takes the lock of output folder ``path`` (created if missing) until ``release_out_locks``.
 
     A second command given the same folder stops at once with ``OutPathError`` instead of
     interleaving its writes (shards, checkpoints, a resumable evaluation) with the first's. The
     lock is the OS's (``flock``), so it ends with the process however that ends, a kill included,
-    and never outlives it; ``release_out_locks`` ends it sooner, and removes a folder it created
-    that holds nothing else (a command refused before any work leaves nothing). Taking a lock
-    already held here does nothing.
+    and never outlives it. On a file system without ``flock`` the command runs unlocked, with a
+    warning. Taking a lock already held here does nothing.
     """
     import fcntl
 
     path = Path(path).resolve()
     if path in _held:
         return
-    if not path.exists():
-        _created.add(path)
+    top = next((p for p in reversed([path, *path.parents]) if not p.exists()), None)
     path.mkdir(parents=True, exist_ok=True)
     fd = os.open(path / LOCK_FILE, os.O_RDWR | os.O_CREAT, 0o644)
     try:
@@ -206,20 +205,47 @@ def lock_out(path: Path, command: str, flag: str = "--out") -> None:
         os.close(fd)
         raise OutPathError(f"{flag} {path}: {holder} is writing there; wait for it to end or give another "
                            f"folder") from None
+    except OSError as exc:
+        os.close(fd)
+        import logging
+
+        logging.getLogger(__name__).warning("%s %s: cannot lock it (%s); a second command writing there would "
+                                            "not be stopped", flag, path, exc.strerror or exc)
+        return
     os.ftruncate(fd, 0)
     os.pwrite(fd, f"{command} (pid {os.getpid()})".encode(), 0)
     _held[path] = fd
+    if top is not None:
+        _created[path] = top
 
 
-def release_out_locks() -> None:
-    """Ends the locks ``lock_out`` took in this process."""
-    while _held:
-        path, fd = _held.popitem()
-        if path in _created and [p.name for p in path.iterdir()] == [LOCK_FILE]:
-            (path / LOCK_FILE).unlink()
-            path.rmdir()
-        os.close(fd)
-    _created.clear()
+def release_out_locks(keep: frozenset[Path] = frozenset()) -> None:
+    """Ends the locks ``lock_out`` took in this process, but those in ``keep``. A folder it
+    created, with the folders above it that it created, is removed when nothing else was
+    written there: a command refused before any work leaves nothing."""
+    for path in [p for p in _held if p not in keep]:
+        fd, top = _held.pop(path), _created.pop(path, None)
+        try:
+            if top is not None and [p.name for p in path.iterdir()] == [LOCK_FILE]:
+                (path / LOCK_FILE).unlink()
+                for folder in [path, *path.parents]:
+                    if folder != top and top not in folder.parents:
+                        break
+                    folder.rmdir()  # only when empty: a folder written to since stays
+        except OSError:
+            pass  # the folder was moved, filled or removed meanwhile: nothing of it to tidy
+        finally:
+            os.close(fd)
+
+
+@contextlib.contextmanager
+def out_locks():
+    """The scope of a command: the locks ``lock_out`` takes inside it end when it ends."""
+    before = frozenset(_held)
+    try:
+        yield
+    finally:
+        release_out_locks(keep=before)
 
 
 def json_object(value: str, flag: str, error: type[Exception] = ValueError, forms: str = "") -> dict[str, Any]:

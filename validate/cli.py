@@ -30,7 +30,7 @@ from toolsynth.cliutil import (
     check_out,
     dataclass_from_args,
     lock_out,
-    release_out_locks,
+    out_locks,
     spec_from_json,
 )
 from validate.errors import ConfigError, ValidateError
@@ -164,26 +164,25 @@ def cli_main(argv: list[str] | None = None) -> int:
 def cli_run(ns: argparse.Namespace, argv: list[str] | None = None) -> int:
     """Runs ``toolsynth validate`` from a parsed namespace (extra attributes, e.g. a subcommand's, are ignored)."""
     args = dataclass_from_args(ValidateArgs, ns)
-    try:
-        form = args.form
-        if args.out:  # before any rollout: the single-tool form writes one JSON file, the others a folder
-            check_out(Path(args.out), "file" if form == "single" else "dir")
-        if form != "single":
-            lock_out(Path(args.out or DEFAULT_OUT[form]), f"toolsynth validate ({form})")
-        if args.video:
-            if Path(args.video).suffix.lower() != ".mp4":
-                raise ConfigError(f"--video {args.video}: the rollout video is written as MP4; give a path ending in .mp4")
-            check_out(Path(args.video), "file", "--video")
-        if form == "batch":
-            return _run_batch(args, argv)
-        if form == "imagined":
-            return _run_imagined(args, argv)
-        verdict = _run_single(args)
-    except (ValidateError, ValueError, OSError) as exc:  # SpecError, OutPathError: ValueErrors; DatasetError: OSError
-        print(f"error: {exc}", file=sys.stderr)  # as every other subcommand
-        return 2
-    finally:
-        release_out_locks()
+    with out_locks():  # the batch and imagined forms lock their report folder
+        try:
+            form = args.form
+            if args.out:  # before any rollout: the single-tool form writes one JSON file, the others a folder
+                check_out(Path(args.out), "file" if form == "single" else "dir")
+            if form != "single":
+                lock_out(Path(args.out or DEFAULT_OUT[form]), f"toolsynth validate ({form})")
+            if args.video:
+                if Path(args.video).suffix.lower() != ".mp4":
+                    raise ConfigError(f"--video {args.video}: the rollout video is written as MP4; give a path ending in .mp4")
+                check_out(Path(args.video), "file", "--video")
+            if form == "batch":
+                return _run_batch(args, argv)
+            if form == "imagined":
+                return _run_imagined(args, argv)
+            verdict = _run_single(args)
+        except (ValidateError, ValueError, OSError) as exc:  # SpecError, OutPathError: ValueErrors; DatasetError: OSError
+            print(f"error: {exc}", file=sys.stderr)  # as every other subcommand
+            return 2
     record = json_safe(verdict.to_dict())
     if args.out:
         os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)

@@ -37,10 +37,11 @@ from validate.verdict import BOUNDARY, COLLISION, UNREACHABLE
 class PlanConfig:
     """Waypoints and speeds.
 
-    The speeds and the settle time are set by hand, not taken from a datasheet: each halved or
-    doubled (``benchmarks/robot_constants_probe.py``, ``docs/benchmarks/robot_constants.json``)
-    changes none of 100 val pairs' verdicts and at most 2 of 100 imagined tools' (tight fits on E
-    that then touch an obstacle); holding every tool flat (``max_tilt`` 0) changes 4.
+    The speeds and the settle time are set by hand, not taken from a datasheet. A speed halved or
+    doubled, or the settle time 0 or doubled (``benchmarks/robot_constants_probe.py``,
+    ``docs/benchmarks/robot_constants.json``), changes none of 100 val pairs' verdicts and at
+    most 2 of 100 imagined tools' (tight fits on E that then touch an obstacle); holding every
+    tool flat (``max_tilt`` 0) changes 4.
 
     Attributes:
       carry_clearance: tool underside above the tallest obstacle while carried [m].

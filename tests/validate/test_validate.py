@@ -136,15 +136,21 @@ def test_press_tilt_lifts_every_hull_clear_of_the_table_by_the_least_angle():
     assert press_tilt([shaft], (0.0, 0.15), -0.01, cfg) is None  # flat: nothing goes lower
     tilt = press_tilt([shaft, keel], (0.0, 0.15), -0.01, cfg)
     assert tilt is not None
-    w = np.concatenate([shaft, keel]) - [0.0, 0.15, -0.01]
-    lowest = (tilt.as_matrix() @ w.T)[2].min()
-    press = BUTTON_HEIGHT - cfg.press_depth
-    assert press + lowest >= cfg.table_clearance
     # the keel's far corner, 0.325 m behind the tip, must rise by 12 mm + clearance - press height
-    need = math.asin((0.012 + cfg.table_clearance - press) / 0.325)
+    press_height = BUTTON_HEIGHT - cfg.press_depth
+    need = math.asin((0.012 + cfg.table_clearance - press_height) / 0.325)
     angle = np.linalg.norm(tilt.log())
     assert need <= angle < need + math.radians(0.5)
     assert press_tilt([shaft, keel], (0.0, 0.15), -0.01, PlanConfig(max_tilt=0.0)) is None
+    # where the plan puts the tilted tool: its underside point over the cap on the target at every
+    # waypoint's height, and every hull vertex clear of the table at the press
+    task = TaskSpec("A", (0.1, 0.3))
+    targets, heights, press = tool_targets(task, pose_at(task, (0.0, 0.15), 0.7), -0.01, cfg, tilt)
+    for target, h in zip(targets, heights):
+        assert target.apply(np.array([0.0, 0.15, -0.01])) == pytest.approx([*task.target, h], abs=1e-12)
+    assert heights[press] == pytest.approx(press_height)
+    lowest = min(targets[press].apply(v)[2] for v in np.concatenate([shaft, keel]))
+    assert cfg.table_clearance - 1e-12 <= lowest < cfg.table_clearance + 0.002
 
 
 def test_a_tool_too_deep_behind_its_tip_presses_tilted_not_flat(cfg):
