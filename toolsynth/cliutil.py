@@ -15,6 +15,7 @@ import argparse
 import contextlib
 import dataclasses
 import json
+import logging
 import os
 import re
 import shlex
@@ -207,8 +208,6 @@ def lock_out(path: Path, command: str, flag: str = "--out") -> None:
                            f"folder") from None
     except OSError as exc:
         os.close(fd)
-        import logging
-
         logging.getLogger(__name__).warning("%s %s: cannot lock it (%s); a second command writing there would "
                                             "not be stopped", flag, path, exc.strerror or exc)
         return
@@ -228,10 +227,12 @@ def release_out_locks(keep: frozenset[Path] = frozenset()) -> None:
         try:
             if top is not None and [p.name for p in path.iterdir()] == [LOCK_FILE]:
                 (path / LOCK_FILE).unlink()
-                for folder in [path, *path.parents]:
-                    if folder != top and top not in folder.parents:
+                folder = path
+                while True:  # up to the highest folder it made; rmdir keeps one written to since
+                    folder.rmdir()
+                    if folder == top:
                         break
-                    folder.rmdir()  # only when empty: a folder written to since stays
+                    folder = folder.parent
         except OSError:
             pass  # the folder was moved, filled or removed meanwhile: nothing of it to tidy
         finally:
