@@ -29,7 +29,7 @@ from sim.dataset.store import write_json
 from validate import ValidateConfig, run_batch
 from validate.batch import BatchItem
 from validate.dataset import open_split, select_pairs, split_dir
-from validate.imagined import entries_to_run, load_entries, mesh_footprint
+from validate.imagined import entries_to_run, load_entries
 from validate.poses import PoseSearchConfig
 
 
@@ -64,8 +64,7 @@ def items(args) -> list[tuple[str, BatchItem, bool]]:
     if args.imagined:
         entries = load_entries(args.imagined)
         keep = entries_to_run(entries, True, args.per_type)
-        out += [("imagined", BatchItem(e.key, e.task, e.mesh, e.pose, mesh_footprint(e.mesh)), True)
-                for e in entries if e.key in keep]
+        out += [("imagined", e.item(), True) for e in entries if e.key in keep]
     return out
 
 

@@ -113,6 +113,10 @@ class Entry:
     pose: Pose | None
     problem: str | None = None
 
+    def item(self) -> BatchItem:
+        """The robot check's work item: the mesh from its 2D pose, with its top-down footprint."""
+        return BatchItem(self.key, self.task, self.mesh, self.pose, mesh_footprint(self.mesh))
+
 
 @dataclass(frozen=True)
 class ImaginedRow:
@@ -249,7 +253,7 @@ def run_imagined(run: ImaginedRun, cfg: ValidateConfig | None = None, progress: 
     entries = load_entries(run.meshes, run.methods)
     chosen = entries_to_run(entries, run.only_feasible, run.per_type)
     todo = [e for e in entries if e.key in chosen and e.problem is None]
-    items = [BatchItem(e.key, e.task, e.mesh, e.pose, mesh_footprint(e.mesh)) for e in todo]
+    items = [e.item() for e in todo]
     seen: Counter = Counter()
     bar = tqdm(total=len(items), desc="validate imagined", unit="tool", disable=not progress)
 
