@@ -29,6 +29,9 @@ FORMAT = "toolsynth-checkpoint"
 FORMAT_VERSION = 1
 ENSEMBLE_STAGE = "sigma-ensemble"  # a file of extra σ only (``learning.ensemble``), not a whole model
 MODEL_VARIANTS = ("task-driven", "task-unaware")  # the stages of a whole trained model (paper §4)
+#: The types of a checkpoint's fields that are read as given (``load_checkpoint``).
+_TYPES = {"step": int, "stage": str, "config": dict, "model_config": dict, "seed": int, "data_fingerprint": str,
+          "code_version": str, "model": dict}
 _REQUIRED = ("format", "format_version", "step", "stage", "config", "model_config", "seed", "data_fingerprint",
              "code_version", "model")
 
@@ -122,12 +125,34 @@ def load_checkpoint(path: str | os.PathLike, map_location: str | torch.device = 
     missing = [k for k in _REQUIRED if k not in payload]
     if missing:
         raise CheckpointError(f"{path} lacks the checkpoint fields {missing}")
+    wrong = [f"{k} ({type(payload[k]).__name__}, expected {t.__name__})" for k, t in _TYPES.items()
+             if not isinstance(payload[k], t)]
+    wrong += [f"model[{k!r}] ({type(v).__name__}, expected a tensor)" for k, v in payload["model"].items()
+              if not isinstance(v, torch.Tensor)][:3] if isinstance(payload["model"], dict) else []
+    if wrong:
+        raise CheckpointError(f"{path} has checkpoint fields of the wrong type: {', '.join(wrong)}")
+    _check_records(path)
     return Checkpoint(
         step=payload["step"], stage=payload["stage"], config=payload["config"], model_config=payload["model_config"],
         seed=payload["seed"], data_fingerprint=payload["data_fingerprint"], code_version=payload["code_version"],
         model=payload["model"], optimizer=payload.get("optimizer"), trainer=payload.get("trainer"),
         metrics=payload.get("metrics") or {}, extras=payload.get("extras") or {},
     )
+
+
+def _check_records(path: Path) -> None:
+    """Raises unless every record of the checkpoint's zip archive matches its stored CRC-32:
+    ``torch.load`` reads a damaged record without a word, into weights that may be NaN."""
+    import zipfile
+
+    try:
+        with zipfile.ZipFile(path) as archive:
+            bad = archive.testzip()
+    except zipfile.BadZipFile:  # not an archive: torch's legacy format, which holds no checksums
+        return
+    if bad is not None:
+        raise CheckpointError(f"{path} is corrupt: its record {bad} does not match the checksum stored with it "
+                              f"(a damaged copy?); copy or train it again")
 
 
 def load_weights(module: nn.Module, state: dict[str, torch.Tensor], source: str = "checkpoint") -> None:

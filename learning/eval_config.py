@@ -3,7 +3,7 @@ so the command line builds its flags from them quickly."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from learning.config import as_flags
@@ -55,6 +55,17 @@ IMAGINATION_METHOD_TABLE = (
 )
 IMAGINATION_METHODS = tuple(m.name for m in IMAGINATION_METHOD_TABLE)
 IMAGINATION_SPLITS = ("test-imagination", "val")
+#: Where and how fast the paper's imagination steps (§4): on z_T itself, lr 0.01, unbounded.
+PAPER_SETTINGS = {"lr": ImagineConfig.lr, "latent_region": 0.0, "latent_space": "z"}
+
+
+def checkpoint_settings(config: dict) -> dict:
+    """The imagination settings (``lr``, ``latent_region``, ``latent_space``) a checkpoint's σ was
+    hardened for (its config's ``hardening``, ``learning.hardening``); the paper's for any other."""
+    hardening = config.get("hardening") or {}
+    return {"lr": float(hardening.get("imagine_lr", PAPER_SETTINGS["lr"])),
+            "latent_region": float(hardening.get("latent_region", PAPER_SETTINGS["latent_region"])),
+            "latent_space": str(hardening.get("latent_space", PAPER_SETTINGS["latent_space"]))}
 
 
 @dataclass(frozen=True)
@@ -62,12 +73,14 @@ class EvalConfig:
     """``toolsynth eval`` options.
 
     Attributes:
-      checkpoints: the task-driven and the task-unaware checkpoint (each file names its variant).
+      checkpoints: the task-driven and the task-unaware checkpoint (each file names its variant);
+        one is enough when the methods run need only its variant (selection then scores with it alone).
       data: dataset root holding ``test-selection`` and ``test-imagination``.
       out: directory for table1.md, table1.json, table1.png, figures and the imagined meshes.
       n: instances per experiment, the same number of each type (0 = the whole split).
       max_steps: imagination step budget S (paper §4: 10,000).
-      lr: imagination step size η (paper §4: 0.01).
+      lr: imagination step size η (paper §4: 0.01). Not given: the one the checkpoints' σ was
+        hardened with (``toolsynth harden``; 0.1 for the shipped hardened files), else 0.01.
       threshold: success threshold γ (paper §4: 0.997).
       device: auto (CUDA when present), cpu, cuda or cuda:N.
       strips: tool-evolution strips drawn per method.
@@ -86,10 +99,11 @@ class EvalConfig:
       latent_region: an extension, 0 = off (the paper). v in (0, 1]: after every step, project
         z_T onto the principal axes holding a share v of the variance of 2,000 training tools'
         latents and clip it to their range there (1 = the plain per-dimension box;
-        ``learning.imagination.LatentRegion``).
+        ``learning.imagination.LatentRegion``). Not given: the hardened checkpoints' own, else 0.
       latent_space: an extension: ``z`` steps z_T itself (the paper); ``principal`` steps the
         whitened principal coordinates of the training latents on the axes that ``latent_region``
-        selects, clipped to their range (``learning.imagination.PrincipalCoordinates``).
+        selects, clipped to their range (``learning.imagination.PrincipalCoordinates``). Not
+        given: the hardened checkpoints' own, else ``z``.
       workers: processes that judge the imagined meshes and run the oracle (1 = this one); the
         results are the same for any number.
       sigmas: an extension: σ ensemble files (``toolsynth ensemble``), each matched to the
@@ -102,7 +116,7 @@ class EvalConfig:
     out: Path
     n: int = 0
     max_steps: int = 10_000
-    lr: float = 0.01
+    lr: float | None = None
     threshold: float = 0.997
     device: str = "auto"
     strips: int = 10
@@ -115,8 +129,8 @@ class EvalConfig:
     selection: bool = True
     selection_mirror: bool = False
     imagination: bool = True
-    latent_region: float = 0.0
-    latent_space: str = "z"
+    latent_region: float | None = None
+    latent_space: str | None = None
     workers: int = 1
     sigmas: tuple[Path, ...] = ()
 
@@ -124,11 +138,12 @@ class EvalConfig:
         if self.workers < 1:
             raise LearningError(f"--workers must be >= 1, got {self.workers}")
         check_device(self.device)
-        if len(self.checkpoints) != 2:
-            raise LearningError(f"--checkpoints needs the two variants' files, got {len(self.checkpoints)}")
+        if len(self.checkpoints) not in (1, 2):
+            raise LearningError(f"--checkpoints takes one or two files (a task-driven and a task-unaware "
+                                f"checkpoint), got {len(self.checkpoints)}")
         if self.n < 0 or self.strips < 0:
             raise LearningError(f"--n and --strips must be >= 0, got {self.n}, {self.strips}")
-        check_region(self.latent_region, self.latent_space)
+        check_region(self.latent_region, self.latent_space)  # what is given; the rest once the checkpoints say
         try:  # checked here, before any work, and said with the flags' names
             self.imagine_config("gradient")
         except LearningError as exc:
@@ -145,7 +160,26 @@ class EvalConfig:
             raise LearningError(f"--methods must be some of {list(IMAGINATION_METHODS)}, got {list(self.methods)}")
         object.__setattr__(self, "methods", tuple(self.methods))
 
+    def with_checkpoint_settings(self, configs: dict[str, dict]) -> EvalConfig:
+        """This config with ``lr``, ``latent_region`` and ``latent_space`` that were not given taken
+        from the checkpoints (``configs``: their config by variant) whose variant an imagination
+        method of the run uses (``checkpoint_settings``). Raises when those checkpoints differ in a
+        setting not given."""
+        used = {m.variant for m in IMAGINATION_METHOD_TABLE if m.name in self.methods and m.variant}
+        stored = {v: checkpoint_settings(c) for v, c in configs.items() if v in used}
+        chosen = {"latent_space": "z"} if self.latent_region == 0 and self.latent_space is None else {}  # no region
+        for name, value in (("lr", self.lr), ("latent_region", self.latent_region), ("latent_space", self.latent_space)):
+            found = {s[name] for s in stored.values()} or {PAPER_SETTINGS[name]}
+            if value is None and len(found) > 1:
+                raise LearningError(f"the checkpoints were hardened with different imagination settings "
+                                    f"({'; '.join(f'{v}: {s}' for v, s in stored.items())}); give "
+                                    f"--{name.replace('_', '-')} (and --lr, --latent-region, --latent-space as wanted)")
+            chosen.setdefault(name, next(iter(found)) if value is None else value)
+        return replace(self, **chosen)
+
     def imagine_config(self, method: str) -> ImagineConfig:
-        """The imagination settings of a method's run (``gradient`` or ``random-walk``)."""
-        return ImagineConfig(method, self.lr, self.max_steps, self.threshold, seed=self.seed,
+        """The imagination settings of a method's run (``gradient`` or ``random-walk``); an ``lr`` not
+        given stands for the paper's until ``with_checkpoint_settings``."""
+        lr = PAPER_SETTINGS["lr"] if self.lr is None else self.lr
+        return ImagineConfig(method, lr, self.max_steps, self.threshold, seed=self.seed,
                              optimizer=self.optimizer, random_walk_scale=self.random_walk_scale)

@@ -30,7 +30,7 @@ from torch.utils.data import Subset
 from learning.checkpoint import MODEL_VARIANTS, code_version, write_json
 from learning.data import item_labels
 from learning.errors import LearningError
-from learning.eval_config import IMAGINATION_METHOD_TABLE, IMAGINATION_METHODS, EvalConfig
+from learning.eval_config import IMAGINATION_METHOD_TABLE, IMAGINATION_METHODS, PAPER_SETTINGS, EvalConfig
 from learning.imagination import ImagineResult
 from learning.judge import judge_meshes, judge_workers, parallel_map
 from learning.latent import (
@@ -198,20 +198,34 @@ def _open_split(cfg: EvalConfig, split: str, needed: bool):
     return SplitReader(Path(cfg.data) / split) if needed else contextlib.nullcontext()
 
 
-def _load_models(cfg: EvalConfig, device) -> tuple[dict[str, nn.Module], dict[str, dict]]:
-    """The task-driven and the task-unaware model of ``cfg.checkpoints``, frozen, by variant, and
-    what Table 1 records of each checkpoint."""
+def _load_models(cfg: EvalConfig, device) -> tuple[dict[str, nn.Module], dict[str, dict], dict[str, dict]]:
+    """The models of ``cfg.checkpoints``, frozen, by variant (one of each at most, and one of each
+    variant an imagination method of ``cfg`` uses), what Table 1 records of each checkpoint, and
+    each one's config."""
     from learning.checkpoint import load_variant
 
-    models, meta = {}, {}
+    models, meta, configs = {}, {}, {}
     for path in cfg.checkpoints:
         model, ck = load_variant(path, device)
-        models[ck.stage] = model
+        if ck.stage in models:
+            raise LearningError(f"--checkpoints: {meta[ck.stage]['path']} and {path} are both {ck.stage} "
+                                f"checkpoints; give one of each of {list(MODEL_VARIANTS)}")
+        models[ck.stage], configs[ck.stage] = model, ck.config
         meta[ck.stage] = {"path": str(path), "step": ck.step, "data_fingerprint": ck.data_fingerprint,
                           "code_version": ck.code_version}
-    if set(models) != set(MODEL_VARIANTS):
-        raise LearningError(f"--checkpoints must hold one task-driven and one task-unaware model, got {list(models)}")
-    return models, meta
+    if (Path(cfg.data) / "train").is_dir():  # a test split of another build than the models were trained on
+        from sim.dataset.store import read_manifest
+
+        train = read_manifest(Path(cfg.data) / "train")["fingerprint"]
+        for m in meta.values():
+            if m["data_fingerprint"] != train:
+                log.warning("%s was trained on data %s, not on %s/train (%s): its test splits may be of another "
+                            "build", m["path"], m["data_fingerprint"][:12], cfg.data, train[:12])
+    for spec in IMAGINATION_METHOD_TABLE:
+        if spec.name in cfg.methods and spec.variant and spec.variant not in models:
+            raise LearningError(f"--methods {spec.name} needs a {spec.variant} checkpoint; --checkpoints holds "
+                                + ", ".join(f"{v} ({m['path']})" for v, m in meta.items()))
+    return models, meta, configs
 
 
 def _selection(cfg: EvalConfig, sel, models: dict, device, idx: list[int], table: dict, timings: dict) -> None:
@@ -264,7 +278,14 @@ def _run_eval(cfg: EvalConfig, device, out: Path, executor: Executor | None, sel
     from learning.tables import draw_table1, write_table1
     from sim.dataset.torch_data import ToolTaskDataset
 
-    models, meta = _load_models(cfg, device)
+    models, meta, configs = _load_models(cfg, device)
+    given = cfg
+    cfg = cfg.with_checkpoint_settings(configs)
+    taken = [f"{name} {getattr(cfg, name)}" for name in ("lr", "latent_region", "latent_space")
+             if getattr(given, name) is None and getattr(cfg, name) != PAPER_SETTINGS[name]]
+    if taken and cfg.imagination:
+        log.info("imagination steps as the checkpoints were hardened for: %s (give --lr, --latent-region and "
+                 "--latent-space to choose)", ", ".join(taken))
     sigmas = ensembles_for(models, cfg.sigmas)
     for variant, (path, _) in sigmas.items():
         meta[variant]["sigmas"] = str(path)
@@ -287,7 +308,7 @@ def _run_eval(cfg: EvalConfig, device, out: Path, executor: Executor | None, sel
     t0 = time.perf_counter()
     sel_idx = balanced_subset(sel.scenario, cfg.n) if cfg.selection else []
     if cfg.selection and "selection" not in resumed:
-        log.info("selection: %d tasks of %s, 3 tools each, by both checkpoints", len(sel_idx), sel.split)
+        log.info("selection: %d tasks of %s, 3 tools each, by %s", len(sel_idx), sel.split, " and ".join(models))
         _selection(cfg, sel, models, device, sel_idx, results["selection"], timings)
         save_partial()
 

@@ -36,7 +36,7 @@ from learning.checkpoint import (
     write_json,
 )
 from learning.config import field_defaults, to_dict
-from learning.data import item_groups, item_labels, stratified
+from learning.data import data_fingerprint, item_groups, item_labels, stratified
 from learning.errors import LearningError
 from learning.experiments import judge_all
 from learning.harden_config import MOVABLE, HardenConfig
@@ -111,6 +111,9 @@ def _harden(cfg: HardenConfig, executor: Executor | None) -> dict:
     size = model.cfg.view_size
     train = ToolTaskDataset(Path(cfg.data) / "train", tool_size=size, seed=cfg.seed)
     val = ToolTaskDataset(Path(cfg.data) / "val", tool_size=size, seed=cfg.seed)
+    if data_fingerprint(train) != base.data_fingerprint:  # σ learns from imagining on the tasks it was trained on
+        raise LearningError(f"{cfg.checkpoint} was trained on data {base.data_fingerprint}; {cfg.data}/train is "
+                            f"{data_fingerprint(train)}: harden it on the dataset it was trained on")
     infeasible = np.nonzero(item_labels(train.reader) == 0)[0]
     order = np.random.default_rng(cfg.seed).permutation(infeasible)
     if cfg.rounds * cfg.items > len(order):
@@ -128,6 +131,7 @@ def _harden(cfg: HardenConfig, executor: Executor | None) -> dict:
     settings["previous_hardening"] = base.config.get("hardening")
     # two checkpoints of one stage, step and data (task-driven.pt and task-driven-sharp.pt) differ here
     settings["checkpoint_digest"] = weights_digest(model)
+    settings["val_fingerprint"] = data_fingerprint(val)  # the rounds' validation, the same in every round
     start, history, pool = 0, [], _Pairs(*(torch.empty(0, d, device=device)
                                            for d in (TASK_LATENT, model.cfg.tool_encoder.latent)),
                                          torch.empty(0, dtype=torch.long, device=device))
@@ -170,9 +174,10 @@ def _resume(path: Path, cfg: HardenConfig, settings: dict, base: Checkpoint, sig
     """(rounds done, history, labelled pool) of a stopped run, its σ and optimiser loaded; refused
     when the run had other settings or another checkpoint."""
     state = load_checkpoint(path, device)
-    # fields added since the run started take their defaults; a run from before the digest was
-    # recorded is matched by the checkpoint's stage, step and data alone
-    old = field_defaults(HardenConfig) | {"checkpoint_digest": settings["checkpoint_digest"]} | state.config
+    # fields added since the run started take their defaults; a run from before the digest and the
+    # validation data were recorded is matched by the checkpoint's stage, step and data alone
+    old = (field_defaults(HardenConfig) | {k: settings[k] for k in ("checkpoint_digest", "val_fingerprint")}
+           | state.config)
     differ = {k: (old.get(k), v) for k, v in settings.items() if k not in MOVABLE and old.get(k) != v}
     differ |= {f"checkpoint {k}": (getattr(state, k), getattr(base, k)) for k in ("stage", "step", "data_fingerprint")
                if getattr(state, k) != getattr(base, k)}

@@ -65,12 +65,13 @@ class ImagineConfig:
 LATENT_SPACES = ("z", "principal")
 
 
-def check_region(latent_region: float, latent_space: str) -> None:
-    """Raises unless (``--latent-region``, ``--latent-space``) name a region (see ``EvalConfig``)."""
-    if not 0 <= latent_region <= 1:
+def check_region(latent_region: float | None, latent_space: str | None) -> None:
+    """Raises unless (``--latent-region``, ``--latent-space``) name a region (see ``EvalConfig``);
+    None, a value not yet known (``toolsynth eval`` takes it from the checkpoints), passes."""
+    if latent_region is not None and not 0 <= latent_region <= 1:
         raise LearningError(f"--latent-region must be 0 (off) or in (0, 1], got {latent_region}")
-    if latent_space not in LATENT_SPACES:
+    if latent_space is not None and latent_space not in LATENT_SPACES:
         raise LearningError(f"--latent-space must be one of {list(LATENT_SPACES)}, got {latent_space!r}")
-    if latent_space == "principal" and not latent_region:
+    if latent_space == "principal" and latent_region is not None and not latent_region:
         raise LearningError("--latent-space principal needs --latent-region in (0, 1]: the share of the "
                             "training latents' variance whose axes are stepped (1 = all)")

@@ -194,7 +194,8 @@ class _Run:
                 if not k.startswith("n_"):
                     w.add_scalar(f"{stage}/{tag}/{k}", v, step)
             w.add_image(f"{stage}/{tag}/input_pred_target", image_grid(images), step)
-        log.info("%s step %d validation: %s", stage, step, {k: round(v, 4) for k, v in metrics.items()})
+        what = "validation" if tag == "val" else f"final validation of the kept step, on {len(subset)} items"
+        log.info("%s step %d %s: %s", stage, step, what, {k: round(v, 4) for k, v in metrics.items()})
         return metrics
 
     def _checkpoint(self, model: ToolSynthModel, stage: str, step: int, opt: torch.optim.Optimizer | None,
@@ -370,8 +371,11 @@ def _check_run_dir(cfg: TrainConfig, out: Path) -> None:
     started = any(any((out / stage).glob("[!.]*.pt")) for stage in STAGES)
     if cfg.resume and path.is_file() and started:
         try:
-            diff = _config_changes(json.loads(path.read_text()), cfg)
-        except (LearningError, ValueError, TypeError) as exc:
+            recorded = json.loads(path.read_text())
+            if not isinstance(recorded, dict):
+                raise TypeError(f"a JSON {type(recorded).__name__}, not an object of TrainConfig fields")
+            diff = _config_changes(recorded, cfg)
+        except (LearningError, OSError, ValueError, TypeError) as exc:
             raise LearningError(f"{path} is not a config this code can resume ({exc}); use another --out") from exc
         if diff:
             raise LearningError(f"{out} holds a run with another config (fields {diff} differ); "

@@ -118,11 +118,11 @@ class TrainConfig:
         if self.lr_schedule not in LR_SCHEDULES:
             raise LearningError(f"TrainConfig.lr_schedule must be one of {list(LR_SCHEDULES)}, got {self.lr_schedule!r}")
         if self.init and self.variant == "both":
-            raise LearningError(f"TrainConfig.init ({self.init}) trains on one variant's checkpoint; set variant to "
-                                f"task-driven or task-unaware, not 'both'")
+            raise LearningError(f"TrainConfig.init ({self.init}) trains on one variant's checkpoint; set "
+                                f"TrainConfig.variant to task-driven or task-unaware, not 'both'")
         if self.init and self.recon_from:
-            raise LearningError(f"TrainConfig.init ({self.init}) and recon_from ({self.recon_from}) both replace the "
-                                f"reconstruction stage; give one")
+            raise LearningError(f"TrainConfig.init ({self.init}) and TrainConfig.recon_from ({self.recon_from}) both "
+                                f"replace the reconstruction stage; give one")
         if not 0 < self.lr < math.inf:
             raise LearningError(f"TrainConfig.lr must be positive and finite, got {self.lr!r}")
         if not (0 <= self.lambda_laplacian < math.inf and 0 <= self.lambda_flatten < math.inf):

@@ -29,15 +29,20 @@ WORKSPACE_HALF_WIDTH = 0.45
 WORKSPACE_DEPTH = 0.60
 
 
+def _number(value: object) -> bool:
+    """An int or float, not a bool (JSON's true is no length)."""
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
 def _positive(owner: str, name: str, value: float, upper: float | None = None) -> None:
-    if not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+    if not _number(value) or not math.isfinite(value) or value <= 0:
         raise SpecError(f"{owner}.{name} must be a finite positive length [m], got {value!r}")
     if upper is not None and value > upper:
         raise SpecError(f"{owner}.{name} must be at most {upper} m, got {value!r}")
 
 
 def _finite(owner: str, name: str, value: float) -> None:
-    if not isinstance(value, (int, float)) or not math.isfinite(value):
+    if not _number(value) or not math.isfinite(value):
         raise SpecError(f"{owner}.{name} must be a finite number, got {value!r}")
 
 
@@ -74,7 +79,7 @@ class ToolSpec:
         _positive("ToolSpec", "handle_width", self.handle_width, 0.2)
         _positive("ToolSpec", "thickness", self.thickness, 0.1)
         _choice("ToolSpec", "hook_side", self.hook_side, HOOK_SIDES)
-        if not isinstance(self.texture, int) or not 0 <= self.texture < N_TEXTURES:
+        if not isinstance(self.texture, int) or isinstance(self.texture, bool) or not 0 <= self.texture < N_TEXTURES:
             raise SpecError(f"ToolSpec.texture must be an int in [0, {N_TEXTURES}), got {self.texture!r}")
         if self.kind == "hook":
             _positive("ToolSpec", "hook_length", self.hook_length, MAX_TOOL_EXTENT)

@@ -26,9 +26,10 @@ from toolsynth.demo import CHECKPOINTS
 from toolsynth.version import code_version
 
 
-def test_demo_writes_a_report(tmp_path):
+def test_demo_writes_a_report(tmp_path, capsys):
     sigmas = CHECKPOINTS / "task-driven-hardened-sigmas.pt"  # the default checkpoint's σ ensemble
     assert main(["demo", "--out", str(tmp_path / "demo"), "--sigmas", str(sigmas)]) == 0
+    printed = capsys.readouterr().out.splitlines()
     report = (tmp_path / "demo" / "report.md").read_text()
     assert "verdicts.png" in report
     assert (tmp_path / "demo" / "verdicts.png").stat().st_size > 10_000
@@ -48,6 +49,11 @@ def test_demo_writes_a_report(tmp_path):
     for r in tried:
         assert (tmp_path / "demo" / r["video"]).stat().st_size > 5_000 and f"[video]({r['video']})" in report
     assert sum(r["success"] for r in tried) >= len(tried) - 1  # the arm presses the button with them
+    # the terminal's summary: a row per type with its imagined tool's steps and σ, and the robot's count
+    rows = {line.split()[0]: line.split() for line in printed if line[:1] in "ABCDE" and line[1:2] == " "}
+    assert [(int(rows[r["scenario"]][1]), float(rows[r["scenario"]][2])) for r in imagined] == \
+        [(r["steps"], round(r["sigma"], 3)) for r in imagined]
+    assert f"robot check: {sum(r['success'] for r in summary['sim'])} of {len(summary['sim'])} tools" in printed[-2]
     from PIL import Image
 
     sheet = Image.open(tmp_path / "demo" / "robot_check.png")
@@ -119,6 +125,7 @@ def test_a_second_command_on_a_busy_out_folder_stops_at_once(tmp_path, capsys):
         os.close(fd)  # the other process ends: the lock goes with it
     assert main(command) == 2
     assert "nodata" in capsys.readouterr().err  # past the lock, to the command's own check
+    assert (out / LOCK_FILE).read_bytes() == b""  # naming no process that has ended
     fd = os.open(out / LOCK_FILE, os.O_RDWR)  # and main gave its own lock back
     try:
         fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -270,10 +277,24 @@ def test_train_eval_imagine_end_to_end(small_dataset, tiny_run, tmp_path, capsys
     rows = json.loads((sim / "imagined_sim.json").read_text())["rows"]
     assert {r["index"]: r["feasible_2d"] for r in rows} == outcome["task-driven"]
     im = tmp_path / "imagine"
+    capsys.readouterr()
     assert main(["imagine", "--checkpoint", str(td), "--data", str(root / "test-imagination"), "--index", "1",
                  "--out", str(im), "--max-steps", "10"]) == 0
     verdict = json.loads((im / "verdict.json").read_text())
     assert verdict["steps"] <= 10 and "reason" in verdict["verdict"]
+    assert json.loads(capsys.readouterr().out.split("\nwrote")[0].split("\nthe warm start")[0])[
+        "warm_start_feasible"] == verdict["warm_start_verdict"]["feasible"]
+    from sim.dataset.reader import SplitReader
+
+    with SplitReader(root / "test-selection") as sel:  # another of a task's three tools as the warm start
+        third = sel.tool_spec(int(sel.tool_ids[0][2])).to_dict()
+    slot = tmp_path / "imagine-slot"
+    assert main(["imagine", "--checkpoint", str(td), "--data", str(root / "test-selection"), "--slot", "2",
+                 "--out", str(slot), "--max-steps", "2"]) == 0
+    assert json.loads((slot / "tool.json").read_text()) == third
+    assert main(["imagine", "--checkpoint", str(td), "--data", str(root / "test-selection"), "--slot", "3",
+                 "--out", str(slot)]) == 2
+    assert "--slot 3 out of range: task 0" in capsys.readouterr().err
     assert (im / "imagined.obj").stat().st_size > 1000
     assert json.loads((im / "task.json").read_text()) == verdict["task"]  # for toolsynth validate --task
     assert (im / "pose.json").exists() == verdict["verdict"]["feasible"]
@@ -460,6 +481,13 @@ def test_eval_rejects_wrong_checkpoints(tiny_run, small_dataset, tmp_path, capsy
     assert main(["eval", "--checkpoints", str(bad), str(bad), "--data", str(small_dataset[0]),
                  "--out", str(tmp_path)]) == 2
     assert "bad.pt" in capsys.readouterr().err
+    capsys.readouterr()
+    td, tu = tiny_run / "task-driven" / "best.pt", tiny_run / "task-unaware" / "best.pt"
+    only_td = f"--methods task-unaware needs a task-unaware checkpoint; --checkpoints holds task-driven ({td})"
+    for given, said in (([td], only_td), ([tu, tu], "are both task-unaware checkpoints")):
+        assert main(["eval", "--checkpoints", *map(str, given), "--data", str(small_dataset[0]),
+                     "--out", str(tmp_path / "x")]) == 2
+        assert said in capsys.readouterr().err
     for flags, said in ((["--n", "3"], "--n must be 0 (every instance) or a multiple of 5"),
                         (["--lr", "-1"], "--lr must be positive"),
                         (["--random-walk-scale", "matched", "--max-steps", "-1"], "--max-steps must be an int >= 0")):
@@ -678,7 +706,9 @@ def test_bad_values_are_named_before_any_work(small_dataset, tmp_path, capsys):
         assert said in capsys.readouterr().err
     assert not (tmp_path / "out").exists()
     assert main(["data", "build", "--split", "all", "--n", "8", "--library", "30", "--out", str(tmp_path / "ds")]) == 2
-    assert "--n 8 must be a multiple of 10 for split val" in capsys.readouterr().err  # before train is built
+    assert "--n 8 with --split all must be a multiple of 40" in capsys.readouterr().err  # before train is built
+    assert main(["data", "build", "--split", "val", "--n", "8", "--library", "30", "--out", str(tmp_path / "ds")]) == 2
+    assert "--n 8 must be a multiple of 10 for split val" in capsys.readouterr().err
     assert not (tmp_path / "ds").exists()
 
 

@@ -12,6 +12,7 @@ One command, one subcommand per job:
     toolsynth ensemble --checkpoint TD.pt --members R4.pt R8.pt --out S.pt   several σ for imagination (extension)
     toolsynth imagine --checkpoint TD.pt --data D/test-imagination --index 0 --out DIR [--robot]
     toolsynth imagine --checkpoint TD.pt --task T.json --tool W.json --out DIR   from specs (see its --help)
+    toolsynth imagine --checkpoint TD.pt --task-image T.png --tool-image V.png --tool-silhouette M.png --out DIR
     toolsynth validate --mesh tool.obj --task task.json   try a tool with the JACO arm in MuJoCo
     toolsynth validate --data D --split val --n 1000 --out OUT   2D-vs-sim cross-check
     toolsynth validate --imagined EVAL_OUT --out OUT      robot check of 2D-successful imagined tools
@@ -43,9 +44,17 @@ from toolsynth.version import code_version, library_versions
 
 
 def cmd_data_build(args: argparse.Namespace) -> int:
+    import math
+
     from sim.dataset.build import BuildConfig, build
     from sim.dataset.splits import SPLITS
+    from sim.errors import SpecError
 
+    if args.split == "all" and isinstance(args.n, int) and args.n > 0:
+        unit = math.lcm(*(s.unit for s in SPLITS.values()))
+        if args.n % unit:
+            raise SpecError(f"--n {args.n} with --split all must be a multiple of {unit}, which balances every split "
+                            f"exactly ({', '.join(f'{name}: {s.unit}' for name, s in SPLITS.items())})")
     # every split's settings checked before the first is built (--n must suit each of --split all)
     configs = [dataclass_from_args(BuildConfig, argparse.Namespace(**vars(args) | {"split": split}))
                for split in (SPLITS if args.split == "all" else [args.split])]
@@ -75,12 +84,13 @@ def cmd_data_info(args: argparse.Namespace) -> int:
         print(f"[{m['split']}] {len(r)} tasks ({m['mode']}, {m['tools_per_task']} tool(s) each), "
               f"library of {m['library']} tools, seed {m['seed']}, samplers v{m['config'].get('sampler_version', 1)}, "
               f"{m['bytes'] / 1e6:.1f} MB, code {m['code_version']}")
-        print(f"  {'type':<5}{'feasible':>10}{'infeasible':>12}{'tasks':>8}")
+        what = "" if m["tools_per_task"] == 1 else " tools"  # test-selection: counted per tool, 3 per task
+        print(f"  {'type':<5}{'feasible' + what:>16}{'infeasible' + what:>18}{'tasks':>8}")
         counts = r.counts()
         for t in sorted(counts):
             c = counts[t]
             n_tasks = int((r.scenario == SCENARIO_TYPES.index(t)).sum())
-            print(f"  {t:<5}{c[1]:>10}{c[0]:>12}{n_tasks:>8}")
+            print(f"  {t:<5}{c[1]:>16}{c[0]:>18}{n_tasks:>8}")
         print(f"  {m['split']} fingerprint: {fp}")
         r.close()
     total = fps[0] if len(fps) == 1 else hashlib.sha256("".join(fps).encode()).hexdigest()
@@ -120,13 +130,16 @@ def cmd_doctor(args: argparse.Namespace) -> int:
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
-    from toolsynth.demo import DemoConfig, run_demo
+    import json
+
+    from toolsynth.demo import DemoConfig, run_demo, summary_text
 
     cfg = dataclass_from_args(DemoConfig, args)
     check_out(cfg.out, "dir")  # the default --out too
     lock_out(cfg.out, "toolsynth demo")
     report = run_demo(cfg)
-    print(f"wrote {report}")
+    print(summary_text(json.loads(report.with_suffix(".json").read_text())))
+    print(f"wrote {report} (and its figures, meshes and videos)")
     return 0
 
 
@@ -221,7 +234,11 @@ def cmd_imagine(args: argparse.Namespace) -> int:
     summary = imagine_one(cfg)
     v = summary["verdict"]
     print(json.dumps(json_safe({k: summary[k] for k in ("steps", "sigma", "sigma_reached")}
-                               | {"feasible": v["feasible"], "reason": v["reason"]}), indent=2))
+                               | {"feasible": v["feasible"], "reason": v["reason"],
+                                  "warm_start_feasible": summary["warm_start_verdict"]["feasible"]}), indent=2))
+    if summary["warm_start_verdict"]["feasible"]:
+        print("the warm start itself passes the 2D check: imagination had a feasible tool to begin with "
+              "(test-imagination's items start from infeasible ones)")
     pose = ", pose.json" if v["feasible"] else ""
     tool = ", tool.json" if cfg.tool_image is None else ""  # the warm start as a spec, unless it came as images
     print(f"wrote {cfg.out}/: evolution.png, evolution.mp4, sigma.png, imagined.obj, warm_start.obj, verdict.json, "
@@ -286,7 +303,8 @@ def _add_train(p: argparse.ArgumentParser) -> None:
 
     p.add_argument("--data", type=Path, required=True, help="dataset directory (train and val splits)")
     p.add_argument("--tiny", action="store_true", help="start from TrainConfig.tiny (smoke runs, tests): its small "
-                   "model and few steps replace the paper's defaults shown here, and other flags change those")
+                   "model (latent 32) and few steps (20 reconstruction, 10 predictor, batch 4) replace the paper's "
+                   "defaults shown here, and other flags change those")
     add_dataclass_args(p, TrainConfig, base=TrainConfig())
     p.set_defaults(func=cmd_train)
 
@@ -406,7 +424,7 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
     loaded, "" none (``toolsynth --help``), None every one."""
     p = argparse.ArgumentParser(prog="toolsynth", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+    p.add_argument("-v", "--verbose", action="store_true", help="debug logging (of the project's own modules)")
     p.add_argument("--version", action=_Version, help="print the code version (package version + git commit)")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name, (help_line, description, add_arguments) in _COMMANDS.items():
@@ -442,9 +460,9 @@ def main(argv: list[str] | None = None) -> int:
     # The top-level options take no values, so the first other word names the subcommand.
     args = build_parser(only=next((a for a in argv if not a.startswith("-")), "")).parse_args(argv)
     # force: dm_control configures the root logger on import, which would silence ours. Our packages
-    # say what they do at INFO; the libraries beneath them (PyOpenGL, dm_control's absl) only warn.
-    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.WARNING, format="%(asctime)s %(levelname)s "
-                        "%(message)s", force=True)
+    # say what they do at INFO (-v: DEBUG); the libraries beneath them (PyOpenGL, dm_control's absl,
+    # matplotlib) only warn, -v or not.
+    logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(levelname)s %(message)s", force=True)
     for package in PACKAGES:
         logging.getLogger(package).setLevel(logging.DEBUG if args.verbose else logging.INFO)
     with out_locks():
@@ -467,6 +485,13 @@ def main(argv: list[str] | None = None) -> int:
             resumes = args.command in RESUMING or getattr(args, "data_command", None) == "build"
             print("interrupted" + ("; re-run the same command to resume" if resumes else ""), file=sys.stderr)
             return 130
+        except BrokenPipeError:  # the output piped into a reader that stopped (| head)
+            import stat
+
+            if not stat.S_ISFIFO(os.fstat(sys.stdout.fileno()).st_mode):
+                raise
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # no second error at exit's flush
+            return 128 + 13  # as a shell reports a command SIGPIPE ended
 
 if __name__ == "__main__":
     sys.exit(main())

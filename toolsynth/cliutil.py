@@ -221,7 +221,8 @@ def lock_out(path: Path, command: str, flag: str = "--out") -> None:
 def release_out_locks(keep: frozenset[Path] = frozenset()) -> None:
     """Ends the locks ``lock_out`` took in this process, but those in ``keep``. A folder it
     created, with the folders above it that it created, is removed when nothing else was
-    written there: a command refused before any work leaves nothing."""
+    written there: a command refused before any work leaves nothing. Elsewhere the lock file
+    stays, emptied (removing it would race a command waiting to open it)."""
     for path in [p for p in _held if p not in keep]:
         fd, top = _held.pop(path), _created.pop(path, None)
         try:
@@ -236,6 +237,8 @@ def release_out_locks(keep: frozenset[Path] = frozenset()) -> None:
         except OSError:
             pass  # the folder was moved, filled or removed meanwhile: nothing of it to tidy
         finally:
+            with contextlib.suppress(OSError):
+                os.ftruncate(fd, 0)  # a lock file left behind names no process that has ended
             os.close(fd)
 
 
@@ -254,6 +257,8 @@ def json_object(value: str, flag: str, error: type[Exception] = ValueError, form
     raises ``error`` naming the flag, the value and the forms it takes (``forms``: more of them)."""
     expected = f"a .json file or an inline JSON object{forms}"
     is_file = os.path.isfile(value)  # False, not an error, for inline JSON longer than a file name may be
+    if os.path.isdir(value):
+        raise error(f"{flag} {value}: a folder; give {expected}")
     if value.endswith(".json") and not is_file:
         raise error(f"{flag} {value}: no such file; give {expected}")
     try:

@@ -6,6 +6,7 @@ Writes ``report.md`` (and ``report.json``) with the figures into ``--out``.
 
 from __future__ import annotations
 
+import logging
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -15,6 +16,8 @@ import numpy as np
 from sim.dataset.store import atomic_path, pyplot, save_figure, write_text
 from sim.errors import DatasetError, SpecError
 from sim.specs import SCENARIO_TYPES, ToolSpec
+
+log = logging.getLogger(__name__)
 
 #: The demo toolkit: one tool per factor of DESIGN §4 (length, width, shape, orientation).
 DEMO_TOOLS: tuple[tuple[str, ToolSpec], ...] = (
@@ -198,6 +201,8 @@ def run_demo(cfg: DemoConfig) -> Path:
     images = [renderer.render(t) for t in tasks]
     renderer.close()
     verdicts = [[check(t, footprint(tool)) for _, tool in DEMO_TOOLS] for t in tasks]
+    log.info("2D check: %d of the %d (task, toolkit tool) pairs are feasible", sum(v.feasible for vs in verdicts
+             for v in vs), len(tasks) * len(DEMO_TOOLS))
     draw_figures(tasks, images, verdicts, out)
 
     imagined: list[dict] = []
@@ -205,8 +210,14 @@ def run_demo(cfg: DemoConfig) -> Path:
     if loaded is not None:
         warm_idx = [next(c for c, v in enumerate(vs) if not v.feasible) for vs in verdicts]
         warm_names = [DEMO_TOOLS[c][0] for c in warm_idx]
+        log.info("imagining a tool for each of the %d tasks from its first infeasible toolkit tool with %s",
+                 len(tasks), Path(cfg.checkpoint).name)
         imagined = imagine_for_tasks(cfg, loaded, tasks, images, [DEMO_TOOLS[c][1] for c in warm_idx], out)
+    else:
+        log.warning("no checkpoint at %s: imagination skipped", cfg.checkpoint)
 
+    log.info("robot check: the JACO arm tries each task's first feasible toolkit tool and the 2D-feasible "
+             "imagined tools")
     sim_rows = validate_in_sim(tasks, verdicts, imagined, out)
     lines = report_lines(cfg, tasks, verdicts, warm_names, imagined, sim_rows, out)
     lines += [f"Made by toolsynth {code_version()} (`toolsynth --version`) in {time.perf_counter() - t0:.1f} s.", ""]
@@ -217,6 +228,25 @@ def run_demo(cfg: DemoConfig) -> Path:
                "imagined": [{k: v for k, v in r.items() if k != "vertices"} for r in imagined], "sim": sim_rows}
     write_json(out / "report.json", summary)
     return report
+
+
+def summary_text(report: dict) -> str:
+    """A few lines for the terminal from ``report.json``'s content: per type, the imagined tool's
+    steps, σ and 2D verdict and the robot's verdicts; then the counts."""
+    robot: dict[str, list[str]] = {}
+    for r in report["sim"]:
+        tool = "imagined" if r["tool"].startswith("imagined") else r["tool"]
+        robot.setdefault(r["scenario"], []).append(f"{tool}: {'pressed' if r['success'] else r['reason']}")
+    lines = [f"{'type':<5}{'imagined: steps':>16}{'σ':>8}  {'2D check':<12}robot check"]
+    imagined = {r["scenario"]: r for r in report["imagined"]}
+    for task in report["tasks"]:
+        t, r = task["scenario"], imagined.get(task["scenario"])
+        cells = (f"{r['steps']:>16}{r['sigma']:>8.3f}  {'feasible' if r['verdict']['feasible'] else 'infeasible':<12}"
+                 if r else f"{'-':>16}{'-':>8}  {'-':<12}")
+        lines.append(f"{t:<5}{cells}{'; '.join(robot.get(t, ['not tried']))}")
+    ok = sum(r["success"] for r in report["sim"])
+    lines.append(f"robot check: {ok} of {len(report['sim'])} tools pressed the button")
+    return "\n".join(lines)
 
 
 def draw_figures(tasks: list, images: list, verdicts: list, out: Path) -> None:

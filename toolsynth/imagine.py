@@ -1,7 +1,7 @@
 """``toolsynth imagine``: imagine a tool for one task from one warm-start tool.
 
 The task and tool come from a dataset (``--data DIR/SPLIT --index I``: the task and its first
-tool), or each from a spec (``--task``, ``--tool``: JSON text or files; rendered like the
+tool, or another with ``--slot``), or each from a spec (``--task``, ``--tool``: JSON text or files; rendered like the
 dataset's) or from images (``--task-image``: a top-down task image, whose geometry the 2D check
 reads off it with ``sim.task_image``; ``--tool-image`` with ``--tool-silhouette``: one tool view
 and its mask). Writes into ``--out`` the evolution figure and video, the σ trajectory, the imagined mesh
@@ -39,6 +39,8 @@ class ImagineArgs:
       out: directory for the evolution figure and video, the meshes and the verdict.
       data: a split directory (e.g. data/test-imagination) to take the task and tool from.
       index: task index in --data.
+      slot: which of that task's tools is the warm start (test-selection's tasks have 3; the other
+        splits' one, slot 0).
       task: TaskSpec as JSON text or a .json file (instead of --data), as an earlier run's task.json:
         e.g. {"scenario": "B", "target": [0.05, 0.35], "obstacles": [{"cx": -0.23, "cy": 0.25, "hx": 0.22,
         "hy": 0.03}, {"cx": 0.28, "cy": 0.25, "hx": 0.17, "hy": 0.03}]} (metres, the world frame: the
@@ -74,6 +76,7 @@ class ImagineArgs:
     out: Path
     data: Path | None = None
     index: int = 0
+    slot: int = 0
     task: str | None = None
     tool: str | None = None
     task_image: Path | None = None
@@ -141,6 +144,7 @@ def read_image(path: Path, what: str) -> np.ndarray:
         img = np.asarray(iio.imread(path))
     except Exception as exc:  # image plugins raise what they like on files they cannot parse
         raise SpecError(f"{what} {path}: cannot read it as an image ({type(exc).__name__}: {exc})") from exc
+    given = f"shape {img.shape} {img.dtype}"  # as the file holds it, before grey becomes RGB
     if img.ndim == 2:
         img = img[..., None]
     if img.ndim == 3 and img.shape[-1] in (1, 2):  # grey, grey + alpha
@@ -148,7 +152,7 @@ def read_image(path: Path, what: str) -> np.ndarray:
     if (img.ndim != 3 or img.shape[-1] not in (3, 4) or img.shape[0] != img.shape[1] or img.shape[0] % IMAGE_SIZE
             or img.dtype != np.uint8):
         raise SpecError(f"{what} {path}: expected a square 8-bit grey, RGB or RGBA image {IMAGE_SIZE} px wide (or a "
-                        f"multiple), got shape {img.shape} {img.dtype}")
+                        f"multiple), got {given}")
     return img[..., :3]
 
 
@@ -172,7 +176,10 @@ def load_inputs(args: ImagineArgs) -> tuple[TaskSpec, np.ndarray, np.ndarray, np
         r = SplitReader(args.data)
         if not 0 <= args.index < len(r):
             raise SpecError(f"--index {args.index} out of range for {args.data} ({len(r)} tasks)")
-        tool_id = int(r.tool_ids[args.index][0])
+        slots = len(r.tool_ids[args.index])
+        if not 0 <= args.slot < slots:
+            raise SpecError(f"--slot {args.slot} out of range: task {args.index} of {args.data} has {slots} tool(s)")
+        tool_id = int(r.tool_ids[args.index][args.slot])
         rgb, sil = r.tool_views(tool_id, [args.view])
         return r.task(args.index), r.task_image(args.index), rgb[0], sil[0], r.tool_spec(tool_id)
     if args.task_image is not None:

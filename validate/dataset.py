@@ -122,8 +122,8 @@ def select_pairs(reader, n: int, types: str = "".join(SCENARIO_TYPES)) -> tuple[
     (``"A/feasible": 3`` when the split had 3 too few), empty when every quota was met.
     """
     unknown = sorted(set(types) - set(SCENARIO_TYPES))
-    if unknown or not types:
-        raise ConfigError(f"--types must be letters of {''.join(SCENARIO_TYPES)}, got {types!r}")
+    if unknown or not types or len(set(types)) != len(types):
+        raise ConfigError(f"--types must be distinct letters of {''.join(SCENARIO_TYPES)}, got {types!r}")
     if n < 1:
         raise ConfigError(f"--n must be >= 1 pair, got {n}")
     want = quotas(n, types)

@@ -269,7 +269,7 @@ def run_imagined(run: ImaginedRun, cfg: ValidateConfig | None = None, progress: 
     batch_s = time.perf_counter() - t0
     rows = []
     for e in entries:
-        if e.key in chosen and e.problem is not None:
+        if e.problem is not None and (e.key in chosen or e.task is None):  # an unreadable sidecar, whatever it said
             rows.append(ImaginedRow(e, SimVerdict(False, ERROR, e.problem, e.pose)))
         else:
             rows.append(ImaginedRow(e, results.get(e.key)))

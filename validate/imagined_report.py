@@ -56,7 +56,7 @@ def summarize_imagined(rows: list[ImaginedRow]) -> dict:
                                   for t in types + ["all"]}
     for r in rows:
         e, s = r.entry, r.sim
-        if s is None or s.success or not e.feasible_2d:
+        if s is None or s.success or (not e.feasible_2d and s.reason != ERROR):  # an unreadable sidecar: listed
             continue
         item = {"key": e.key, "method": e.method, "type": e.scenario, "index": e.index, "reason": s.reason,
                 "detail": s.detail, "video": s.video}

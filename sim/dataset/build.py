@@ -343,7 +343,7 @@ def _prepare_dir(cfg: BuildConfig) -> None:
     if ident.exists():
         try:
             old = json.loads(ident.read_text())
-        except json.JSONDecodeError as exc:
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
             raise DatasetError(f"{ident}: unreadable ({exc}); delete {d} to build it anew, "
                                f"or use another --out") from exc
         if not isinstance(old, dict):
@@ -376,7 +376,13 @@ def _other_build(path: Path, identity: dict) -> str | None:
     import h5py
 
     with h5py.File(path, "r") as f:
-        recorded = _upgraded(json.loads(f.attrs.get("config", "{}")), identity)
+        try:
+            recorded = json.loads(f.attrs.get("config", "{}"))
+        except (TypeError, UnicodeDecodeError, json.JSONDecodeError):
+            return "its recorded settings are unreadable"
+    if not isinstance(recorded, dict):
+        return "its recorded settings are unreadable"
+    recorded = _upgraded(recorded, identity)
     diff = sorted(k for k in set(recorded) | set(identity) if recorded.get(k) != identity.get(k))
     return f"built with other settings ({', '.join(diff)})" if diff else None
 

@@ -7,10 +7,12 @@ its parent are dropped, so a reader can be handed to DataLoader workers.
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import json
 import os
 from collections import Counter
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Self
 
@@ -54,10 +56,11 @@ class SplitReader:
         for s in tasks:
             arrays, strings = {}, {}
             f = self._open(s["file"])
-            for name in ("index", "scenario", "tool_ids", "labels", "solvable_with"):
-                arrays[name] = f[name][()]
-            for name in ("task", "verdicts", "seed"):
-                strings[name] = [x.decode() if isinstance(x, bytes) else x for x in f[name][()]]
+            with self._reading(s["file"]):
+                for name in ("index", "scenario", "tool_ids", "labels", "solvable_with"):
+                    arrays[name] = f[name][()]
+                for name in ("task", "verdicts", "seed"):
+                    strings[name] = [x.decode() if isinstance(x, bytes) else x for x in f[name][()]]
             if len(arrays["index"]) != s["stop"] - s["start"]:
                 raise DatasetError(f"{self.dir / s['file']}: {len(arrays['index'])} rows, manifest says "
                                    f"{s['stop'] - s['start']}")
@@ -74,7 +77,8 @@ class SplitReader:
         self._tool_json: list[str] = []
         for s in tools:
             f = self._open(s["file"])
-            specs = [x.decode() if isinstance(x, bytes) else x for x in f["spec"][()]]
+            with self._reading(s["file"]):
+                specs = [x.decode() if isinstance(x, bytes) else x for x in f["spec"][()]]
             for r, j in enumerate(range(s["start"], s["stop"])):
                 self._tool_loc[j] = (s["file"], r)
             self._tool_json += specs
@@ -93,6 +97,20 @@ class SplitReader:
             self._handles[name] = f
         return f
 
+    @contextlib.contextmanager
+    def _reading(self, name: str) -> Iterator[None]:
+        """Reads from shard ``name`` inside: a field it lacks or a damaged block (h5py: KeyError,
+        OSError) raise ``DatasetError`` naming the shard."""
+        try:
+            yield
+        except DatasetError:
+            raise
+        except (KeyError, OSError, ValueError, UnicodeDecodeError) as exc:
+            raise DatasetError(f"{self.dir / name}: unreadable shard content ({type(exc).__name__}: "
+                               f"{str(exc).strip(chr(34))[:120]}); the split is corrupt: `toolsynth data info` "
+                               f"checks every shard, and removing the bad one and re-running `toolsynth data "
+                               f"build` rebuilds it") from exc
+
     def __getstate__(self) -> dict:
         state = dict(self.__dict__)
         state["_handles"] = {}  # h5py handles do not cross processes (``_open`` reopens)
@@ -110,18 +128,24 @@ class SplitReader:
         return len(self._tool_json)
 
     def task(self, i: int) -> TaskSpec:
-        return TaskSpec.from_dict(json.loads(self._task_json[i]))
+        with self._reading(self._task_loc[i][0]):
+            return TaskSpec.from_dict(json.loads(self._task_json[i]))
 
     def verdicts(self, i: int) -> list[Verdict]:
-        return [Verdict.from_dict(v) for v in json.loads(self._verdict_json[i])]
+        with self._reading(self._task_loc[i][0]):
+            return [Verdict.from_dict(v) for v in json.loads(self._verdict_json[i])]
 
     def task_image(self, i: int) -> np.ndarray:
         """(128, 128, 3) uint8."""
         name, r = self._task_loc[i]
-        return self._open(name)["task_image"][r]
+        with self._reading(name):
+            return self._open(name)["task_image"][r]
 
     def tool_spec(self, j: int) -> ToolSpec:
-        return ToolSpec.from_dict(json.loads(self._tool_json[j]))
+        if j not in self._tool_loc:
+            raise DatasetError(f"{self.dir}: tool id {j} not in the library (0..{self.n_tools - 1})")
+        with self._reading(self._tool_loc[j][0]):
+            return ToolSpec.from_dict(json.loads(self._tool_json[j]))
 
     def tool_views(self, j: int, views: list[int] | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(len(views), 128, 128, 3) uint8 RGB and (len(views), 128, 128) bool silhouettes of tool j."""
@@ -133,9 +157,10 @@ class SplitReader:
         order = np.argsort(idx)
         rgb = np.empty((len(idx), *f["rgb"].shape[2:]), dtype=np.uint8)
         sil = np.empty((len(idx), *f["sil"].shape[2:]), dtype=np.uint8)
-        for k in order:  # h5py reads point selections one chunk each
-            rgb[k] = f["rgb"][r, idx[k]]
-            sil[k] = f["sil"][r, idx[k]]
+        with self._reading(name):
+            for k in order:  # h5py reads point selections one chunk each
+                rgb[k] = f["rgb"][r, idx[k]]
+                sil[k] = f["sil"][r, idx[k]]
         return rgb, sil.astype(bool)
 
     def counts(self) -> dict[str, Counter]:

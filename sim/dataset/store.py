@@ -189,6 +189,12 @@ def write_json(path: str | os.PathLike, obj: Any, sort_keys: bool = False) -> No
     write_text(path, json.dumps(json_safe(obj), indent=2, sort_keys=sort_keys, allow_nan=False) + "\n")
 
 
+#: A manifest's fields that readers rely on, with their JSON types.
+MANIFEST_FIELDS = {"format_version": int, "split": str, "shards": list, "n_tasks": int, "library": int,
+                   "fingerprint": str, "mode": str, "tools_per_task": int}
+SHARD_KINDS = ("tasks", "tools")
+
+
 def read_manifest(split_dir: Path) -> dict[str, Any]:
     """The manifest of a finished split; the error for a folder that is not one says what it is."""
     split_dir = Path(split_dir)
@@ -197,13 +203,24 @@ def read_manifest(split_dir: Path) -> dict[str, Any]:
         raise DatasetError(f"{split_dir}: {_not_a_split(split_dir)}")
     try:
         m = json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
-        raise DatasetError(f"{path}: corrupt JSON ({exc})") from exc
-    for key in ("format_version", "split", "shards", "n_tasks"):
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise DatasetError(f"{path}: unreadable or corrupt JSON ({exc}); re-run `toolsynth data build` on it") from exc
+    if not isinstance(m, dict):
+        raise DatasetError(f"{path}: expected a JSON object, got {type(m).__name__}; re-run `toolsynth data build`")
+    for key, kind in MANIFEST_FIELDS.items():
         if key not in m:
             raise DatasetError(f"{path}: missing field {key!r}")
+        if not isinstance(m[key], kind) or isinstance(m[key], bool):
+            raise DatasetError(f"{path}: field {key!r} must be {kind.__name__}, got {type(m[key]).__name__}")
     if m["format_version"] != FORMAT_VERSION:
         raise DatasetError(f"{path}: format_version {m['format_version']}, this code reads {FORMAT_VERSION}")
+    for k, shard in enumerate(m["shards"]):
+        if not (isinstance(shard, dict) and isinstance(shard.get("file"), str) and shard.get("kind") in SHARD_KINDS
+                and all(isinstance(shard.get(f), int) for f in ("start", "stop"))):
+            raise DatasetError(f"{path}: shards[{k}] must be an object with file, kind (one of {list(SHARD_KINDS)}), "
+                               f"start and stop, got {str(shard)[:80]}")
+    if not any(s["kind"] == "tasks" for s in m["shards"]):
+        raise DatasetError(f"{path}: lists no task shards; re-run `toolsynth data build` on it")
     return m
 
 

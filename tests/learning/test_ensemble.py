@@ -103,6 +103,9 @@ def test_eval_and_imagine_use_an_ensemble(tiny_run, small_dataset, tmp_path, cap
     capsys.readouterr()
     assert main(["ensemble", "--checkpoint", str(tu), "--members", str(tu), "--out", str(sigmas)]) == 2  # σ twice
     assert f"{tu}: its σ is the one of {tu}" in capsys.readouterr().err and not sigmas.exists()
+    for out, said in ((tmp_path / "manifest.json", "give a path ending in .pt"), (member, "the ensemble's own inputs")):
+        assert main(["ensemble", "--checkpoint", str(tu), "--members", str(member), "--out", str(out)]) == 2
+        assert said in capsys.readouterr().err and not (tmp_path / "manifest.json").exists()
     assert main(["ensemble", "--checkpoint", str(tu), "--members", str(member), "--out", str(sigmas)]) == 0
     run = ["eval", "--checkpoints", str(td), str(tu), "--data", str(root), "--n", "5", "--max-steps", "20",
            "--strips", "0", "--imagination-split", "val", "--no-selection", "--methods", "task-unaware"]

@@ -84,3 +84,35 @@ def test_a_type_without_instances_is_not_called_not_run():
     assert cells[:3] == ["E", "4", "0"]
     assert "75.0 ± 42.4" in cells  # selection ran on E
     assert "–" in cells and "n/a" in cells  # imagination ran, without E; the methods that did not run
+
+
+def test_eval_imagines_as_the_checkpoints_were_hardened_unless_told_otherwise():
+    from pathlib import Path
+
+    from learning.eval_config import EvalConfig
+
+    hardened = {"hardening": {"imagine_lr": 0.1, "latent_region": 1.0, "latent_space": "principal"}}
+    plain: dict = {}
+    base = {"checkpoints": (Path("td.pt"), Path("tu.pt")), "data": Path("d"), "out": Path("o")}
+
+    def settings(cfg):
+        return cfg.lr, cfg.latent_region, cfg.latent_space
+
+    cfg = EvalConfig(**base)
+    assert settings(cfg.with_checkpoint_settings({"task-driven": plain, "task-unaware": plain})) == (0.01, 0.0, "z")
+    both = {"task-driven": hardened, "task-unaware": hardened}
+    assert settings(cfg.with_checkpoint_settings(both)) == (0.1, 1.0, "principal")
+    assert settings(EvalConfig(**base, lr=0.05).with_checkpoint_settings(both)) == (0.05, 1.0, "principal")
+    assert settings(EvalConfig(**base, latent_region=0.0).with_checkpoint_settings(both)) == (0.1, 0.0, "z")
+    mixed = {"task-driven": hardened, "task-unaware": plain}
+    with pytest.raises(LearningError, match="different imagination settings.*--lr"):
+        cfg.with_checkpoint_settings(mixed)
+    # only the checkpoints an imagination method of the run uses count: the random walk's is task-driven
+    walk = EvalConfig(**base, methods=("random-walk", "oracle"))
+    assert settings(walk.with_checkpoint_settings(mixed)) == (0.1, 1.0, "principal")
+    given = EvalConfig(**base, lr=0.01, latent_region=0.0, latent_space="z")
+    assert settings(given.with_checkpoint_settings(mixed)) == (0.01, 0.0, "z")
+    with pytest.raises(LearningError, match="--latent-space principal needs --latent-region"):
+        EvalConfig(**base, latent_space="principal").with_checkpoint_settings({"task-driven": plain})
+    with pytest.raises(LearningError, match="--latent-region must be"):
+        EvalConfig(**base, latent_region=2.0)  # what is given is checked at once

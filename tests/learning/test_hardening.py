@@ -71,7 +71,24 @@ def test_harden_changes_only_sigma_and_resumes(small_dataset, tiny_run, tmp_path
     assert new.config["hardening"]["round"] == 2 and new.stage == "task-driven"
     assert PrincipalCoordinates.from_state(new.extras).dims >= 1  # stored for use without a dataset
     assert all(torch.equal(new.model[k], v.half() if v.is_floating_point() else v) for k, v in last.items())
+    ev = tmp_path.parent / f"{tmp_path.name}-eval"  # evaluated alone, it imagines as it was hardened to
+    assert main(["eval", "--checkpoints", str(tmp_path / "hardened.pt"), "--data", str(small_dataset[0]), "--out",
+                 str(ev), "--n", "5", "--max-steps", "5", "--strips", "0", "--no-selection", "--methods",
+                 "task-driven", "--imagination-split", "val"]) == 0
+    table = json.loads((ev / "table1.json").read_text())
+    assert (table["config"]["lr"], table["config"]["latent_space"], table["config"]["latent_region"]) == \
+        (0.1, "principal", 1.0)
+    assert "lr 0.1" in (ev / "table1.md").read_text() and set(table["checkpoints"]) == {"task-driven"}
     assert main([*args, "--rounds", "99"]) == 2  # more items than the split has infeasible ones
+    other = tmp_path.parent / f"{tmp_path.name}-other-data"  # the same files, said to be another build
+    shutil.copytree(small_dataset[0], other, symlinks=True)
+    for split, said in (("train", "was trained on data"), ("val", "val_fingerprint")):
+        manifest = other / split / "manifest.json"
+        manifest.write_text(json.dumps(json.loads(manifest.read_text()) | {"fingerprint": "f" * 64}))
+        capsys.readouterr()
+        assert main([*[a if a != str(small_dataset[0]) else str(other) for a in args], "--rounds", "3"]) == 2
+        assert said in capsys.readouterr().err
+        manifest.write_text(json.dumps(json.loads((small_dataset[0] / split / "manifest.json").read_text())))
     capsys.readouterr()
     assert main([*args, "--rounds", "1"]) == 2  # fewer rounds than done would ship an older round
     assert "has finished 2 rounds" in capsys.readouterr().err

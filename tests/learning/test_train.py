@@ -111,6 +111,17 @@ def test_corrupt_or_wrong_checkpoints_fail_clearly(tmp_path):
     truncated.write_bytes(good.read_bytes()[: good.stat().st_size // 2])
     with pytest.raises(CheckpointError, match="truncated or corrupt"):
         load_checkpoint(truncated)
+    damaged = tmp_path / "damaged.pt"  # bytes flipped inside a weight: torch.load alone reads it as NaNs
+    data = bytearray(good.read_bytes())
+    middle = len(data) // 2
+    data[middle:middle + 200] = bytes(b ^ 0xFF for b in data[middle:middle + 200])
+    damaged.write_bytes(bytes(data))
+    with pytest.raises(CheckpointError, match="is corrupt: its record .* does not match the checksum"):
+        load_checkpoint(damaged)
+    odd = torch.load(good, weights_only=True) | {"model_config": "tiny"}
+    torch.save(odd, tmp_path / "odd.pt")
+    with pytest.raises(CheckpointError, match=r"wrong type: model_config \(str, expected dict\)"):
+        load_checkpoint(tmp_path / "odd.pt")
     garbage = tmp_path / "garbage.pt"
     garbage.write_bytes(b"not a checkpoint at all")
     with pytest.raises(CheckpointError, match="truncated or corrupt"):
@@ -437,3 +448,16 @@ def test_validation_subsets_are_stratified_over_type_and_label():
     assert stratified(groups, 0) == list(range(2500))
     small = np.array([0, 0, 0, 1])  # a group smaller than its quota gives what it has
     assert sorted(stratified(small, 3)) == [0, 2, 3]
+
+
+def test_a_run_folder_whose_config_is_not_one_is_refused_by_name(tmp_path):
+    from learning.train import _check_run_dir
+
+    cfg = TrainConfig.tiny(str(tmp_path), view_size=VIEW)
+    (tmp_path / "recon").mkdir()
+    (tmp_path / "recon" / "latest.pt").write_bytes(b"a started run")
+    for text in ("[]", "{not json", "\udcff"):
+        (tmp_path / "config.json").write_text(text, errors="surrogateescape")
+        with pytest.raises(LearningError, match=f"{tmp_path / 'config.json'} is not a config this code can resume"):
+            _check_run_dir(cfg, tmp_path)
+    assert (tmp_path / "recon" / "latest.pt").read_bytes() == b"a started run"  # nothing of the run removed

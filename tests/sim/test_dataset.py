@@ -143,6 +143,41 @@ def test_corrupt_shard_is_named(built, tmp_path, capsys):
     assert "tasks-0000.h5" in capsys.readouterr().err
 
 
+def test_a_damaged_shard_or_manifest_is_named_not_a_traceback(built, tmp_path):
+    import json
+    import shutil
+
+    import h5py
+
+    for case in ("no labels", "bad task", "bad image"):
+        d = tmp_path / case.replace(" ", "-") / "val"
+        shutil.copytree(built[0] / "val", d)
+        shard = d / "tasks-0000.h5"
+        with h5py.File(shard, "r+") as f:
+            if case == "no labels":
+                del f["labels"]
+            elif case == "bad task":
+                f["task"][0] = b"{not json"
+            else:
+                del f["task_image"]
+        with pytest.raises(DatasetError, match=f"{shard}: unreadable shard content"):
+            reader = SplitReader(d)
+            reader.task(0)
+            reader.task_image(0)
+    path = tmp_path / "no-labels" / "val" / "manifest.json"
+    good = json.loads(path.read_text())
+    for text, message in (("42", "expected a JSON object, got int"), (json.dumps(good | {"shards": "x"}),
+                          "field 'shards' must be list, got str"), (json.dumps(good | {"shards": [{"kind": "x"}]}),
+                          r"shards\[0\] must be an object with file, kind"),
+                          (json.dumps({k: v for k, v in good.items() if k != "mode"}), "missing field 'mode'")):
+        path.write_text(text)
+        with pytest.raises(DatasetError, match=message):
+            SplitReader(path.parent)
+    path.write_bytes(b"\xff\xfe")
+    with pytest.raises(DatasetError, match="unreadable or corrupt JSON"):
+        SplitReader(path.parent)
+
+
 def test_changed_settings_in_the_same_directory_are_refused(built, tmp_path):
     import shutil
 

@@ -19,6 +19,8 @@ from sim.specs import Box, Pose, TaskSpec, ToolSpec, Verdict, dumps
     ({"thickness": float("nan")}, "thickness"),
     ({"hook_side": "up"}, "hook_side"),
     ({"texture": 99}, "texture"),
+    ({"texture": True}, "texture"),  # JSON's true is no texture index
+    ({"handle_length": True}, "handle_length must be a finite positive length"),  # nor a length
 ])
 def test_bad_tool_fields_name_the_field(kwargs, field):
     base = {"kind": "hook", "handle_length": 0.4, "handle_width": 0.03, "thickness": 0.02, "hook_length": 0.1}

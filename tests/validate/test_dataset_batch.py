@@ -44,8 +44,9 @@ def test_selection_is_balanced_deterministic_and_reports_shortfall(split):
     few, short = select_pairs(reader, 8, "AB")  # 2 per cell wanted, the split has 1
     assert len(few) == 4 and short == {"A/feasible": 1, "A/infeasible": 1, "B/feasible": 1, "B/infeasible": 1}
     assert quotas(11, "AB") == {("A", True): 3, ("A", False): 3, ("B", True): 3, ("B", False): 2}
-    with pytest.raises(ConfigError, match="--types"):
-        select_pairs(reader, 4, "AX")
+    for types in ("AX", "AA", ""):  # a letter of no type, a type twice (its quota would halve), none
+        with pytest.raises(ConfigError, match="--types must be distinct letters of ABCDE"):
+            select_pairs(reader, 4, types)
     with pytest.raises(ConfigError, match="finished splits under"):
         split_dir(split, "train")
 

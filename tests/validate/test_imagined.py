@@ -48,6 +48,7 @@ def eval_dir(tmp_path_factory) -> Path:
     claimed = {"feasible": True, "reason": "feasible", "pose": pose.to_dict(), "stats": {}}
     _export(td, 3, TaskSpec("D", (0.1, 0.25)), flat, claimed)
     _export(root / "meshes" / "random-walk", 0, TaskSpec("A", (0.1, 0.25)), None, claimed)
+    (root / "meshes" / "random-walk" / "0001_B.json").write_text("{bad")  # a damaged sidecar
     (root / "table1.json").write_text(json.dumps({"checkpoints": {"task-driven": "td.pt"}, "n_imagination": 4}))
     return root
 
@@ -60,7 +61,7 @@ def cfg(tmp_path_factory) -> ValidateConfig:
 
 def test_shares_per_method_and_type_with_errors_and_a_video(eval_dir, cfg, tmp_path):
     entries = {e.key: e for e in load_entries(eval_dir)}
-    assert [e.feasible_2d for e in entries.values()] == [True, True, False, True, True]
+    assert [e.feasible_2d for e in entries.values()] == [True, True, False, True, True, False]
     assert entries["task-driven/0000_A"].pose == Pose.from_dict(
         json.loads((eval_dir / "meshes/task-driven/0000_A.json").read_text())["verdict"]["pose"])
 
@@ -76,9 +77,11 @@ def test_shares_per_method_and_type_with_errors_and_a_video(eval_dir, cfg, tmp_p
     assert rw["all"]["errors"] == 1 and rw["all"]["sim_success"] == 0
     errors = {e["key"]: e["detail"] for e in summary["errors"]}
     assert "degenerate" in errors["task-driven/0003_D"] and "missing" in errors["random-walk/0000_A"]
+    assert "unreadable: JSONDecodeError" in errors["random-walk/0001_B"]  # listed, though its verdict is unknown
+    assert rw["all"]["imagined"] == 2 and rw["all"]["sim_run"] == 1  # and not counted as a tool run
 
     report = json.loads((tmp_path / "imagined_sim.json").read_text())
-    assert len(report["rows"]) == 5 and report["meta"]["eval_n_imagination"] == 4
+    assert len(report["rows"]) == 6 and report["meta"]["eval_n_imagination"] == 4
     videos = [r["video"] for r in report["rows"] if r.get("video")]
     assert len(videos) == 2 and all((tmp_path / v).stat().st_size > 1000 for v in videos)  # max_videos=2
     md = (tmp_path / "imagined_sim.md").read_text()
