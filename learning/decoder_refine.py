@@ -24,6 +24,7 @@ import torch
 from torch.utils.data import DataLoader, Dataset, Subset
 
 from learning.checkpoint import (
+    ENSEMBLE_STAGE,
     Checkpoint,
     CheckpointError,
     code_version,
@@ -151,6 +152,9 @@ def _train(cfg: DecoderRefineConfig, model, base: Checkpoint, opt: torch.optim.O
 
 def _same_encoder(base: Checkpoint, path: Path) -> Checkpoint:
     other = load_checkpoint(path)
+    if other.stage == ENSEMBLE_STAGE:
+        raise LearningError(f"--also {path} is a σ ensemble file (toolsynth ensemble), not a model; give the "
+                            f"checkpoints it was built from")
     if KEY in other.config:
         raise LearningError(f"--also {path}: its ψ' was refined already; give the checkpoint it came from")
     psi = [k for k in base.model if k.startswith("tool_encoder.")]

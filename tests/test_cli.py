@@ -687,6 +687,8 @@ def test_bad_values_are_named_before_any_work(small_dataset, tmp_path, capsys):
     assert main(["data", "show", str(small_dataset[0] / "val"), "--out", str(tmp_path / "s.png"),
                  "--per-cell", "0"]) == 2
     assert "--per-cell must be >= 1" in capsys.readouterr().err
+    afile = tmp_path / "afile"
+    afile.write_text("a file, not a folder")
     for command, said in ((["demo", "--seed", "-1"], "--seed must be an int >= 0, got -1"),
                           (["train", "--data", str(small_dataset[0]), "--tiny", "--lr", "inf"],
                            "--lr must be positive and finite, got inf"),  # the flag's name, not TrainConfig.lr
@@ -701,7 +703,11 @@ def test_bad_values_are_named_before_any_work(small_dataset, tmp_path, capsys):
                           (["validate", "--task", "{}", "--mesh", "m.obj", "--video", str(tmp_path / "v.gif")],
                            "--video " + str(tmp_path / "v.gif") + ": the rollout video is written as MP4"),
                           (["imagine", "--checkpoint", str(CHECKPOINTS / "task-driven.pt"), "--task", "[1, 2]", "--tool", "{}"],
-                           "--task must hold a JSON object of the spec's fields, got list")):
+                           "--task must hold a JSON object of the spec's fields, got list"),
+                          (["validate", "--data", str(small_dataset[0]), "--split", "val", "--media", str(afile)],
+                           f"--media {afile}: exists and is not a directory"),
+                          (["validate", "--task", f"{small_dataset[0] / 'val'}:0:x"],
+                           "expected SPLIT_DIR:INDEX[:SLOT] with whole numbers")):
         assert main([*command, "--out", str(tmp_path / "out")]) == 2
         assert said in capsys.readouterr().err
     assert not (tmp_path / "out").exists()

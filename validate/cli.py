@@ -171,6 +171,9 @@ def cli_run(ns: argparse.Namespace, argv: list[str] | None = None) -> int:
                 check_out(Path(args.out), "file" if form == "single" else "dir")
             if form != "single":
                 lock_out(Path(args.out or DEFAULT_OUT[form]), f"toolsynth validate ({form})")
+            for flag, folder in (("--media", args.media), ("--cache-dir", args.cache_dir)):
+                if folder is not None:  # not found unwritable only when the first video or hull is written
+                    check_out(Path(folder), "dir", flag)
             if args.video:
                 if Path(args.video).suffix.lower() != ".mp4":
                     raise ConfigError(f"--video {args.video}: the rollout video is written as MP4; give a path ending in .mp4")

@@ -150,7 +150,13 @@ def parse_task_ref(value: str) -> tuple[Path, int, int] | None:
       ConfigError: it has that form but names no finished split, or a negative index or slot.
     """
     m = TASK_REF.match(value)
-    if m is None or Path(value).is_file():
+    if Path(value).is_file():
+        return None
+    if m is None:
+        head = value.rsplit(":", 2)[0] if value.count(":") >= 2 else value.split(":", 1)[0]
+        if ":" in value and not value.lstrip().startswith("{") and Path(head).is_dir():  # meant as a reference
+            raise ConfigError(f"--task {value}: expected SPLIT_DIR:INDEX[:SLOT] with whole numbers for the task "
+                              f"index and the tool slot")
         return None
     split = Path(m["dir"])
     if not (split / MANIFEST).is_file():

@@ -1,5 +1,6 @@
 """ψ' refinement: only the decoder changes, the selected step is the best on validation, runs resume."""
 
+import dataclasses
 import itertools
 import json
 import math
@@ -8,7 +9,7 @@ import shutil
 import pytest
 import torch
 
-from learning.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
+from learning.checkpoint import ENSEMBLE_STAGE, Checkpoint, load_checkpoint, save_checkpoint
 from learning.decoder_refine import KEY, DecoderRefineConfig, refine_decoder
 from learning.errors import LearningError
 from learning.train import cosine_lr
@@ -72,6 +73,9 @@ def test_refine_changes_only_the_decoder_and_copies_it(small_dataset, tiny_run, 
     shutil.copy(tiny_run / "task-unaware" / "model.pt", unaware)
     assert main(_args(base, small_dataset[0], tmp_path / "other", "--also", str(unaware))) == 2
     assert "ψ differs" in capsys.readouterr().err
+    ensemble = save_checkpoint(tmp_path / "sigmas.pt", dataclasses.replace(load_checkpoint(base), stage=ENSEMBLE_STAGE))
+    assert main(_args(base, small_dataset[0], tmp_path / "other", "--also", str(ensemble))) == 2
+    assert "is a σ ensemble file (toolsynth ensemble), not a model" in capsys.readouterr().err
     assert main(_args(base, small_dataset[0], base.parent)) == 2  # out/model.pt would be the checkpoint itself
     assert "overwrite their own inputs" in capsys.readouterr().err
 
