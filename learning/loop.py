@@ -22,12 +22,15 @@ log = logging.getLogger(__name__)
 @dataclass(frozen=True)
 class Schedule:
     """When a loop that ends at global step ``end`` logs, validates and saves its resumable state
-    (after every validation too, so that a resume starts from the state a selection was made in)."""
+    (after every validation too, so that a resume starts from the state a selection was made in).
+    ``begin``: the loop's first global step (a predictor stage's follows the reconstruction's), which
+    the progress lines count the stage's own steps from."""
 
     end: int
     log_every: int
     val_every: int
     checkpoint_every: int
+    begin: int = 0
 
 
 def run_steps(name: str, batches: Iterable[Any], step: int, schedule: Schedule, opt: torch.optim.Optimizer,
@@ -69,8 +72,11 @@ def run_steps(name: str, batches: Iterable[Any], step: int, schedule: Schedule, 
         if step % schedule.log_every == 0 or step == schedule.end:
             scalars(out, step)
             per_step = (now - t_log) / (step - logged)
-            log.info("%s step %d/%d (%.3f s/step, about %.0f min left in the stage): %s", name, step, schedule.end,
-                     per_step, per_step * (schedule.end - step) / 60, {k: round(float(v), 4) for k, v in out.items()})
+            own = (f"; the stage's step {step - schedule.begin} of {schedule.end - schedule.begin}"
+                   if schedule.begin else "")
+            log.info("%s step %d/%d (%.3f s/step, about %.0f min left in the stage%s): %s", name, step, schedule.end,
+                     per_step, per_step * (schedule.end - step) / 60, own,
+                     {k: round(float(v), 4) for k, v in out.items()})
             t_log, logged = now, step
         if validating:
             validate(step)

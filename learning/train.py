@@ -312,7 +312,7 @@ class _Run:
                 save_checkpoint(sdir / "best.pt", self._checkpoint(model, stage, at, None, None, metrics))
 
         step = run_steps(stage, self._loader(EpochIndexed(self.train_set), batch_sampler=sampler), step,
-                         Schedule(end, cfg.log_every, val_every, cfg.checkpoint_every), opt,
+                         Schedule(end, cfg.log_every, val_every, cfg.checkpoint_every, begin), opt,
                          lambda at: stage_lr(cfg, at - begin, end - begin), losses, "total", state,
                          scalars=scalars, validate=validate,
                          save=lambda at: save_checkpoint(latest, self._checkpoint(model, stage, at, opt, state)),

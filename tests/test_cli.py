@@ -217,9 +217,12 @@ def test_every_subcommand_help_renders(command, capsys):
 @pytest.mark.parametrize("value", ["foo", "EGL"])  # dm_control compares the value as written
 def test_a_mujoco_gl_that_mujoco_does_not_know_is_an_error_not_a_traceback(value, monkeypatch, capsys):
     monkeypatch.setenv("MUJOCO_GL", value)
-    assert main(["--version"]) == 2
+    assert main(["data", "info", "no-such-dataset"]) == 2  # before the command runs
     assert f"MUJOCO_GL={value!r} is not a value MuJoCo and dm_control both take; valid values are egl, osmesa, glfw" \
         in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exc:  # which needs no renderer, as --help
+        main(["--version"])
+    assert exc.value.code == 0 and "toolsynth " in capsys.readouterr().out
 
 
 def test_rendering_turned_off_runs_commands_that_do_not_render_and_says_why_the_others_fail():

@@ -451,14 +451,15 @@ def main(argv: list[str] | None = None) -> int:
     from sim import gl
     from sim.errors import RenderError
 
+    argv = list(sys.argv[1:] if argv is None else argv)
+    # The top-level options take no values, so the first other word names the subcommand. Parsing
+    # loads settings only, no mujoco: --help and --version end here without probing a GL backend.
+    args = build_parser(only=next((a for a in argv if not a.startswith("-")), "")).parse_args(argv)
     try:
         gl.configure(strict=False)  # before anything imports mujoco; renders fail later with the reason
     except RenderError as exc:  # a MUJOCO_GL that mujoco's import would refuse
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    argv = list(sys.argv[1:] if argv is None else argv)
-    # The top-level options take no values, so the first other word names the subcommand.
-    args = build_parser(only=next((a for a in argv if not a.startswith("-")), "")).parse_args(argv)
     # force: dm_control configures the root logger on import, which would silence ours. Our packages
     # say what they do at INFO (-v: DEBUG); the libraries beneath them (PyOpenGL, dm_control's absl,
     # matplotlib) only warn, -v or not.
