@@ -104,7 +104,12 @@ def load_checkpoint(path: str | os.PathLike, map_location: str | torch.device = 
     if not path.is_file():
         raise CheckpointError(f"no checkpoint file at {path}")
     try:
-        payload = torch.load(path, map_location=map_location, weights_only=True)
+        with open(path, "rb") as f:  # one file, however it is replaced meanwhile: checked, then read
+            _check_records(path, f)
+            f.seek(0)
+            payload = torch.load(f, map_location=map_location, weights_only=True)
+    except CheckpointError:
+        raise
     except Exception as exc:  # torch raises RuntimeError, UnpicklingError, EOFError, ... for bad files
         reason = str(exc).splitlines()[0] if str(exc) else ""
         if "CUDA" in reason or "out of memory" in reason:  # the file may be fine; the device is not
@@ -131,7 +136,6 @@ def load_checkpoint(path: str | os.PathLike, map_location: str | torch.device = 
               if not isinstance(v, torch.Tensor)][:3] if isinstance(payload["model"], dict) else []
     if wrong:
         raise CheckpointError(f"{path} has checkpoint fields of the wrong type: {', '.join(wrong)}")
-    _check_records(path)
     return Checkpoint(
         step=payload["step"], stage=payload["stage"], config=payload["config"], model_config=payload["model_config"],
         seed=payload["seed"], data_fingerprint=payload["data_fingerprint"], code_version=payload["code_version"],
@@ -140,13 +144,15 @@ def load_checkpoint(path: str | os.PathLike, map_location: str | torch.device = 
     )
 
 
-def _check_records(path: Path) -> None:
-    """Raises unless every record of the checkpoint's zip archive matches its stored CRC-32:
-    ``torch.load`` reads a damaged record without a word, into weights that may be NaN."""
+def _check_records(path: Path, f) -> None:
+    """Raises unless every record of the checkpoint's zip archive (open as ``f``) matches its
+    stored CRC-32: ``torch.load`` reads a damaged record without a word, into weights that may be
+    NaN. (``torch.save`` writes the checksums unless ``torch.serialization.set_crc32_options(False)``,
+    which this project never calls.)"""
     import zipfile
 
     try:
-        with zipfile.ZipFile(path) as archive:
+        with zipfile.ZipFile(f) as archive:
             bad = archive.testzip()
     except zipfile.BadZipFile:  # not an archive: torch's legacy format, which holds no checksums
         return

@@ -75,7 +75,8 @@ class EvalConfig:
     Attributes:
       checkpoints: the task-driven and the task-unaware checkpoint (each file names its variant);
         one is enough when the methods run need only its variant (selection then scores with it alone).
-      data: dataset root holding ``test-selection`` and ``test-imagination``.
+      data: dataset root holding ``test-selection`` and ``test-imagination`` (and ``train``, whose
+        latents a latent region is fitted to).
       out: directory for table1.md, table1.json, table1.png, figures and the imagined meshes.
       n: instances per experiment, the same number of each type (0 = the whole split).
       max_steps: imagination step budget S (paper §4: 10,000).
@@ -172,8 +173,8 @@ class EvalConfig:
             found = {s[name] for s in stored.values()} or {PAPER_SETTINGS[name]}
             if value is None and len(found) > 1:
                 raise LearningError(f"the checkpoints were hardened with different imagination settings "
-                                    f"({'; '.join(f'{v}: {s}' for v, s in stored.items())}); give "
-                                    f"--{name.replace('_', '-')} (and --lr, --latent-region, --latent-space as wanted)")
+                                    f"({'; '.join(f'{v}: {s}' for v, s in stored.items())}); choose with --lr, "
+                                    f"--latent-region and --latent-space")
             chosen.setdefault(name, next(iter(found)) if value is None else value)
         return replace(self, **chosen)
 

@@ -44,6 +44,7 @@ from learning.latent import (
 from learning.stats import Rate, paired_by_type, rates_by_type
 from learning.train_config import resolve_device
 from sim.dataset.store import atomic_path
+from sim.errors import DatasetError
 from sim.specs import SCENARIO_TYPES
 
 log = logging.getLogger(__name__)
@@ -213,10 +214,13 @@ def _load_models(cfg: EvalConfig, device) -> tuple[dict[str, nn.Module], dict[st
         models[ck.stage], configs[ck.stage] = model, ck.config
         meta[ck.stage] = {"path": str(path), "step": ck.step, "data_fingerprint": ck.data_fingerprint,
                           "code_version": ck.code_version}
-    if (Path(cfg.data) / "train").is_dir():  # a test split of another build than the models were trained on
+    try:  # a test split of another build than the models were trained on
         from sim.dataset.store import read_manifest
 
         train = read_manifest(Path(cfg.data) / "train")["fingerprint"]
+    except DatasetError:  # no finished train split: nothing to compare with (selection needs none)
+        train = None
+    if train is not None:
         for m in meta.values():
             if m["data_fingerprint"] != train:
                 log.warning("%s was trained on data %s, not on %s/train (%s): its test splits may be of another "
@@ -281,11 +285,15 @@ def _run_eval(cfg: EvalConfig, device, out: Path, executor: Executor | None, sel
     models, meta, configs = _load_models(cfg, device)
     given = cfg
     cfg = cfg.with_checkpoint_settings(configs)
-    taken = [f"{name} {getattr(cfg, name)}" for name in ("lr", "latent_region", "latent_space")
+    taken = [f"--{name.replace('_', '-')} {getattr(cfg, name)}" for name in ("lr", "latent_region", "latent_space")
              if getattr(given, name) is None and getattr(cfg, name) != PAPER_SETTINGS[name]]
     if taken and cfg.imagination:
-        log.info("imagination steps as the checkpoints were hardened for: %s (give --lr, --latent-region and "
-                 "--latent-space to choose)", ", ".join(taken))
+        log.info("imagination steps as the checkpoints were hardened for: %s (give the flags to choose)",
+                 " ".join(taken))
+        if cfg.latent_region and not (Path(cfg.data) / "train" / "manifest.json").is_file():
+            raise LearningError(f"the latent region the hardened checkpoints imagine in is fitted to the training "
+                                f"tools' latents, and {cfg.data} holds no finished train split; give a dataset "
+                                f"root with one, or --latent-region 0 --latent-space z to imagine without it")
     sigmas = ensembles_for(models, cfg.sigmas)
     for variant, (path, _) in sigmas.items():
         meta[variant]["sigmas"] = str(path)
@@ -390,7 +398,7 @@ def ensembles_for(models: dict[str, nn.Module], paths: tuple[Path, ...]) -> dict
             out[variant] = (path, found)
             break
         else:
-            raise LearningError(f"--sigmas {path} fits neither checkpoint ({'; '.join(errors)})")
+            raise LearningError(f"--sigmas {path} fits no checkpoint given ({'; '.join(errors)})")
     return out
 
 

@@ -183,6 +183,8 @@ def _resume(path: Path, cfg: HardenConfig, settings: dict, base: Checkpoint, sig
                if getattr(state, k) != getattr(base, k)}
     if differ:
         said = "; ".join(f"{k}: {a!r} there, {b!r} now" for k, (a, b) in differ.items())
+        if "val_fingerprint" in differ:
+            said += f"; {cfg.data}/val is another build than the stopped run's"
         raise LearningError(f"{path}: this run was started with other settings or another checkpoint ({said}); "
                             f"resume with the same flags and checkpoint (only {', '.join(MOVABLE)} may change), "
                             f"or give a new --out")

@@ -233,6 +233,27 @@ def test_rendering_turned_off_runs_commands_that_do_not_render_and_says_why_the_
     assert doctor.returncode == 2 and "MUJOCO_GL='disable' turns rendering off" in doctor.stderr
 
 
+def test_output_piped_into_a_reader_that_stopped_ends_quietly(small_dataset):
+    read_end, write_end = os.pipe()
+    os.close(read_end)  # as `| head` does once it has its lines
+    try:
+        info = subprocess.run([sys.executable, "-m", "toolsynth.cli", "data", "info", str(small_dataset[0])],
+                              stdout=write_end, stderr=subprocess.PIPE, text=True, check=False)
+    finally:
+        os.close(write_end)
+    assert info.returncode == 141 and "Traceback" not in info.stderr and "Broken pipe" not in info.stderr
+
+
+def test_verbose_logs_our_modules_at_debug_and_the_libraries_at_warning(small_dataset):
+    import logging
+
+    assert main(["-v", "data", "info", str(small_dataset[0] / "val"), "--no-verify"]) == 0
+    assert logging.getLogger("learning").level == logging.DEBUG
+    assert logging.getLogger("matplotlib").getEffectiveLevel() == logging.WARNING
+    assert main(["data", "info", str(small_dataset[0] / "val"), "--no-verify"]) == 0
+    assert logging.getLogger("learning").level == logging.INFO
+
+
 def test_doctor(capsys):
     assert main(["doctor"]) == 0
     assert "rendered" in capsys.readouterr().out
@@ -298,6 +319,9 @@ def test_train_eval_imagine_end_to_end(small_dataset, tiny_run, tmp_path, capsys
     assert main(["imagine", "--checkpoint", str(td), "--data", str(root / "test-selection"), "--slot", "3",
                  "--out", str(slot)]) == 2
     assert "--slot 3 out of range: task 0" in capsys.readouterr().err
+    assert main(["imagine", "--checkpoint", str(td), "--task", str(im / "task.json"), "--tool", str(im / "tool.json"),
+                 "--slot", "1", "--out", str(slot)]) == 2  # a slot of no dataset
+    assert "--index and --slot pick a task and tool of --data" in capsys.readouterr().err
     assert (im / "imagined.obj").stat().st_size > 1000
     assert json.loads((im / "task.json").read_text()) == verdict["task"]  # for toolsynth validate --task
     assert (im / "pose.json").exists() == verdict["verdict"]["feasible"]
@@ -377,6 +401,22 @@ def test_eval_on_val_with_a_latent_region(small_dataset, tiny_run, tmp_path):
     table = json.loads((tmp_path / "pc" / "table1.json").read_text())
     assert table["imagination"]["task-unaware"]["total"]["n"] == 5
     assert "principal coordinates" in (tmp_path / "pc" / "table1.md").read_text()
+
+
+def test_eval_warns_of_a_train_split_the_checkpoints_were_not_trained_on(small_dataset, tiny_run, tmp_path, capsys):
+    root, other = small_dataset[0], tmp_path / "other"
+    (other / "train").mkdir(parents=True)
+    (other / "val").symlink_to(root / "val")
+    manifest = json.loads((root / "train" / "manifest.json").read_text())
+    (other / "train" / "manifest.json").write_text(json.dumps(manifest | {"fingerprint": "f" * 64}))
+    td = tiny_run / "task-driven" / "best.pt"
+    run = ["eval", "--checkpoints", str(td), "--n", "5", "--max-steps", "2", "--strips", "0", "--no-selection",
+           "--methods", "task-driven", "--imagination-split", "val"]
+    assert main([*run, "--data", str(other), "--out", str(tmp_path / "a")]) == 0
+    assert f"{td} was trained on data {manifest['fingerprint'][:12]}, not on {other}/train (ffffffffffff)" in \
+        capsys.readouterr().err
+    assert main([*run, "--data", str(root), "--out", str(tmp_path / "b")]) == 0
+    assert "was trained on data" not in capsys.readouterr().err
 
 
 def test_selection_on_mirror_images(small_dataset, tiny_run, tmp_path):

@@ -447,6 +447,18 @@ def _errors() -> tuple[type[BaseException], ...]:
 RESUMING = frozenset({"train", "eval", "harden", "refine-decoder"})
 
 
+def stdout_closed() -> bool:
+    """Whether stdout is a pipe whose reader has gone (``| head`` after its lines): poll says POLLERR."""
+    import select
+
+    try:
+        poller = select.poll()
+        poller.register(sys.stdout.fileno(), select.POLLOUT)
+        return any(events & select.POLLERR for _, events in poller.poll(0))
+    except (AttributeError, OSError, ValueError):  # no poll here, or no real stdout (a test's capture)
+        return False
+
+
 def main(argv: list[str] | None = None) -> int:
     from sim import gl
     from sim.errors import RenderError
@@ -486,10 +498,8 @@ def main(argv: list[str] | None = None) -> int:
             resumes = args.command in RESUMING or getattr(args, "data_command", None) == "build"
             print("interrupted" + ("; re-run the same command to resume" if resumes else ""), file=sys.stderr)
             return 130
-        except BrokenPipeError:  # the output piped into a reader that stopped (| head)
-            import stat
-
-            if not stat.S_ISFIFO(os.fstat(sys.stdout.fileno()).st_mode):
+        except BrokenPipeError:
+            if not stdout_closed():  # another pipe broke (a worker's): a real error
                 raise
             os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # no second error at exit's flush
             return 128 + 13  # as a shell reports a command SIGPIPE ended

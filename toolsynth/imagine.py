@@ -99,6 +99,8 @@ class ImagineArgs:
         tool_given = self.tool is not None or self.tool_image is not None
         if self.data is not None and (task_given or tool_given):
             raise SpecError("give either --data (with --index) or the task and the tool, not both")
+        if self.data is None and (self.index or self.slot):
+            raise SpecError("--index and --slot pick a task and tool of --data; give --data, or drop them")
         if self.data is None and not (task_given and tool_given):
             raise SpecError("give --data (with --index), or a task (--task or --task-image) and a tool "
                             "(--tool or --tool-image with --tool-silhouette)")

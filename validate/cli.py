@@ -183,6 +183,8 @@ def cli_run(ns: argparse.Namespace, argv: list[str] | None = None) -> int:
             if form == "imagined":
                 return _run_imagined(args, argv)
             verdict = _run_single(args)
+        except BrokenPipeError:  # stdout piped into a reader that stopped: toolsynth.cli.main's to answer
+            raise
         except (ValidateError, ValueError, OSError) as exc:  # SpecError, OutPathError: ValueErrors; DatasetError: OSError
             print(f"error: {exc}", file=sys.stderr)  # as every other subcommand
             return 2

@@ -82,6 +82,7 @@ def _cell(rows: list[ImaginedRow]) -> dict:
         "success_2d_and_sim": (0.0 if not feas else None if share is None else share * len(feas) / len(rows)),
         "sim_reasons": dict(Counter(r.sim.reason for r in run)),
         "infeasible_2d_run": len(infeas_run), "sim_success_2d_infeasible": sum(r.sim.success for r in infeas_run),
+        "unreadable": sum(r.entry.task is None for r in rows),  # sidecars whose verdict is unknown: listed as errors
         "seconds_per_tool": ({"n": len(times), "median": statistics.median(times),
                               "p90": float(np.percentile(times, 90))} if times else {"n": 0}),
     }

@@ -121,7 +121,7 @@ def test_eval_and_imagine_use_an_ensemble(tiny_run, small_dataset, tmp_path, cap
     assert main([*run, "--out", str(tmp_path / "x"), "--sigmas", str(sigmas), str(sigmas)]) == 2
     assert "two files for the task-unaware" in capsys.readouterr().err
     assert main([*run, "--out", str(tmp_path / "x"), "--sigmas", str(td)]) == 2
-    assert "fits neither checkpoint" in capsys.readouterr().err
+    assert "fits no checkpoint given" in capsys.readouterr().err
     im = ["imagine", "--checkpoint", str(tu), "--data", str(root / "val"), "--index", "0", "--max-steps", "10",
           "--sigmas", str(sigmas), "--out", str(tmp_path / "im")]
     assert main(im) == 0

@@ -58,7 +58,7 @@ def test_harden_changes_only_sigma_and_resumes(small_dataset, tiny_run, tmp_path
     assert main([*args, "--rounds", "1"]) == 0
     first = (tmp_path / "round1.pt").read_bytes()
     state = load_checkpoint(tmp_path / "state.pt")  # as a run from before real_share and the digest existed
-    del state.config["real_share"], state.config["checkpoint_digest"]
+    del state.config["real_share"], state.config["checkpoint_digest"], state.config["val_fingerprint"]
     save_checkpoint(tmp_path / "state.pt", state)
     assert main([*args, "--rounds", "2"]) == 0  # resumes (the missing field at its default): round 1 is not run again
     assert (tmp_path / "round1.pt").read_bytes() == first
@@ -79,6 +79,15 @@ def test_harden_changes_only_sigma_and_resumes(small_dataset, tiny_run, tmp_path
     assert (table["config"]["lr"], table["config"]["latent_space"], table["config"]["latent_region"]) == \
         (0.1, "principal", 1.0)
     assert "lr 0.1" in (ev / "table1.md").read_text() and set(table["checkpoints"]) == {"task-driven"}
+    tests_only = tmp_path.parent / f"{tmp_path.name}-tests-only"  # no train split to fit that region to
+    tests_only.mkdir()
+    (tests_only / "val").symlink_to(small_dataset[0] / "val")
+    capsys.readouterr()
+    assert main(["eval", "--checkpoints", str(tmp_path / "hardened.pt"), "--data", str(tests_only), "--out",
+                 str(ev), "--n", "5", "--max-steps", "5", "--no-selection", "--methods", "task-driven",
+                 "--imagination-split", "val"]) == 2
+    assert "holds no finished train split; give a dataset root with one, or --latent-region 0" in \
+        capsys.readouterr().err
     assert main([*args, "--rounds", "99"]) == 2  # more items than the split has infeasible ones
     other = tmp_path.parent / f"{tmp_path.name}-other-data"  # the same files, said to be another build
     shutil.copytree(small_dataset[0], other, symlinks=True)
