@@ -51,6 +51,11 @@ class ToolEncoderConfig:
         _ints("ToolEncoderConfig.channels", self.channels, 1)
         _ints("ToolEncoderConfig.hidden", self.hidden, 0)
         side = self.image_size / 2 ** len(self.channels)
+        from models.cameras import IMAGE_SIZE  # the dataset's views, pooled down to image_size
+
+        if isinstance(self.image_size, int) and self.image_size > 0 and IMAGE_SIZE % self.image_size:
+            raise LearningError(f"ToolEncoderConfig.image_size must divide the dataset's {IMAGE_SIZE} px tool views "
+                                f"(they are pooled down to it), got {self.image_size}")
         if not (isinstance(self.image_size, int) and side >= 1 and side == int(side)):
             raise LearningError(
                 f"ToolEncoderConfig.image_size must be divisible by 2^{len(self.channels)} (one halving per conv), "
@@ -162,7 +167,8 @@ class ModelConfig:
     def __post_init__(self) -> None:
         if self.decoder.latent != self.tool_encoder.latent:
             raise LearningError(
-                f"decoder.latent ({self.decoder.latent}) must equal tool_encoder.latent ({self.tool_encoder.latent})"
+                f"MeshDecoderConfig.latent ({self.decoder.latent}) must equal ToolEncoderConfig.latent "
+                f"({self.tool_encoder.latent}): ψ' decodes ψ's latent"
             )
         if not 0 < self.sigma_ndc < math.inf:
             raise LearningError(f"ModelConfig.sigma_ndc must be positive and finite [NDC^2], got {self.sigma_ndc!r}")

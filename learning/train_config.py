@@ -126,8 +126,8 @@ class TrainConfig:
         if not 0 < self.lr < math.inf:
             raise LearningError(f"TrainConfig.lr must be positive and finite, got {self.lr!r}")
         if not (0 <= self.lambda_laplacian < math.inf and 0 <= self.lambda_flatten < math.inf):
-            raise LearningError(f"TrainConfig lambdas must be finite and >= 0, got {self.lambda_laplacian!r}, "
-                                f"{self.lambda_flatten!r}")
+            raise LearningError(f"TrainConfig.lambda_laplacian and TrainConfig.lambda_flatten must be finite and "
+                                f">= 0, got {self.lambda_laplacian!r}, {self.lambda_flatten!r}")
         sel = self.select_scenarios
         if (isinstance(sel, str) or not sel or not all(s in SCENARIO_TYPES for s in sel)
                 or len(set(sel)) != len(sel)):

@@ -739,6 +739,10 @@ def test_bad_values_are_named_before_any_work(small_dataset, tmp_path, capsys):
                            "--recon-steps must be an int >= 0, got -1"),
                           (["train", "--data", str(small_dataset[0]), "--model-decoder-bound", "0", "1", "1"],
                            "--model-decoder-bound must be three positive half sizes"),  # a nested config's flag
+                          (["train", "--data", str(small_dataset[0]), "--tiny", "--model-tool-encoder-latent", "0"],
+                           "--model-decoder-latent (32) must equal --model-tool-encoder-latent (0)"),
+                          (["train", "--data", str(small_dataset[0]), "--lambda-laplacian", "-1"],
+                           "--lambda-laplacian and --lambda-flatten must be finite and >= 0"),
                           (["harden", "--checkpoint", "td.pt", "--data", "d", "--lr", "nan"],
                            "--lr and --imagine-lr must be positive and finite, got nan"),
                           (["refine-decoder", "--checkpoint", "td.pt", "--data", "d", "--seed", "-2"],

@@ -152,7 +152,9 @@ def test_template_config_rejects_bad_values():
         TemplateConfig(kind="torus")
     with pytest.raises(LearningError, match="inside the decoder bound"):
         MeshDecoderConfig(template=TemplateConfig(half_extents=(0.02, 0.5, 0.01)))
-    with pytest.raises(LearningError, match="divisible"):
+    with pytest.raises(LearningError, match="divisible by 2"):  # fewer pixels than halvings
+        ToolEncoderConfig(image_size=2)
+    with pytest.raises(LearningError, match="must divide the dataset's 128 px tool views"):  # not a pooled size
         ToolEncoderConfig(image_size=72)
 
 
