@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 from learning.config import from_dict, to_dict
 from learning.errors import LearningError
 from learning.template import TemplateConfig
+from models.cameras import IMAGE_SIZE  # the dataset's tool views, pooled down to ToolEncoderConfig.image_size
 
 TOOL_LATENT = 512  # paper §3 / SoftRas Encoder dim_out: z_T in R^512
 TASK_LATENT = 256  # appendix B: the last conv has 256 channels, z_G in R^256
@@ -50,12 +51,10 @@ class ToolEncoderConfig:
     def __post_init__(self) -> None:
         _ints("ToolEncoderConfig.channels", self.channels, 1)
         _ints("ToolEncoderConfig.hidden", self.hidden, 0)
-        side = self.image_size / 2 ** len(self.channels)
-        from models.cameras import IMAGE_SIZE  # the dataset's views, pooled down to image_size
-
         if isinstance(self.image_size, int) and self.image_size > 0 and IMAGE_SIZE % self.image_size:
             raise LearningError(f"ToolEncoderConfig.image_size must divide the dataset's {IMAGE_SIZE} px tool views "
                                 f"(they are pooled down to it), got {self.image_size}")
+        side = self.image_size / 2 ** len(self.channels)
         if not (isinstance(self.image_size, int) and side >= 1 and side == int(side)):
             raise LearningError(
                 f"ToolEncoderConfig.image_size must be divisible by 2^{len(self.channels)} (one halving per conv), "

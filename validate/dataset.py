@@ -153,8 +153,7 @@ def parse_task_ref(value: str) -> tuple[Path, int, int] | None:
     if Path(value).is_file():
         return None
     if m is None:
-        head = value.rsplit(":", 2)[0] if value.count(":") >= 2 else value.split(":", 1)[0]
-        if ":" in value and not value.lstrip().startswith("{") and Path(head).is_dir():  # meant as a reference
+        if ":" in value and Path(value.split(":", 1)[0]).is_dir():  # meant as SPLIT_DIR:INDEX[:SLOT]
             raise ConfigError(f"--task {value}: expected SPLIT_DIR:INDEX[:SLOT] with whole numbers for the task "
                               f"index and the tool slot")
         return None

@@ -379,7 +379,7 @@ def _other_build(path: Path, identity: dict) -> str | None:
         try:
             recorded = json.loads(f.attrs.get("config", "{}"))
         except (TypeError, UnicodeDecodeError, json.JSONDecodeError):
-            return "its recorded settings are unreadable"
+            recorded = None
     if not isinstance(recorded, dict):
         return "its recorded settings are unreadable"
     recorded = _upgraded(recorded, identity)
