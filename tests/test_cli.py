@@ -18,6 +18,7 @@ from toolsynth.cliutil import (
     add_dataclass_args,
     command_line,
     dataclass_from_args,
+    interrupts_after_imports,
     json_object,
     lock_out,
     out_locks,
@@ -781,3 +782,51 @@ def test_imagine_reads_grey_rgb_and_rgba_images_alike(tmp_path):
     iio.imwrite(tmp_path / "wide.png", np.zeros((128, 256, 3), np.uint8))
     with pytest.raises(SpecError, match=r"--tool-image .*wide.png: expected a square 8-bit grey, RGB or RGBA image"):
         read_image(tmp_path / "wide.png", "--tool-image")
+
+
+def _busy(seconds: float) -> None:
+    """Python bytecode for ``seconds``, so a pending signal handler runs inside it."""
+    import time
+
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        pass
+
+
+def test_ctrl_c_inside_an_import_that_catches_base_exception_still_stops(tmp_path, monkeypatch):
+    # as trimesh imports its optional parts: a KeyboardInterrupt raised there was swallowed
+    (tmp_path / "swallowing_module.py").write_text(
+        "import signal\n"
+        "from tests.test_cli import _busy\n"
+        "try:\n"
+        "    signal.raise_signal(signal.SIGINT)\n"
+        "    _busy(0.2)\n"
+        "except BaseException:\n"
+        "    pass\n"
+        "FINISHED = True\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    with interrupts_after_imports(), pytest.raises(KeyboardInterrupt):
+        import swallowing_module
+
+        assert swallowing_module.FINISHED  # the import ran to its end
+        _busy(2.0)  # the interrupt arrives here, after the import
+
+
+def test_ctrl_c_dropped_in_a_weakref_callback_still_stops():
+    import signal
+    import weakref
+
+    class Target:
+        pass
+
+    def callback(_):  # Python only prints a KeyboardInterrupt raised here ("Exception ignored in")
+        signal.raise_signal(signal.SIGINT)
+        _busy(0.05)
+
+    target = Target()
+    ref = weakref.ref(target, callback)
+    with interrupts_after_imports(), pytest.raises(KeyboardInterrupt):
+        del target
+        _busy(2.0)
+    assert ref() is None
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # restored on the way out

@@ -37,6 +37,7 @@ from toolsynth.cliutil import (
     add_dataclass_args,
     check_out,
     dataclass_from_args,
+    interrupts_after_imports,
     lock_out,
     out_locks,
 )
@@ -466,19 +467,22 @@ def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     # The top-level options take no values, so the first other word names the subcommand. Parsing
     # loads settings only, no mujoco: --help and --version end here without probing a GL backend.
-    args = build_parser(only=next((a for a in argv if not a.startswith("-")), "")).parse_args(argv)
     try:
+        args = build_parser(only=next((a for a in argv if not a.startswith("-")), "")).parse_args(argv)
         gl.configure(strict=False)  # before anything imports mujoco; renders fail later with the reason
     except RenderError as exc:  # a MUJOCO_GL that mujoco's import would refuse
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:  # before the command began
+        print("interrupted", file=sys.stderr)
+        return 130
     # force: dm_control configures the root logger on import, which would silence ours. Our packages
     # say what they do at INFO (-v: DEBUG); the libraries beneath them (PyOpenGL, dm_control's absl,
     # matplotlib) only warn, -v or not.
     logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(levelname)s %(message)s", force=True)
     for package in PACKAGES:
         logging.getLogger(package).setLevel(logging.DEBUG if args.verbose else logging.INFO)
-    with out_locks():
+    with out_locks(), interrupts_after_imports():
         try:
             if args.command == "validate":  # its own parser and errors (validate.cli)
                 import validate

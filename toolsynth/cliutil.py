@@ -6,7 +6,8 @@ flags. A field's help text is its ``help`` metadata or else its line in the clas
 types come from the annotations (bool fields become on/off switches, tuples take several
 values). Flags that are not given parse to None, so ``dataclass_from_args`` keeps the defaults
 of the class, or of a ``base`` instance (``toolsynth train --tiny``).
-Also the checks and the lock of ``--out``, JSON-object flags (``json_object``) and the command line that results record (``command_line``).
+Also the checks and the lock of ``--out``, JSON-object flags (``json_object``), the command line that results record (``command_line``)
+and a Ctrl-C that stops a command wherever it lands (``interrupts_after_imports``).
 """
 
 from __future__ import annotations
@@ -19,8 +20,10 @@ import logging
 import os
 import re
 import shlex
+import signal
 import sys
 import tempfile
+import threading
 import types
 import typing
 from pathlib import Path
@@ -250,6 +253,62 @@ def out_locks():
         yield
     finally:
         release_out_locks(keep=before)
+
+
+#: [s] How long a Ctrl-C that could not stop the command where it landed waits to be sent again.
+INTERRUPT_RETRY = 0.05
+
+
+def _interrupt_again() -> None:
+    retry = threading.Timer(INTERRUPT_RETRY, signal.raise_signal, (signal.SIGINT,))
+    retry.daemon = True
+    retry.start()
+
+
+def _inside_import(frame: types.FrameType | None) -> bool:
+    while frame is not None:
+        if frame.f_code.co_filename.startswith("<frozen importlib"):
+            return True
+        frame = frame.f_back
+    return False
+
+
+def _sigint(signum: int, frame: types.FrameType | None) -> None:
+    if _inside_import(frame):
+        _interrupt_again()
+        return
+    raise KeyboardInterrupt
+
+
+@contextlib.contextmanager
+def interrupts_after_imports():
+    """Within it a Ctrl-C stops the command wherever it lands.
+
+    Python's own handler raises KeyboardInterrupt in whatever code runs, and some code drops it:
+    trimesh imports its optional parts inside ``except BaseException``, a pybind11 module (mujoco's)
+    turns it into an ImportError with a traceback, and Python itself only prints one raised in a
+    weakref callback or a finaliser ("Exception ignored in ..."). The command then ran on. Here a
+    Ctrl-C inside an import, or one dropped as unraisable, is sent again ``INTERRUPT_RETRY``
+    later; anywhere else it raises KeyboardInterrupt at once. Outside the main thread it does nothing.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous_hook = sys.unraisablehook
+
+    def unraisable(info) -> None:
+        if issubclass(info.exc_type, KeyboardInterrupt):
+            _interrupt_again()
+        else:
+            previous_hook(info)
+
+    previous = signal.signal(signal.SIGINT, _sigint)
+    sys.unraisablehook = unraisable
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+        sys.unraisablehook = previous_hook
 
 
 def json_object(value: str, flag: str, error: type[Exception] = ValueError, forms: str = "") -> dict[str, Any]:
