@@ -18,10 +18,10 @@ from toolsynth.cliutil import (
     add_dataclass_args,
     command_line,
     dataclass_from_args,
-    interrupts_after_imports,
     json_object,
     lock_out,
     out_locks,
+    reliable_interrupts,
 )
 from toolsynth.demo import CHECKPOINTS
 from toolsynth.version import code_version
@@ -805,7 +805,7 @@ def test_ctrl_c_inside_an_import_that_catches_base_exception_still_stops(tmp_pat
         "    pass\n"
         "FINISHED = True\n")
     monkeypatch.syspath_prepend(str(tmp_path))
-    with interrupts_after_imports(), pytest.raises(KeyboardInterrupt):
+    with reliable_interrupts(), pytest.raises(KeyboardInterrupt):
         import swallowing_module
 
         assert swallowing_module.FINISHED  # the import ran to its end
@@ -825,7 +825,7 @@ def test_ctrl_c_dropped_in_a_weakref_callback_still_stops():
 
     target = Target()
     ref = weakref.ref(target, callback)
-    with interrupts_after_imports(), pytest.raises(KeyboardInterrupt):
+    with reliable_interrupts(), pytest.raises(KeyboardInterrupt):
         del target
         _busy(2.0)
     assert ref() is None

@@ -37,9 +37,9 @@ from toolsynth.cliutil import (
     add_dataclass_args,
     check_out,
     dataclass_from_args,
-    interrupts_after_imports,
     lock_out,
     out_locks,
+    reliable_interrupts,
 )
 from toolsynth.version import code_version, library_versions
 
@@ -482,7 +482,7 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(levelname)s %(message)s", force=True)
     for package in PACKAGES:
         logging.getLogger(package).setLevel(logging.DEBUG if args.verbose else logging.INFO)
-    with out_locks(), interrupts_after_imports():
+    with out_locks(), reliable_interrupts():
         try:
             if args.command == "validate":  # its own parser and errors (validate.cli)
                 import validate

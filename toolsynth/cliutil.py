@@ -7,7 +7,7 @@ types come from the annotations (bool fields become on/off switches, tuples take
 values). Flags that are not given parse to None, so ``dataclass_from_args`` keeps the defaults
 of the class, or of a ``base`` instance (``toolsynth train --tiny``).
 Also the checks and the lock of ``--out``, JSON-object flags (``json_object``), the command line that results record (``command_line``)
-and a Ctrl-C that stops a command wherever it lands (``interrupts_after_imports``).
+and a Ctrl-C that stops a command wherever it lands (``reliable_interrupts``).
 """
 
 from __future__ import annotations
@@ -281,7 +281,7 @@ def _sigint(signum: int, frame: types.FrameType | None) -> None:
 
 
 @contextlib.contextmanager
-def interrupts_after_imports():
+def reliable_interrupts():
     """Within it a Ctrl-C stops the command wherever it lands.
 
     Python's own handler raises KeyboardInterrupt in whatever code runs, and some code drops it:
