@@ -28,6 +28,7 @@ from learning.errors import LearningError
 from sim.errors import RenderError
 from sim.feasibility import CheckConfig, check
 from sim.specs import TaskSpec, Verdict
+from sim.workers import quiet_worker
 
 #: Judge resolution [px]: 1.5 mm per pixel over 0.75 m. On 2,000 validation pairs the check on a
 #: silhouette agrees with the check on the exact polygon for 98.1% at the dataset's 128 px, 98.6%
@@ -118,7 +119,7 @@ def judge_workers(workers: int) -> Iterator[Executor | None]:
     if workers == 1:
         yield None
         return
-    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"), initializer=quiet_worker) as pool:
         yield pool
 
 

@@ -461,21 +461,21 @@ def stdout_closed() -> bool:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from sim import gl
-    from sim.errors import RenderError
-
     argv = list(sys.argv[1:] if argv is None else argv)
     # The top-level options take no values, so the first other word names the subcommand. Parsing
     # loads settings only, no mujoco: --help and --version end here without probing a GL backend.
     try:
+        from sim import gl
+        from sim.errors import RenderError
+
         args = build_parser(only=next((a for a in argv if not a.startswith("-")), "")).parse_args(argv)
         gl.configure(strict=False)  # before anything imports mujoco; renders fail later with the reason
+    except KeyboardInterrupt:  # before the command began (first: RenderError may not be imported yet)
+        print("interrupted", file=sys.stderr)
+        return 130
     except RenderError as exc:  # a MUJOCO_GL that mujoco's import would refuse
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:  # before the command began
-        print("interrupted", file=sys.stderr)
-        return 130
     # force: dm_control configures the root logger on import, which would silence ours. Our packages
     # say what they do at INFO (-v: DEBUG); the libraries beneath them (PyOpenGL, dm_control's absl,
     # matplotlib) only warn, -v or not.

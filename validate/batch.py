@@ -24,6 +24,7 @@ from typing import Any
 from shapely.geometry import Polygon
 
 from sim.specs import Pose, TaskSpec
+from sim.workers import quiet_worker
 from validate.api import ValidateConfig, run_tool
 from validate.errors import ConfigError, ValidateError
 from validate.verdict import ERROR, SimVerdict
@@ -158,7 +159,8 @@ def _run_round(pool: Executor, items: list[BatchItem], cfg: ValidateConfig, vide
 
 def _new_pool(workers: int) -> ProcessPoolExecutor:
     # spawn: a worker must not inherit the parent's OpenGL context or MuJoCo threads.
-    return ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"))
+    return ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
+                               initializer=quiet_worker)
 
 
 def _safe(key: str) -> str:
