@@ -11,6 +11,7 @@ from torch import Tensor
 from learning.data import to_device
 from learning.losses import silhouette_iou
 from learning.networks import ToolSynthModel
+from sim.dataset.splits import SPLITS
 from sim.specs import SCENARIO_TYPES
 
 #: Sharpness of the rasterizer for the hard IoU [px^2]: the sigma -> 0 limit (cutoff 0.1 px), i.e.
@@ -33,7 +34,7 @@ def hard_iou(pred: Tensor, target: Tensor, threshold: float = 0.5) -> Tensor:
 
 @torch.no_grad()
 def evaluate(model: ToolSynthModel, batches: Iterable[Mapping[str, Tensor]], device: torch.device,
-             task: bool = True, select_scenarios: tuple[str, ...] = ("A", "B", "C", "D"),
+             task: bool = True, select_scenarios: tuple[str, ...] = SPLITS["train"].types,
              n_images: int = 8) -> tuple[dict[str, float], dict[str, Tensor]]:
     """Runs the model on validation batches (in eval mode; restores the previous mode).
 

@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING
 from learning.errors import LearningError
 from learning.model_config import MeshDecoderConfig, ModelConfig, ToolEncoderConfig
 from learning.template import TemplateConfig
+from sim.dataset.splits import SPLITS
 from sim.specs import SCENARIO_TYPES
 
 if TYPE_CHECKING:
@@ -91,9 +92,9 @@ class TrainConfig:
                                                         "checkpoint (0 = all)"))
     val_batch_size: int = field(default=64, metadata=_h("batch size of validation passes"))
     select_scenarios: tuple[str, ...] = field(
-        default=("A", "B", "C", "D"), metadata=_h("scenario types whose validation task loss selects checkpoints; E is "
-                                                 "held out from training (DESIGN §4), so not used by default",
-                                                 SCENARIO_TYPES))
+        default=SPLITS["train"].types, metadata=_h("scenario types whose validation task loss selects checkpoints; "
+                                                  "the train split's by default: E is held out from training "
+                                                  "(DESIGN §4)", SCENARIO_TYPES))
     checkpoint_every: int = field(default=250, metadata=_h("steps between resumable checkpoints (latest.pt)"))
     log_every: int = field(default=50, metadata=_h("steps between log lines"))
     tensorboard: bool = field(default=True, metadata=_h("write TensorBoard scalars and image grids to --out"))

@@ -697,6 +697,12 @@ def test_help_keeps_a_default_explained_after_a_semicolon(capsys):
     assert "the step size it was hardened with" in " ".join(capsys.readouterr().out.split())
 
 
+def test_help_keeps_a_continuation_line_that_reads_like_a_field(capsys):
+    with pytest.raises(SystemExit):  # EvalConfig's latent_space text wraps onto "given: the hardened ..."
+        build_parser().parse_args(["eval", "--help"])
+    assert "Not given: the hardened checkpoints' own, else z." in " ".join(capsys.readouterr().out.split())
+
+
 def test_train_opens_the_splits_at_the_model_view_size_and_seed(small_dataset, tmp_path):
     from learning.checkpoint import load_checkpoint
     from toolsynth.cli import _open_split, cmd_train

@@ -34,10 +34,13 @@ T = TypeVar("T")
 
 def _field_docs(cls: type) -> dict[str, str]:
     doc = cls.__doc__ or ""
+    fields = {f.name for f in dataclasses.fields(cls)} if dataclasses.is_dataclass(cls) else None
     out: dict[str, str] = {}
     current = None
     for line in doc.splitlines():
         m = re.match(r"\s+(\w+(?:, \w+)*): (.*)", line)
+        if m and fields is not None and not set(map(str.strip, m.group(1).split(","))) <= fields:
+            m = None  # a continuation line that reads "word: ..." ("given: the checkpoints' own")
         if m:
             names = [n.strip() for n in m.group(1).split(",")]
             for n in names:

@@ -8,7 +8,7 @@ import pytest
 
 from sim.errors import SpecError
 from sim.scenarios import sample_task, sample_tool
-from sim.specs import Box, Pose, TaskSpec, ToolSpec, Verdict, dumps
+from sim.specs import SCENARIO_TYPES, Box, Pose, TaskSpec, ToolSpec, Verdict, dumps
 
 
 @pytest.mark.parametrize("kwargs,field", [
@@ -47,7 +47,7 @@ def test_a_tool_must_fit_its_views():
 
 def test_bad_task_fields():
     with pytest.raises(SpecError, match="scenario"):
-        TaskSpec("F", (0.0, 0.3))
+        TaskSpec("Z", (0.0, 0.3))
     with pytest.raises(SpecError, match="beyond the boundary"):
         TaskSpec("A", (0.0, -0.1))
     for target in ((0.44, 0.3), (-2.0, 0.3), (0.0, 0.61)):  # the button past a side line, or too far out
@@ -59,7 +59,7 @@ def test_bad_task_fields():
 
 
 def test_unknown_scenario_type_lists_the_valid_ones():
-    with pytest.raises(SpecError, match=r"valid types are \['A', 'B', 'C', 'D', 'E'\]"):
+    with pytest.raises(SpecError, match=re.escape(f"valid types are {list(SCENARIO_TYPES)}")):
         sample_task("Z", np.random.default_rng(0))
 
 
