@@ -123,8 +123,8 @@ SAMPLERS: dict[str, Callable[[np.random.Generator], TaskSpec]] = {
     "A": sample_a, "B": sample_b, "C": sample_c, "D": sample_d, "E": sample_e,
 }
 if set(SAMPLERS) != set(SCENARIO_TYPES):  # a new type needs both: its letter in sim.specs, its sampler here
-    raise ImportError(f"sim.scenarios.SAMPLERS has types {sorted(SAMPLERS)}, sim.specs.SCENARIO_TYPES "
-                      f"{list(SCENARIO_TYPES)}; they must name the same types")
+    raise SpecError(f"sim.scenarios.SAMPLERS has types {sorted(SAMPLERS)}, sim.specs.SCENARIO_TYPES "
+                    f"{list(SCENARIO_TYPES)}; they must name the same types")
 #: Types whose walls no stick can pass (the module docstring): a build's search for a tool that
 #: solves such a task skips the sticks of its library (``sim.dataset.build``).
 HOOK_ONLY = frozenset("CDE")
