@@ -92,14 +92,24 @@ def _region_phrase(cfg: dict) -> str:
     return f", latent region {cfg['latent_region']}{space} (an extension)"
 
 
+def _steps_phrase(cfg: dict) -> str:
+    """How the methods run move z_T: the gradient methods by the optimiser, the random walk by draws."""
+    methods = [m for m in IMAGINATION_METHOD_TABLE if m.name in cfg.get("methods", [m.name for m in IMAGINATION_METHOD_TABLE])]
+    optimizer, phrases = cfg.get("optimizer", "sgd"), []
+    if any(m.step == "gradient" for m in methods):
+        phrases.append(f"{optimizer} steps on σ's gradient")
+    if any(m.step == "random-walk" for m in methods):
+        phrases.append("the random walk's Gaussian draws scaled per dimension by "
+                       + (f"{optimizer}'s step (an extension)" if cfg.get("random_walk_scale") == "matched"
+                          else "lr |∂L/∂z_T|"))
+    return " and ".join(phrases) or "no learned method"
+
+
 def write_table1(results: dict, path: Path) -> None:
     cfg = results["config"]
     t = results.get("timings", {})
-    imagination = (f"Imagination on {cfg.get('imagination_split', 'test-imagination')}: "
-                   f"{cfg.get('optimizer', 'sgd')}, lr {cfg['lr']}, up to {cfg['max_steps']} steps, stop at σ ≥ "
-                   f"{cfg['threshold']}" + _region_phrase(cfg)
-                   + ("; the random walk at the optimiser's step size (an extension)"
-                      if cfg.get("random_walk_scale") == "matched" else "")
+    imagination = (f"Imagination on {cfg.get('imagination_split', 'test-imagination')}: {_steps_phrase(cfg)}, "
+                   f"lr {cfg['lr']}, up to {cfg['max_steps']} steps, stop at σ ≥ {cfg['threshold']}" + _region_phrase(cfg)
                    + "; imagined meshes judged by the 2D check on their "
                    "top-down silhouette" if cfg.get("imagination", True) else "Imagination not run")
     mirror = "; selection scores each tool on the pair and on its mirror image (an extension)"

@@ -275,7 +275,9 @@ def test_train_eval_imagine_end_to_end(small_dataset, tiny_run, tmp_path, capsys
     assert table["imagination"]["oracle"]["total"]["mean"] == 1.0  # every imagination task is solvable
     assert 0 < table["peak_memory_gb"] < 8
     assert table["code_version"] == code_version()  # the code that made the table, beside its settings
-    assert "Img. task-driven" in (out / "table1.md").read_text() and (out / "table1.png").stat().st_size > 0
+    md = (out / "table1.md").read_text()
+    assert "Img. task-driven" in md and (out / "table1.png").stat().st_size > 0
+    assert "adam steps on σ's gradient and the random walk's Gaussian draws scaled per dimension by lr |∂L/∂z_T|" in md
     sidecars = [json.loads(p.read_text()) for p in (out / "meshes" / "task-driven").glob("*.json")]
     assert len(sidecars) == 5 and all(0 <= s["sigma"] <= 1 and 0 <= s["steps"] <= 20 for s in sidecars)
     given = table["imagination"]["task-driven"]["success_given_reached"]
@@ -382,7 +384,8 @@ def test_eval_on_val_with_a_latent_region(small_dataset, tiny_run, tmp_path):
     val = SplitReader(root / "val")
     for sidecar in (out / "meshes" / "task-driven").glob("*.json"):
         assert val.labels[json.loads(sidecar.read_text())["index"]][0] == 0  # started from infeasible tools
-    assert "n/a" in (out / "table1.md").read_text()
+    md = (out / "table1.md").read_text()
+    assert "n/a" in md and "val: sgd steps on σ's gradient, lr" in md and "random walk's" not in md
     with pytest.raises(SystemExit) as exc:  # argparse refuses a method it does not know
         main(["eval", "--checkpoints", str(td), str(tu), "--data", str(root), "--out", str(out),
               "--methods", "genetic"])
