@@ -409,3 +409,79 @@ def test_results_are_written_as_strict_json(tmp_path):
         write_rows_json(str(tmp_path / "rows.json"), head, [record, {"ik_error": 0.001}])
         rows = json.loads((tmp_path / "rows.json").read_text(), parse_constant=refuse)
         assert rows == json_safe(head) | {"rows": [json_safe(record), {"ik_error": 0.001}]}
+
+
+@pytest.fixture(scope="module")
+def press_scene(cfg):
+    """(scene, press plan, hover plan) for the stick on task A with a low box far from its path.
+
+    The hover plan is planned as if the tool's underside over the cap were 20 mm lower than it is,
+    so the tool stops 13 mm above the cap's top (20 mm less the 7 mm press depth) and never touches it.
+    """
+    from validate.plan import plan_press
+
+    task = TaskSpec("A", (0.1, 0.25), (Box(-0.35, 0.45, 0.03, 0.03, 0.02),))  # 2 cm tall, 0.4 m from the target
+    pose = pose_at(task, (0.0, 0.2), 0.3)
+    tool = intake(tool_mesh(STICK))
+    hulls = convex_hulls(tool, cfg.hulls)
+    z_min = float(min(p[:, 2].min() for p in hulls.parts))
+    scene = build_scene(task, hulls.parts, None, cfg.scene)
+    scene.set_grasp(choose_grasp(footprint_of_hulls(hulls.parts), pose, task.boundary_y, z_min,
+                                 cfg.scene.arm.base_xy, cfg.scene.arm.finger_close, cfg.grasp))
+    under = underside_at(hull_planes(hulls.parts), pose.contact, task.target_radius)
+    press, hover = plan_press(scene, task, pose, under, cfg.plan), plan_press(scene, task, pose, under - 0.02, cfg.plan)
+    assert press.ok and hover.ok, (press.detail, hover.detail)
+    return scene, press, hover
+
+
+def test_a_button_pushed_down_without_the_tool_on_its_cap_is_not_pressed(cfg, press_scene):
+    from validate.rollout import rollout
+
+    scene, _, hover = press_scene
+    untouched = rollout(scene, hover, cfg.rollout)
+    assert untouched.reason == "not-pressed" and untouched.press_depth == 0.0, untouched.detail
+
+    def push(data, reason):  # something other than the tool holds the cap 6 mm down, past the 4 mm threshold
+        data.qpos[scene.button_qpos] = -0.006
+
+    pushed = rollout(scene, hover, cfg.rollout, on_step=push)
+    assert pushed.press_depth >= cfg.rollout.press_threshold  # the joint did travel far enough ...
+    assert pushed.reason == "not-pressed", pushed.detail  # ... but the tool never touched the cap
+
+
+def test_a_joint_faster_than_max_speed_ends_the_rollout_as_unstable(cfg, press_scene):
+    from validate.rollout import rollout
+
+    scene, press, _ = press_scene
+    assert rollout(scene, press, cfg.rollout).reason == "success"
+    # 1 mrad/s: the arm passes it as soon as it starts tracking the plan, well before the press
+    slow = rollout(scene, press, dataclasses.replace(cfg.rollout, max_speed=1e-3))
+    assert slow.reason == "unstable" and "diverged" in slow.detail, slow.detail
+    assert slow.sim_time < press.times[-1] and slow.press_depth < cfg.rollout.press_threshold
+
+
+def test_contacts_are_classified_by_the_groups_of_their_geoms(press_scene):
+    from validate.rollout import _classify
+
+    scene = press_scene[0]
+    one = {name: min(ids) for name, ids in scene.geoms.items()}  # a geom of each group
+    expected = {("arm", "table"): "collision", ("arm", "obstacles"): "collision",
+                ("tool", "obstacles"): "collision", ("arm", "guard"): "boundary",
+                ("tool", "button"): None, ("tool", "table"): None}
+    for (a, b), reason in expected.items():
+        assert _classify(scene, one[a], one[b]) == reason, (a, b)
+        assert _classify(scene, one[b], one[a]) == reason, (b, a)  # the order MuJoCo lists them in is arbitrary
+
+
+def test_a_verdict_whose_success_contradicts_its_reason_is_refused():
+    with pytest.raises(ValueError, match="contradicts"):
+        SimVerdict(True, "collision")
+    with pytest.raises(ValueError, match="contradicts"):
+        SimVerdict(False, "success")
+
+
+def test_a_null_stat_in_a_verdict_dict_reads_as_not_measured():
+    verdict = SimVerdict.from_dict({"success": False, "reason": "unreachable", "stats": {"ik_error": None,
+                                                                                          "attempts": 1.0}})
+    assert math.isnan(verdict.stats["ik_error"])  # NaN, not 0.0: no IK error was measured
+    assert verdict.stats["attempts"] == 1.0
