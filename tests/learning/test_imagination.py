@@ -178,12 +178,27 @@ def test_closed_form_needs_appendix_b_sigma():
         task_bound_logits(model, torch.zeros(2, 8, dtype=torch.float64))
 
 
+def test_closed_form_needs_elus_of_alpha_one():
+    from learning.latent import task_bound_logits
+
+    model = _sigma_model()
+    model.classifier.net[3] = torch.nn.ELU(alpha=0.5)  # the right layers, but a slope the gradient does not assume
+    with pytest.raises(LearningError, match="alpha = 1"):
+        task_bound_logits(model, torch.zeros(2, 8, dtype=torch.float64))
+
+
 def test_instances_stop_independently():
     w = torch.ones(4)
     z0 = torch.stack([torch.full((4,), 2.0), torch.full((4,), -1.0)])  # first already at gamma
     res = imagine(linear_predictor(w), z0, ImagineConfig(lr=1.0, max_steps=1000))
     assert res.steps[0] == 0 and torch.equal(res.z[0], z0[0])
     assert res.steps[1] > 0 and res.reached[1]
+
+
+def test_an_instance_exactly_at_gamma_stops_at_once():
+    # w = 0: logits (0, 0) for every z, p = softmax(0, 0)[1] = 1/2 exactly, which reaches γ = 1/2
+    res = imagine(linear_predictor(torch.zeros(4)), torch.randn(3, 4), ImagineConfig(threshold=0.5, max_steps=10))
+    assert (res.steps == 0).all() and res.reached.all()
 
 
 def test_budget_exhausted_is_not_reached():
@@ -249,6 +264,11 @@ def test_wald_interval_matches_the_paper():
     assert Rate(0, 10).ci95 == 0.0
 
 
+def test_a_rate_over_no_instances_has_no_mean():
+    r = Rate(0, 0)
+    assert math.isnan(r.mean) and math.isnan(r.ci95) and r.percent() == "n/a"
+
+
 def test_rates_by_type():
     rates = rates_by_type([True, False, True, True], ["A", "A", "B", "B"])
     assert rates["A"].mean == 0.5 and rates["B"].mean == 1.0 and rates["total"].n == 4
@@ -291,6 +311,15 @@ def test_degenerate_meshes_are_infeasible_with_a_reason():
     assert "self-intersecting" in mesh_defect(folded, f, template_vertices=v)
     verdict, poly = judge_mesh(task, v, f, template_vertices=v)
     assert verdict.feasible and poly.area == pytest.approx(0.4 * 0.03, rel=0.1)
+
+
+def test_a_thin_tool_is_no_collapse_but_a_flat_one_is_a_line():
+    good = tool_mesh(ToolSpec("stick", 0.4, 0.03, 0.02))
+    v, f = np.asarray(good.vertices), np.asarray(good.faces)
+    # 5 mm thick: below MIN_EXTENT (1 cm) in its smallest dimension, but its largest is 40 cm
+    assert mesh_defect(v * [1.0, 1.0, 0.25], f) is None
+    # squashed onto the x axis: 40 cm long, no width or thickness
+    assert mesh_defect(v * [1.0, 0.0, 0.0], f) == "collapsed to a line"
 
 
 def test_judging_in_worker_processes_gives_the_same_verdicts_in_order():

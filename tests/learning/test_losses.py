@@ -107,3 +107,17 @@ def test_task_loss_is_binary_cross_entropy_of_the_softmax():
     assert task_loss(torch.tensor([[0.0, 0.0]]), torch.tensor([0.0])).item() == pytest.approx(math.log(2))
     with pytest.raises(LearningError, match=r"\(B, 2\)"):
         task_loss(torch.zeros(2, 3), torch.zeros(2))
+
+
+def test_laplacian_is_measured_in_units_of_the_regulariser_length():
+    """A tetrahedron (0, e_x, e_y, e_z): every vertex has the other three as neighbours, so
+    (Lx)_0 = -(1, 1, 1) / 3 (|.|^2 = 1/3) and (Lx)_1 = e_x - (e_y + e_z) / 3 (|.|^2 = 1 + 2/9 = 11/9,
+    likewise for the others): 1/3 + 3 * 11/9 = 4 in whatever unit the vertices are given."""
+    from learning.losses import REGULARISER_LENGTH
+
+    faces = torch.tensor([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
+    lap = torch.tensor(uniform_laplacian(faces.numpy(), 4))
+    unit = torch.tensor([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]], dtype=lap.dtype)[None]
+    # vertices one regulariser length apart: 4; one metre apart: 4 / 0.75^2
+    assert laplacian_loss(unit * REGULARISER_LENGTH, lap).item() == pytest.approx(4.0, rel=1e-12)
+    assert laplacian_loss(unit, lap).item() == pytest.approx(4.0 / 0.75**2, rel=1e-12)

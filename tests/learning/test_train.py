@@ -137,6 +137,18 @@ def test_corrupt_or_wrong_checkpoints_fail_clearly(tmp_path):
         load_weights(other, load_checkpoint(good).model, "good.pt")
 
 
+def test_a_checkpoint_of_another_format_version_or_lacking_a_field_is_refused(tmp_path):
+    cfg = TrainConfig.tiny(str(tmp_path), view_size=VIEW)
+    good = save_checkpoint(tmp_path / "good.pt", _ckpt(ToolSynthModel(cfg.model), cfg))
+    payload = torch.load(good, weights_only=True)
+    torch.save(payload | {"format_version": 2}, tmp_path / "newer.pt")  # a real archive: its checksums hold
+    with pytest.raises(CheckpointError, match="format version 2; this code reads version 1"):
+        load_checkpoint(tmp_path / "newer.pt")
+    torch.save({k: v for k, v in payload.items() if k != "seed"}, tmp_path / "no-seed.pt")
+    with pytest.raises(CheckpointError, match=r"lacks the checkpoint fields \['seed'\]"):
+        load_checkpoint(tmp_path / "no-seed.pt")
+
+
 def test_loss_falls_on_a_fixed_batch_within_50_steps(data):
     cfg = TrainConfig.tiny("unused", view_size=VIEW)
     torch.manual_seed(0)

@@ -266,6 +266,37 @@ def test_verify_checks_the_manifest_against_the_shards(built, tmp_path):
             SplitReader(tmp_path / "val").verify()
 
 
+def test_a_changed_label_inside_a_readable_shard_fails_its_digest(built, tmp_path):
+    import shutil
+
+    import h5py
+
+    from sim.dataset import store
+
+    shutil.copytree(built[0] / "val", tmp_path / "val")
+    shard = tmp_path / "val" / "tasks-0000.h5"
+    with h5py.File(shard, "r+") as f:  # one label flipped; the file stays a valid HDF5 shard
+        f["labels"][0] = 1 - f["labels"][0]
+    assert store.shard_status(shard, store.read_arrays(shard)[0]["labels"].shape[0]) is None
+    with pytest.raises(DatasetError, match="tasks-0000.h5: content digest .* does not match the stored"):
+        store.verify_shard(shard)
+    with pytest.raises(DatasetError, match="does not match the stored"):
+        SplitReader(tmp_path / "val").verify()
+
+
+def test_the_digests_tell_apart_dtype_shape_split_and_shard_order():
+    from sim.dataset.store import content_digest, fingerprint
+
+    zeros = np.zeros(4, np.int32)  # 16 zero bytes, as are the next three arrays
+    same_bytes = [zeros, zeros.reshape(2, 2), np.zeros(4, np.float32), np.zeros(2, np.int64)]
+    assert len({content_digest({"a": a}, {}) for a in same_bytes}) == 4
+    assert content_digest({"a": zeros}, {}) == content_digest({"a": np.zeros(4, np.int32)}, {})
+    a, b = content_digest({"a": zeros}, {}), content_digest({"a": zeros + 1}, {})
+    assert fingerprint("train", [a, b]) != fingerprint("val", [a, b])
+    assert fingerprint("train", [a, b]) != fingerprint("train", [b, a])
+    assert fingerprint("train", [a, b]) == fingerprint("train", [a, b])
+
+
 def test_bad_build_options(tmp_path):
     with pytest.raises(SpecError, match="--n"):
         BuildConfig("train", tmp_path, n=-3)

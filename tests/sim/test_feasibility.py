@@ -190,3 +190,50 @@ def test_no_stick_solves_a_task_of_the_hook_only_types():
             assert not any(check(task, fp).feasible for fp in sticks), task
             solved += any(check(task, fp).feasible for fp in hooks)
     assert solved >= 25  # of 60
+
+
+def test_the_pose_search_prefers_the_smallest_rotation():
+    # A 0.5 m stick upright on a target at y = 0.30 lies 0.5 - 0.30 - 0.001 - 0.065 = 13.4 cm past the
+    # 6.5 cm it needs behind the line, beyond the 4 cm cap: many poses score the same, and the tie
+    # goes to the most upright one, not to the most negative angle.
+    v = check(TaskSpec("A", (0.0, 0.30)), stick(0.5))
+    assert v.feasible and v.pose.theta == 0.0
+
+
+def test_a_pose_rotated_past_the_limit_is_reported():
+    task = TaskSpec("A", (0.0, 0.30))
+    pose = Pose(0.0, -0.1, math.radians(70))  # reaches behind the line and touches nothing: only the angle is wrong
+    assert pose_violations(task, stick(0.5), pose) == ["rotation 70.0° beyond ±60°"]
+    assert pose_violations(task, stick(0.5), Pose(0.0, -0.1, math.radians(-70))) == ["rotation -70.0° beyond ±60°"]
+
+
+def test_a_proving_pose_holds_when_placed_by_an_independent_rotation():
+    """The documented convention, world = R(θ) q + (x, y) with R(θ) the anticlockwise rotation,
+    rebuilt with shapely.affinity rather than the module's own ``place``."""
+    import shapely.affinity
+
+    # A block below and left of the target, its right edge 1 cm right of it and its top 2 cm below:
+    # a stick clears it only coming from the lower right, tilted anticlockwise (θ > 0); even an edge
+    # through the target passes the block's corner only once tilted by atan(0.01 / 0.02) ≈ 26.6°.
+    task = TaskSpec("A", (0.05, 0.30), (Box.from_bounds(-0.25, 0.0, 0.06, 0.28),))
+    tool = stick(0.6, width=0.01)
+    v = check(task, tool)
+    assert v.feasible and v.pose.theta > math.atan(0.01 / 0.02)
+
+    def placed(geom):
+        turned = shapely.affinity.rotate(geom, v.pose.theta, origin=(0, 0), use_radians=True)
+        return shapely.affinity.translate(turned, v.pose.x, v.pose.y)
+
+    assert placed(shapely.Point(v.pose.contact)).distance(shapely.Point(task.target)) < 1e-9
+    world = placed(tool)
+    assert not world.intersects(shapely.box(*task.obstacles[0].bounds))
+    assert world.bounds[1] <= task.boundary_y - 0.065 + 1e-9
+
+
+def test_contact_points_fill_a_thin_hook_with_a_refined_grid():
+    # A 1.5 cm wide hook: the first grid, spaced sqrt(area / 94), leaves most of its points outside
+    # the thin outline; the grid is refined until all 100 - 6 vertices = 94 grid points fit.
+    poly = footprint(ToolSpec("hook", 0.6, 0.015, 0.02, 0.26, "left"))
+    pts = contact_points(poly, 100)
+    assert len(pts) == 100
+    assert shapely.contains_xy(poly, pts[:, 0], pts[:, 1]).all()

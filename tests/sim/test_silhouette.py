@@ -52,3 +52,23 @@ def test_check_on_silhouettes_agrees_with_exact_polygons():
                 agree += check(task, footprint(t)).feasible == check(task, sil).feasible
                 total += 1
     assert agree / total >= 0.97, agree / total
+
+
+def test_an_isolated_pixel_is_dropped_as_speckle():
+    mask = np.zeros((128, 128), bool)
+    mask[10:30, 60:64] = True  # 20 x 4 block
+    mask[100, 20] = True  # one pixel, below the 2-pixel speckle limit
+    poly = mask_to_polygon(mask)
+    mpp = tool_topdown_camera().metres_per_pixel(128)
+    assert poly.geom_type == "Polygon"
+    assert poly.area == pytest.approx(80 * mpp**2, rel=1e-9)
+
+
+def test_two_separate_blocks_give_a_multipolygon_of_both():
+    mask = np.zeros((128, 128), bool)
+    mask[10:30, 60:64] = True
+    mask[80:100, 20:24] = True  # a second 20 x 4 block, apart from the first
+    poly = mask_to_polygon(mask)
+    mpp = tool_topdown_camera().metres_per_pixel(128)
+    assert poly.geom_type == "MultiPolygon" and len(poly.geoms) == 2
+    assert poly.area == pytest.approx(160 * mpp**2, rel=1e-9)

@@ -165,3 +165,36 @@ def test_a_mirrored_hook_is_the_mirror_image_of_its_footprint():
     task = TaskSpec("B", (0.1, 0.3), (Box.from_bounds(-0.45, 0.15, 0.05, 0.2),))
     assert task.mirrored().target == (-0.1, 0.3)
     assert task.mirrored().obstacles[0].bounds == pytest.approx((-0.05, 0.15, 0.45, 0.2))
+
+
+def test_d_walls_are_closed_on_either_side_about_equally_often():
+    rng = np.random.default_rng(0)
+    sides = []
+    for _ in range(100):
+        (wall,) = sample_task("D", rng).obstacles
+        x0, _, x1, _ = wall.bounds
+        left, right = abs(x0 + 0.45) < 1e-9, abs(x1 - 0.45) < 1e-9
+        assert left != right  # reaches exactly one side line
+        sides.append("left" if left else "right")
+    # closed side left or right with probability 1/2: 100 draws give 50 ± 5 of each (one sd)
+    assert sides.count("left") >= 30 and sides.count("right") >= 30
+
+
+def test_no_stick_passes_a_sampled_c_or_d_wall_within_60_degrees():
+    """The module docstring's claim: the wall reaches >= 0.18 m to the side of the target, which a
+    stick can not get round over at most (0.035 + 0.04) m tan 60° ≈ 0.13 m; the wall spans 0.36-0.44 m."""
+    import math
+
+    reach = (0.035 + 0.04) * math.tan(math.radians(60))  # target at most 3.5 cm behind a wall at most 4 cm deep
+    rng = np.random.default_rng(1)
+    for _ in range(100):
+        c = sample_task("C", rng)
+        (wall,) = c.obstacles
+        x0, _, x1, _ = wall.bounds
+        assert 0.36 - 1e-4 <= x1 - x0 <= 0.44 + 1e-4  # coordinates are rounded to 0.1 mm
+        assert min(c.target[0] - x0, x1 - c.target[0]) >= 0.18 - 1e-4 > reach
+        d = sample_task("D", rng)
+        (wall,) = d.obstacles
+        x0, _, x1, _ = wall.bounds
+        open_end = x1 if abs(x0 + 0.45) < 1e-9 else x0
+        assert abs(open_end - d.target[0]) >= 0.18 - 1e-4 > reach
