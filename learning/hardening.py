@@ -230,7 +230,7 @@ def _fine_tune(sigma, opt, real: _Pairs, pool: _Pairs, cfg: HardenConfig, round_
         h, y = torch.cat([p[0] for p in parts]), torch.cat([p[1] for p in parts])
         loss = F.cross_entropy(sigma(h), y)
         if not torch.isfinite(loss):
-            raise LearningError(f"hardening round {round_}: σ's loss is not finite ({float(loss)})")
+            raise LearningError(f"hardening round {round_}: σ's loss is not finite ({loss.item()})")
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()

@@ -14,8 +14,8 @@ best few are tried:
 5. the smallest rotation.
 
 A second ranking puts an obstacle clearance of at least ``PLACEMENT_MARGIN`` (what the arm can
-place the tool to) right after rule 1; the two take turns, so a tool squeezed between hand room
-and obstacle clearance gets the best pose of each tried.
+place the tool to) right after rule 1. The two take turns, that one first, so a tool squeezed
+between hand room and obstacle clearance gets the best pose of each tried.
 
 A tool the 2D check rejects still gets its best-ranked pose tried, so the simulator says why it
 fails (a collision, or no grasp behind the boundary).
