@@ -153,3 +153,60 @@ def test_harden_config_rejects_a_bad_seed_device_or_snapshot():
     with pytest.raises(LearningError, match="--snapshots"):  # step 0 is never imagined, 5000 never reached
         HardenConfig("x.pt", "data", "out", snapshots=(0, 5000))
     assert HardenConfig("x.pt", "data", "out", max_steps=500).snapshots == (30, 100, 300)  # the default schedule, cut
+
+
+def test_an_instance_that_stopped_at_a_snapshot_step_is_judged_once():
+    # row 0 took exactly 10 steps: its snapshot at step 10 is its final latent, which comes last anyway
+    z = {10: torch.tensor([[10.0], [10.0]]), 30: torch.tensor([[10.0], [30.0]])}
+    res = ImagineResult(z[30], torch.zeros(2), torch.tensor([10, 30]), torch.ones(2, dtype=torch.bool),
+                        torch.zeros(1, 2), z)
+    rows, latents = imagined_latents(res, max_steps=30)
+    assert rows.tolist() == [1, 0, 1]  # row 1 still moving at step 10; then both finals
+    assert latents[:, 0].tolist() == [10.0, 10.0, 30.0]
+
+
+def test_accuracy_is_the_mean_over_all_pairs_whatever_the_batch():
+    torch.manual_seed(1)
+    sigma = Classifier(4 + 4)
+    model = type("M", (), {"classifier": sigma})()
+    zg, zt = torch.randn(10, 4), torch.randn(10, 4)
+    y = torch.tensor([0, 1] * 5)
+    pairs = _Pairs(zg, zt, y)
+    with torch.no_grad():
+        logits = sigma(torch.cat([zg, zt], 1))
+    loss, acc = accuracy(model, pairs, batch=3)  # batches of 3, 3, 3 and 1 pairs
+    assert loss == pytest.approx(float(torch.nn.functional.cross_entropy(logits, y)), rel=1e-5)
+    assert acc == pytest.approx(float((logits.argmax(1) == y).float().mean()))
+
+
+def test_fine_tuning_stops_at_a_loss_that_is_not_finite():
+    sigma = Classifier(4 + 4)
+    real = _Pairs(torch.randn(8, 4), torch.randn(8, 4), torch.zeros(8, dtype=torch.long))
+    pool = _Pairs(torch.full((8, 4), float("nan")), torch.randn(8, 4), torch.ones(8, dtype=torch.long))  # a NaN latent
+    cfg = HardenConfig("x.pt", "data", "out", steps=3, batch_size=8)
+    with pytest.raises(LearningError, match="loss is not finite"):
+        _fine_tune(sigma, torch.optim.Adam(sigma.parameters(), lr=1e-3), real, pool, cfg, 0)
+
+
+def test_a_round_records_its_final_latents_and_a_finished_run_runs_again_as_done(small_dataset, tiny_run, tmp_path,
+                                                                                monkeypatch):
+    from types import SimpleNamespace
+
+    from learning import hardening
+    from toolsynth.cli import main
+
+    def finals_feasible(reader, indices, vertices, faces, template, executor=None):
+        # with one item a round's judged latents end with that instance's final one
+        return [(SimpleNamespace(feasible=k == len(indices) - 1), None) for k in range(len(indices))]
+
+    monkeypatch.setattr(hardening, "judge_all", finals_feasible)
+    args = ["harden", "--checkpoint", str(tiny_run / "task-driven" / "best.pt"), "--data", str(small_dataset[0]),
+            "--out", str(tmp_path), "--items", "1", "--max-steps", "12", "--snapshots", "4", "8", "--steps", "2",
+            "--real-items", "8", "--val-items", "10", "--rounds", "1"]
+    assert main(args) == 0
+    record = json.loads((tmp_path / "history.json").read_text())[1]
+    assert record["judged"] > 1  # snapshots it was still moving at, then its final latent
+    assert record["final_feasible_share"] == 1.0 and record["feasible_share"] == pytest.approx(1 / record["judged"])
+    first = (tmp_path / "round1.pt").read_bytes()
+    assert main(args) == 0  # the same command again: nothing left to run, the same rounds shipped
+    assert (tmp_path / "round1.pt").read_bytes() == first

@@ -360,6 +360,35 @@ def test_oracle_solves_what_the_family_can():
     assert oracle(unreachable)[0] is None
 
 
+def test_oracle_counts_the_candidates_it_checked():
+    from learning.oracle import candidates
+
+    for task in (TaskSpec("A", (0.0, 0.3)), TaskSpec("C", (0.0, 0.4), (Box.from_bounds(-0.2, 0.34, 0.2, 0.37),))):
+        tool, _verdict, tried = oracle(task)
+        assert tried == candidates().index(tool) + 1  # every candidate before it, and itself
+    unreachable = TaskSpec("A", (0.0, 0.59), (Box.from_bounds(-0.45, 0.3, 0.45, 0.4),))
+    assert oracle(unreachable)[2] == len(candidates())  # all of them, in vain
+
+
+def test_oracle_grid_spans_the_family_most_capable_first():
+    from learning.oracle import candidates
+    from sim.scenarios import TOOL_RANGES
+
+    grid = candidates()
+    sticks = [t for t in grid if t.kind == "stick"]
+    hooks = [t for t in grid if t.kind == "hook"]
+    assert (len(sticks), len(hooks)) == (9 * 3, 7 * 2 * 7 * 2)  # the docstring's grid
+    assert grid[:len(sticks)] == tuple(sticks)  # sticks before hooks
+    longest, thinnest = TOOL_RANGES["handle_length"][1], min(t.handle_width for t in grid)
+    assert (grid[0].handle_length, grid[0].handle_width) == pytest.approx((longest, thinnest))
+    for width in {t.handle_width for t in sticks}:  # within each width, from the longest down
+        lengths = [t.handle_length for t in sticks if t.handle_width == width]
+        assert lengths == sorted(lengths, reverse=True) and len(set(lengths)) == 9
+    stick_lengths = sorted({t.handle_length for t in sticks}, reverse=True)
+    assert sorted({t.handle_length for t in hooks}, reverse=True) == stick_lengths[:7]  # hooks: the 7 longest
+    assert {t.hook_side for t in hooks} == {"left", "right"}
+
+
 def test_video_steps_span_the_run_densest_at_the_start():
     from learning.figures import video_steps
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import json
 import math
 import os
@@ -485,3 +486,127 @@ def test_a_null_stat_in_a_verdict_dict_reads_as_not_measured():
                                                                                           "attempts": 1.0}})
     assert math.isnan(verdict.stats["ik_error"])  # NaN, not 0.0: no IK error was measured
     assert verdict.stats["attempts"] == 1.0
+
+
+def test_grasp_on_the_preferred_line_is_nearest_the_base():
+    import shapely
+
+    from validate.grasp import GraspConfig
+
+    g = GraspConfig()
+    plate = shapely.box(-0.2, -0.1, 0.2, 0.1)  # 0.4 m wide, wholly behind the limit's line
+    boundary_y = 0.2  # the preferred line lies at y = 0.2 - 0.12 = 0.08, across the plate
+    for base_x, want_x in ((0.1, 0.1), (-0.1, -0.1), (0.5, 0.2 - g.inset)):  # clipped to the inset outline
+        grasp = choose_grasp(plate, Pose(0.0, 0.0, 0.0), boundary_y, -0.01, (base_x, -0.45), 0.5)
+        assert grasp.world_point == pytest.approx((want_x, boundary_y - g.preferred_setback))
+        assert grasp.setback == pytest.approx(g.preferred_setback)
+
+
+def test_the_carry_height_clears_the_tallest_obstacle():
+    cfg = PlanConfig()
+    task = TaskSpec("C", (0.0, 0.3), (Box.from_bounds(-0.2, 0.2, 0.0, 0.22, 0.05),
+                                      Box.from_bounds(0.1, 0.2, 0.3, 0.22, 0.12)))
+    _, heights, press = tool_targets(task, pose_at(task, (0.0, 0.2), 0.0), -0.01, cfg)
+    assert heights[0] == pytest.approx(0.12 + cfg.carry_clearance)
+    assert heights[press] == pytest.approx(BUTTON_HEIGHT - cfg.press_depth)
+    assert all(a > b for a, b in itertools.pairwise(heights))  # lowered all the way
+
+
+def test_segment_times_follow_the_tool_speed_and_the_joint_speed_limit():
+    import mink
+
+    from validate.arm import MAX_JOINT_SPEED
+    from validate.plan import _timing
+
+    cfg = PlanConfig()
+    targets = [mink.SE3.from_translation(np.array([0.0, 0.3, z])) for z in (0.10, 0.07, 0.05, 0.045)]
+    qpos = np.zeros((4, 6))
+    qpos[1, 0] = 1.0  # segment 1 turns joint 1 by 1 rad, slower than its 3 cm at the descent speed
+    qpos[2:, 0] = 1.0
+    times = _timing(qpos, targets, 2, cfg)  # waypoints 2 and 3 press
+    joint = 1.0 / (cfg.speed_fraction * MAX_JOINT_SPEED[0])
+    want = np.cumsum([cfg.settle_time, max(joint, 0.03 / cfg.descent_speed), 0.02 / cfg.press_speed,
+                      max(0.005 / cfg.press_speed, 0.05)])
+    np.testing.assert_allclose(times, want)
+
+
+def test_plan_and_ik_configs_refuse_bad_values():
+    from validate.errors import ConfigError
+    from validate.ik import SEED_TURNS, IKConfig
+
+    with pytest.raises(ConfigError, match="table_clearance"):  # at or above the press height of the underside
+        PlanConfig(table_clearance=BUTTON_HEIGHT - PlanConfig().press_depth)
+    with pytest.raises(ConfigError, match="IKConfig.seeds"):
+        IKConfig(seeds=len(SEED_TURNS) + 1)
+
+
+def test_ik_reaches_only_within_both_tolerances_and_seeds_as_many_postures_as_asked():
+    from types import SimpleNamespace
+
+    from validate.ik import SEED_TURNS, IKConfig
+
+    ik = SimpleNamespace(cfg=IKConfig())
+    assert ToolIK.reached(ik, 0.004, 0.01)
+    assert not ToolIK.reached(ik, 0.006, 0.01) and not ToolIK.reached(ik, 0.004, 0.03)
+    arm = np.arange(6)
+    ik = SimpleNamespace(cfg=IKConfig(seeds=len(SEED_TURNS)), home=np.zeros(8), scene=SimpleNamespace(arm_qpos=arm))
+    seeds = ToolIK.seeds(ik)
+    assert len(seeds) == len(SEED_TURNS)
+    assert [(q[0], q[5]) for q in seeds] == [tuple(t) for t in SEED_TURNS]  # home is 0 here: the turns themselves
+
+
+def test_ranked_poses_never_repeat_a_pose_even_at_zero_spacing():
+    from models.tools import footprint
+    from validate.poses import ranked_poses
+
+    task = TaskSpec("C", (0.0, 0.3), (Box(0.0, 0.22, 0.12, 0.02),))
+    poses = ranked_poses(task, footprint(HOOK), 0.06, 6, min_spacing=0.0)
+    assert len(poses) == 6 and len(set(poses)) == 6  # the two rankings often agree on the best pose
+
+
+def test_footprint_joins_hairline_gaps_and_keeps_the_largest_separate_piece():
+    handle = trimesh.creation.box((0.03, 0.3, 0.02)).vertices  # x in [-0.015, 0.015], y in [-0.15, 0.15]
+    bar = trimesh.creation.box((0.1, 0.03, 0.02)).vertices + [0.0655, 0.135, 0.0]  # 0.5 mm right of the handle
+    stray = trimesh.creation.box((0.02, 0.02, 0.02)).vertices + [0.3, 0.0, 0.0]  # a separate speck
+    shape = footprint_of_hulls((handle, bar, stray))
+    assert shape.geom_type == "Polygon"
+    assert shape.area == pytest.approx(0.03 * 0.3 + 0.1 * 0.03 + 0.0005 * 0.03, rel=1e-3)  # the gap filled, no speck
+    assert shape.bounds == pytest.approx((-0.015, -0.15, 0.1155, 0.15))
+
+
+def test_ranked_poses_leave_the_tool_clear_of_the_obstacle_with_room_for_the_hand():
+    import shapely
+    from shapely import affinity
+
+    from models.tools import footprint
+    from validate.poses import ranked_poses
+
+    task = TaskSpec("C", (0.0, 0.3), (Box(0.0, 0.22, 0.12, 0.02),))
+    fp, need = footprint(HOOK), 0.06
+    wall = shapely.box(*task.obstacles[0].bounds)
+    for pose in ranked_poses(task, fp, need, 3):
+        placed = affinity.translate(affinity.rotate(fp, pose.theta, origin=(0.0, 0.0), use_radians=True),
+                                    pose.x, pose.y)
+        assert placed.intersection(wall).area == 0.0
+        assert task.boundary_y - placed.bounds[1] >= need - 1e-9  # rule 2 before rule 3's "most behind"
+
+
+def test_an_ik_iteration_moves_no_joint_further_than_max_step(cfg):
+    from validate.ik import AVOID, IKConfig
+
+    task = TaskSpec("A", (0.1, 0.3))
+    pose = pose_at(task, (0.0, 0.2), 0.3)
+    tool = intake(tool_mesh(STICK))
+    hulls = convex_hulls(tool, cfg.hulls)
+    z_min = float(min(p[:, 2].min() for p in hulls.parts))
+    scene = build_scene(task, hulls.parts, tool.mesh, cfg.scene)
+    scene.set_grasp(choose_grasp(footprint_of_hulls(hulls.parts), pose, task.boundary_y, z_min,
+                                 cfg.scene.arm.base_xy, cfg.scene.arm.finger_close))
+    target = tool_targets(task, pose, z_min, PlanConfig())[0][0]
+    free = ToolIK(scene)
+    q_free, *_ = free.solve(target, free.home, AVOID, 1)  # one iteration: a single step from home
+    ik = ToolIK(scene, IKConfig(max_step=0.02))
+    q, *_ = ik.solve(target, ik.home, AVOID, 1)
+    moved = np.abs(q - ik.home)[scene.arm_qpos]
+    assert np.abs(q_free - free.home)[scene.arm_qpos].max() > 0.02  # the step it would take is larger
+    assert moved.max() == pytest.approx(0.02)  # scaled down to the limit
