@@ -52,15 +52,21 @@ def cfg(tmp_path_factory) -> ValidateConfig:
     return ValidateConfig(hulls=HullConfig(cache_dir=str(tmp_path_factory.mktemp("coacd"))))
 
 
-def test_ik_reaches_a_reachable_site_within_5mm(cfg):
-    task = TaskSpec("A", (0.1, 0.3))
+def _grasped_stick(cfg: ValidateConfig, task: TaskSpec, visual: bool = True):
+    """(pose, hulls, z_min, scene): the stick on ``task`` at its contact (0, 0.2), 0.3 rad, grasped."""
     pose = pose_at(task, (0.0, 0.2), 0.3)
     tool = intake(tool_mesh(STICK))
     hulls = convex_hulls(tool, cfg.hulls)
     z_min = float(min(p[:, 2].min() for p in hulls.parts))
-    scene = build_scene(task, hulls.parts, tool.mesh, cfg.scene)
+    scene = build_scene(task, hulls.parts, tool.mesh if visual else None, cfg.scene)
     scene.set_grasp(choose_grasp(footprint_of_hulls(hulls.parts), pose, task.boundary_y, z_min,
-                                 cfg.scene.arm.base_xy, cfg.scene.arm.finger_close))
+                                 cfg.scene.arm.base_xy, cfg.scene.arm.finger_close, cfg.grasp))
+    return pose, hulls, z_min, scene
+
+
+def test_ik_reaches_a_reachable_site_within_5mm(cfg):
+    task = TaskSpec("A", (0.1, 0.3))
+    pose, _, z_min, scene = _grasped_stick(cfg, task)
     ik = ToolIK(scene)
     target = tool_targets(task, pose, z_min, PlanConfig())[0][0]
     q, _, _, _ = ik.solve(target, ik.seeds()[0], ("table", "obstacles", "guard"), 300)
@@ -422,13 +428,7 @@ def press_scene(cfg):
     from validate.plan import plan_press
 
     task = TaskSpec("A", (0.1, 0.25), (Box(-0.35, 0.45, 0.03, 0.03, 0.02),))  # 2 cm tall, 0.4 m from the target
-    pose = pose_at(task, (0.0, 0.2), 0.3)
-    tool = intake(tool_mesh(STICK))
-    hulls = convex_hulls(tool, cfg.hulls)
-    z_min = float(min(p[:, 2].min() for p in hulls.parts))
-    scene = build_scene(task, hulls.parts, None, cfg.scene)
-    scene.set_grasp(choose_grasp(footprint_of_hulls(hulls.parts), pose, task.boundary_y, z_min,
-                                 cfg.scene.arm.base_xy, cfg.scene.arm.finger_close, cfg.grasp))
+    pose, hulls, _, scene = _grasped_stick(cfg, task, visual=False)
     under = underside_at(hull_planes(hulls.parts), pose.contact, task.target_radius)
     press, hover = plan_press(scene, task, pose, under, cfg.plan), plan_press(scene, task, pose, under - 0.02, cfg.plan)
     assert press.ok and hover.ok, (press.detail, hover.detail)
@@ -595,13 +595,7 @@ def test_an_ik_iteration_moves_no_joint_further_than_max_step(cfg):
     from validate.ik import AVOID, IKConfig
 
     task = TaskSpec("A", (0.1, 0.3))
-    pose = pose_at(task, (0.0, 0.2), 0.3)
-    tool = intake(tool_mesh(STICK))
-    hulls = convex_hulls(tool, cfg.hulls)
-    z_min = float(min(p[:, 2].min() for p in hulls.parts))
-    scene = build_scene(task, hulls.parts, tool.mesh, cfg.scene)
-    scene.set_grasp(choose_grasp(footprint_of_hulls(hulls.parts), pose, task.boundary_y, z_min,
-                                 cfg.scene.arm.base_xy, cfg.scene.arm.finger_close))
+    pose, _, z_min, scene = _grasped_stick(cfg, task)
     target = tool_targets(task, pose, z_min, PlanConfig())[0][0]
     free = ToolIK(scene)
     q_free, *_ = free.solve(target, free.home, AVOID, 1)  # one iteration: a single step from home
