@@ -317,6 +317,32 @@ def test_best_pt_holds_the_step_of_the_lowest_validation_task_loss(tmp_path, dat
     assert (best.step, best.metrics["task_loss"]) == min(during, key=lambda sl: sl[1]) and best.step < during[-1][0]
 
 
+def test_model_pt_ships_the_best_step_not_the_last(tmp_path, data, monkeypatch):
+    import learning.train as train_module
+
+    real = train_module._Run.validate
+    seen: list[int] = []
+
+    def scripted(self, model, stage, step, items, tag="val"):  # the stage's first validation is the best
+        metrics = real(self, model, stage, step, items, tag)
+        if stage == "task-driven" and tag == "val":
+            metrics["task_loss"] = 1.0 if seen else 0.1
+            seen.append(step)
+        return metrics
+
+    monkeypatch.setattr(train_module._Run, "validate", scripted)
+    cfg = TrainConfig.tiny(str(tmp_path / "run"), view_size=VIEW, variant="task-driven", recon_steps=2,
+                           predictor_steps=6, val_every=3, tensorboard=False)
+    metrics = train(cfg, *data)
+    sdir = tmp_path / "run" / "task-driven"
+    best, shipped = load_checkpoint(sdir / "best.pt"), load_checkpoint(sdir / "model.pt")
+    assert len(seen) >= 2 and best.step == seen[0] < load_checkpoint(sdir / "final.pt").step == 2 + 6
+    assert shipped.step == metrics["task-driven"]["best_step"] == seen[0]
+    for k, v in best.model.items():
+        if v.is_floating_point():
+            assert torch.allclose(shipped.model[k].float(), v.float(), rtol=1e-2, atol=1e-3), k  # fp16 of best.pt
+
+
 def test_validation_without_the_selected_types_is_refused(tmp_path, data):
     cfg = TrainConfig.tiny(str(tmp_path / "run"), view_size=VIEW, variant="task-driven", recon_steps=2,
                            predictor_steps=2, val_items=2, select_scenarios=("D",), tensorboard=False)
@@ -442,6 +468,36 @@ def test_step_sampler_is_a_function_of_the_step_and_covers_each_epoch():
             return (self.epoch, i)
 
     assert EpochIndexed(Epochs())[(3, 7)] == (3, 7)
+
+
+def test_the_data_fingerprint_follows_tasks_and_labels_but_not_the_drawn_views(data):
+    from learning.data import data_fingerprint
+
+    train_set, _ = data
+
+    class Altered(Dataset):  # train_set with one item's label or tool views changed
+        def __init__(self, key, value):
+            self.key, self.value = key, value
+
+        def __len__(self):
+            return len(train_set)
+
+        def __getitem__(self, i):
+            item = dict(train_set[i])
+            if i == 0:  # item 0 is always among the hashed ones (0, n // 2, n - 1)
+                item[self.key] = self.value(item[self.key])
+            return item
+
+    base = data_fingerprint(train_set)
+    assert base == data_fingerprint(SyntheticToolData(48, (train_set.rgb, train_set.sil)))  # same items, same print
+    assert data_fingerprint(Altered("label", lambda y: 1.0 - y)) != base  # a flipped label is other data
+    assert data_fingerprint(Altered("view_rgb", lambda v: v.flip(0))) == base  # views are drawn at random
+    assert data_fingerprint(Subset(train_set, range(47))) != base  # one item fewer
+
+    class Fingerprinted(Altered):
+        fingerprint = "sha256:manifest"
+
+    assert data_fingerprint(Fingerprinted("label", lambda y: y)) == "sha256:manifest"  # the dataset's own wins
 
 
 def test_validation_subsets_are_stratified_over_type_and_label():
