@@ -9,7 +9,7 @@ import shutil
 import pytest
 import torch
 
-from learning.checkpoint import ENSEMBLE_STAGE, Checkpoint, load_checkpoint, save_checkpoint
+from learning.checkpoint import ENSEMBLE_STAGE, Checkpoint, CheckpointError, load_checkpoint, save_checkpoint
 from learning.decoder_refine import KEY, DecoderRefineConfig, refine_decoder
 from learning.errors import LearningError
 from learning.train import cosine_lr
@@ -140,3 +140,25 @@ def test_a_resume_takes_a_best_pt_newer_than_its_state_as_the_best_so_far(small_
     resumed = refine_decoder(cfg, train, val)
     assert resumed["best_step"] == 3  # no replayed validation beat it
     assert load_checkpoint(tmp_path / "run" / "latest.pt").trainer["best_step"] == 3
+
+
+def test_a_resume_refuses_the_state_of_a_refinement_of_another_seeds_checkpoint(small_dataset, tiny_run, tmp_path):
+    root = small_dataset[0]
+    cfg = DecoderRefineConfig(tiny_run / "task-unaware" / "model.pt", root, tmp_path / "run", steps=4, val_every=2,
+                              checkpoint_every=2, val_items=10, lr=1e-3)
+    train, val = ToolTaskDataset(root / "train"), ToolTaskDataset(root / "val")
+
+    class Killed(Exception):
+        pass
+
+    def kill(step):
+        if step == 3:
+            raise Killed
+
+    with pytest.raises(Killed):
+        refine_decoder(cfg, train, val, callback=kill)
+    latest = tmp_path / "run" / "latest.pt"  # step 2's state; as if it refined a checkpoint trained with seed + 1
+    state = load_checkpoint(latest)
+    save_checkpoint(latest, dataclasses.replace(state, seed=state.seed + 1))
+    with pytest.raises(CheckpointError, match="refines another checkpoint"):
+        refine_decoder(cfg, train, val)

@@ -1,5 +1,7 @@
 """The shared optimisation loop: its schedule, learning rates, seconds and finite-loss check."""
 
+import time
+
 import pytest
 import torch
 
@@ -40,3 +42,21 @@ def test_steps_follow_the_schedule_and_the_learning_rate():
 def test_a_loss_that_is_not_finite_stops_the_loop_naming_it():
     with pytest.raises(LearningError, match=r"fit step 2: the loss is not finite"):
         _fit([torch.tensor(1.0), torch.tensor(float("nan"))])
+
+
+def test_seconds_sum_each_steps_own_time_not_the_time_since_the_start():
+    w = torch.nn.Parameter(torch.zeros(()))
+    opt = torch.optim.SGD([w], lr=0.1)
+
+    def losses(target):
+        time.sleep(0.01)
+        return {"loss": (w - target) ** 2}
+
+    state = {"seconds": 0.0}
+    t0 = time.perf_counter()
+    run_steps("fit", [torch.tensor(1.0)] * 5, 0, Schedule(5, 5, 5, 5), opt, lambda at: 0.1, losses, "loss", state,
+              scalars=lambda v, at: None, validate=lambda at: None, save=lambda at: None)
+    wall = time.perf_counter() - t0
+    # 5 steps of >= 10 ms: at least 50 ms, and at most the call's wall time; summing the time
+    # since the loop began at every step would give 10 + 20 + ... + 50 = 150 ms or more
+    assert 0.05 <= state["seconds"] <= wall

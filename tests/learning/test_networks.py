@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 import pytest
 import torch
@@ -100,6 +102,19 @@ def test_model_shapes_and_probability(model):
     torch.testing.assert_close(p, torch.sigmoid(logits[:, 1] - logits[:, 0]))
     with pytest.raises(LearningError, match="RGB \\+ silhouette"):
         model.tool_encoder(torch.rand(3, 3, 64, 64))
+
+
+def test_the_tool_encoder_sees_the_silhouette_as_its_fourth_channel(model):
+    psi = copy.deepcopy(model)
+    first = next(m for m in psi.tool_encoder.modules() if isinstance(m, nn.Conv2d))
+    with torch.no_grad():
+        first.weight[:, :3] = 0  # blind to RGB: z_T can then depend on the silhouette only
+    g = torch.Generator().manual_seed(2)
+    rgb, other_rgb, sil = (torch.rand(2, c, 64, 64, generator=g) for c in (3, 3, 1))
+    with torch.no_grad():
+        z = psi.encode_tool(rgb, sil)
+        torch.testing.assert_close(psi.encode_tool(other_rgb, sil), z)  # another RGB, the same silhouette
+        assert not torch.allclose(psi.encode_tool(rgb, 1 - sil), z)  # the silhouette changes z_T
 
 
 @pytest.mark.parametrize("scale", [0.0, 1.0, 30.0, 1e4])

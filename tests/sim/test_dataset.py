@@ -16,6 +16,7 @@ from sim.dataset.reader import SplitReader
 from sim.dataset.torch_data import ToolTaskDataset
 from sim.errors import DatasetError, SpecError
 from sim.feasibility import CheckConfig, check
+from sim.scenarios import SAMPLER_VERSION
 from sim.specs import SCENARIO_TYPES
 from tests.conftest import SMALL
 from toolsynth.cli import main
@@ -199,6 +200,20 @@ def test_a_build_made_by_other_task_samplers_is_refused(built, tmp_path):
         build(small("train", tmp_path), progress=False)
     ident.write_text(json.dumps(old)[:-5])  # cut short: named as unreadable, not as other settings
     with pytest.raises(DatasetError, match="build.json: unreadable"):
+        build(small("train", tmp_path), progress=False)
+
+
+def test_a_build_from_before_sampler_versions_is_taken_as_version_1_and_refused(built, tmp_path):
+    import json
+    import shutil
+
+    shutil.copytree(built[0] / "train", tmp_path / "train")
+    ident = tmp_path / "train" / "build.json"
+    old = json.loads(ident.read_text())
+    assert old["sampler_version"] == SAMPLER_VERSION > 1  # the shared dataset draws with the newest samplers
+    del old["sampler_version"]  # recorded only since version 2 existed: such a build drew with version 1
+    ident.write_text(json.dumps(old))
+    with pytest.raises(DatasetError, match=f"sampler_version: 1 there, {SAMPLER_VERSION} now"):
         build(small("train", tmp_path), progress=False)
 
 

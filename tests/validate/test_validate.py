@@ -29,7 +29,7 @@ from validate import (
     write_report,
 )
 from validate.grasp import choose_grasp, footprint_of_hulls
-from validate.hulls import HullConfig, convex_hulls
+from validate.hulls import HullConfig, convex_hulls, mesh_key
 from validate.ik import ToolIK
 from validate.intake import IntakeConfig, intake
 from validate.plan import PlanConfig, hull_planes, press_tilt, tool_targets, underside_at
@@ -265,6 +265,39 @@ def test_hook_keeps_its_inner_corner_and_the_cache_hits(cfg):
 def test_bad_meshes_raise_clear_errors(mesh, message):
     with pytest.raises(MeshError, match=message):
         intake(mesh)
+
+
+def test_a_mesh_in_millimetres_is_refused_naming_the_units():
+    box = trimesh.creation.box((300.0, 40.0, 20.0))  # a 0.3 m bar given in mm: 300 "m" > max_extent 1.5 m
+    with pytest.raises(MeshError, match="expected in metres"):
+        intake(box)
+    assert intake(trimesh.creation.box((0.3, 0.04, 0.02))).manifold  # the same bar in metres
+
+
+def test_a_flat_plate_tilted_across_every_axis_is_degenerate():
+    # two triangles on the plane z = x + y: a 0.2 x 0.2 x 0.4 m bounding box, every side above
+    # min_extent, but a convex hull of zero volume
+    plate = (np.array([[0, 0, 0], [0.2, 0, 0.2], [0, 0.2, 0.2], [0.2, 0.2, 0.4]]), np.array([[0, 1, 2], [1, 3, 2]]))
+    with pytest.raises(MeshError, match="degenerate"):
+        intake(plate)
+
+
+def test_an_inside_out_mesh_is_turned_outward():
+    box = trimesh.creation.box((0.3, 0.04, 0.02))
+    inverted = trimesh.Trimesh(box.vertices, box.faces[:, ::-1], process=False)
+    assert inverted.is_winding_consistent and inverted.volume < 0  # consistent, but every normal points in
+    tool = intake(inverted)
+    assert "fixed normals" in tool.repairs and tool.mesh.volume == pytest.approx(box.volume)  # 0.3*0.04*0.02 m^3
+
+
+def test_the_hull_cache_key_changes_with_the_faces_and_every_coacd_parameter_but_not_the_folder(tmp_path):
+    box = trimesh.creation.box((0.3, 0.04, 0.02))
+    key = mesh_key(box, HullConfig())
+    inverted = trimesh.Trimesh(box.vertices, box.faces[:, ::-1], process=False)  # same vertices, other faces
+    assert mesh_key(inverted, HullConfig()) != key
+    for change in ({"threshold": 0.2}, {"seed": 1}, {"max_hulls": 4}, {"preprocess": "on"}, {"min_hull_volume": 0.0}):
+        assert mesh_key(box, HullConfig(**change)) != key, change
+    assert mesh_key(box, HullConfig(cache_dir=str(tmp_path))) == key  # where the cache is, not what it holds
 
 
 def test_non_manifold_mesh_is_rejected_when_strict_and_repaired_otherwise(cfg):
