@@ -116,23 +116,29 @@ def test_refine_resumes_where_it_stopped(small_dataset, tiny_run, tmp_path):
     assert math.isfinite(resumed["val"]["iou_heldout"])
 
 
-def test_a_resume_takes_a_best_pt_newer_than_its_state_as_the_best_so_far(small_dataset, tiny_run, tmp_path):
-    # as in training (tests/learning/test_train.py): a kill between a validation's best.pt and
-    # the latest.pt after it
-    root = small_dataset[0]
-    cfg = DecoderRefineConfig(tiny_run / "task-unaware" / "model.pt", root, tmp_path / "run", steps=6, val_every=2,
+class _Killed(Exception):
+    pass
+
+
+def _killed_at(step: int, root, tiny_run, out, steps: int):
+    """(cfg, train, val) of a refinement of the tiny task-unaware model, killed as step ``step`` begins."""
+    cfg = DecoderRefineConfig(tiny_run / "task-unaware" / "model.pt", root, out, steps=steps, val_every=2,
                               checkpoint_every=2, val_items=10, lr=1e-3)
     train, val = ToolTaskDataset(root / "train"), ToolTaskDataset(root / "val")
 
-    class Killed(Exception):
-        pass
+    def kill(at):
+        if at == step:
+            raise _Killed
 
-    def kill(step):
-        if step == 3:
-            raise Killed
-
-    with pytest.raises(Killed):
+    with pytest.raises(_Killed):
         refine_decoder(cfg, train, val, callback=kill)
+    return cfg, train, val
+
+
+def test_a_resume_takes_a_best_pt_newer_than_its_state_as_the_best_so_far(small_dataset, tiny_run, tmp_path):
+    # as in training (tests/learning/test_train.py): a kill between a validation's best.pt and
+    # the latest.pt after it
+    cfg, train, val = _killed_at(3, small_dataset[0], tiny_run, tmp_path / "run", steps=6)
     best = tmp_path / "run" / "best.pt"
     ahead = load_checkpoint(best)
     ahead.config[KEY]["step"], ahead.metrics = 3, {**ahead.metrics, "iou_heldout": 0.999}
@@ -143,20 +149,7 @@ def test_a_resume_takes_a_best_pt_newer_than_its_state_as_the_best_so_far(small_
 
 
 def test_a_resume_refuses_the_state_of_a_refinement_of_another_seeds_checkpoint(small_dataset, tiny_run, tmp_path):
-    root = small_dataset[0]
-    cfg = DecoderRefineConfig(tiny_run / "task-unaware" / "model.pt", root, tmp_path / "run", steps=4, val_every=2,
-                              checkpoint_every=2, val_items=10, lr=1e-3)
-    train, val = ToolTaskDataset(root / "train"), ToolTaskDataset(root / "val")
-
-    class Killed(Exception):
-        pass
-
-    def kill(step):
-        if step == 3:
-            raise Killed
-
-    with pytest.raises(Killed):
-        refine_decoder(cfg, train, val, callback=kill)
+    cfg, train, val = _killed_at(3, small_dataset[0], tiny_run, tmp_path / "run", steps=4)
     latest = tmp_path / "run" / "latest.pt"  # step 2's state; as if it refined a checkpoint trained with seed + 1
     state = load_checkpoint(latest)
     save_checkpoint(latest, dataclasses.replace(state, seed=state.seed + 1))
