@@ -102,3 +102,15 @@ def test_reused_topdown_model_draws_each_mesh_as_a_fresh_compile_does():
     with pytest.raises(RenderError, match="finite vertices"):
         fast(v0[:-1])
     fast.close()
+
+
+def test_task_obstacle_keeps_its_length_along_x_and_its_width_along_y():
+    # a 0.6 m x 0.04 m bar along x, centred at (0, 0.22): pooled geoms are resized, not only moved
+    task = TaskSpec("B", (0.2, 0.45), (Box.from_bounds(-0.3, 0.2, 0.3, 0.24),))
+    r = TaskRenderer()
+    img = r.render(task).astype(int)
+    r.close()
+    cam = task_camera()
+    assert dominant(img[_pixel(cam, -0.25, 0.22)], 2) and dominant(img[_pixel(cam, 0.25, 0.22)], 2)  # its ends
+    assert not dominant(img[_pixel(cam, 0.0, 0.12)], 2)  # 0.1 m short of its near side (y = 0.2)
+    assert not dominant(img[_pixel(cam, 0.0, 0.32)], 2)  # 0.08 m beyond its far side (y = 0.24)

@@ -1,0 +1,49 @@
+"""The cheap logic of ``toolsynth demo`` and ``toolsynth imagine``: flags refused before any work,
+the terminal summary read from a report's content."""
+
+import json
+
+import pytest
+
+from models.cameras import N_TOOL_VIEWS
+from sim.errors import SpecError
+from sim.specs import TaskSpec, ToolSpec
+from toolsynth.demo import DemoConfig, summary_text
+from toolsynth.imagine import ImagineArgs
+
+TASK = json.dumps(TaskSpec("A", (0.0, 0.3)).to_dict())
+TOOL = json.dumps(ToolSpec("stick", 0.3, 0.03, 0.02).to_dict())
+
+
+def test_a_demo_may_skip_imagination_with_zero_steps_but_not_take_negative_ones(tmp_path):
+    assert DemoConfig(out=tmp_path, max_steps=0).max_steps == 0  # 0 is a budget: the warm start as it is
+    with pytest.raises(SpecError, match="--max-steps must be >= 0, got -1"):
+        DemoConfig(out=tmp_path, max_steps=-1)
+
+
+def test_imagine_accepts_every_tool_view_and_refuses_the_one_past_the_last(tmp_path):
+    for view in (0, N_TOOL_VIEWS - 1):  # views are numbered 0 .. N - 1
+        assert ImagineArgs(checkpoint=tmp_path / "c.pt", out=tmp_path, task=TASK, tool=TOOL, view=view).view == view
+    for view in (-1, N_TOOL_VIEWS):  # index N is the store's top-down view, not one ψ reads
+        with pytest.raises(SpecError, match=r"--view must be in \[0, "):
+            ImagineArgs(checkpoint=tmp_path / "c.pt", out=tmp_path, task=TASK, tool=TOOL, view=view)
+
+
+@pytest.mark.parametrize("index, slot", [(1, 0), (0, 1), (2, 2)])
+def test_imagine_refuses_index_or_slot_without_data(tmp_path, index, slot):
+    # either one alone picks from --data, so either one without --data is a mistake
+    with pytest.raises(SpecError, match="--index and --slot pick a task and tool of --data"):
+        ImagineArgs(checkpoint=tmp_path / "c.pt", out=tmp_path, task=TASK, tool=TOOL, index=index, slot=slot)
+
+
+def test_summary_says_pressed_for_a_success_and_the_reason_for_a_failure():
+    task = {"scenario": "A"}
+    report = {"tasks": [task, {"scenario": "B"}], "imagined": [],
+              "sim": [{"scenario": "A", "tool": "stick", "success": True, "reason": "success"},
+                      {"scenario": "A", "tool": "imagined-A", "success": False, "reason": "collision"}]}
+    lines = summary_text(report).splitlines()
+    row_a = next(line for line in lines if line.startswith("A "))
+    assert "stick: pressed" in row_a and "imagined: collision" in row_a
+    assert "pressed" not in row_a.split("imagined:")[1]
+    assert next(line for line in lines if line.startswith("B ")).endswith("not tried")
+    assert lines[-1] == "robot check: 1 of 2 tools pressed the button"  # one success among the two rows
