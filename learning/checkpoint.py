@@ -32,8 +32,7 @@ MODEL_VARIANTS = ("task-driven", "task-unaware")  # the stages of a whole traine
 #: The types of a checkpoint's fields that are read as given (``load_checkpoint``).
 _TYPES = {"step": int, "stage": str, "config": dict, "model_config": dict, "seed": int, "data_fingerprint": str,
           "code_version": str, "model": dict}
-_REQUIRED = ("format", "format_version", "step", "stage", "config", "model_config", "seed", "data_fingerprint",
-             "code_version", "model")
+_REQUIRED = ("format", "format_version", *_TYPES)
 
 
 class CheckpointError(LearningError):

@@ -214,22 +214,26 @@ def _load_models(cfg: EvalConfig, device) -> tuple[dict[str, nn.Module], dict[st
         models[ck.stage], configs[ck.stage] = model, ck.config
         meta[ck.stage] = {"path": str(path), "step": ck.step, "data_fingerprint": ck.data_fingerprint,
                           "code_version": ck.code_version}
-    try:  # a test split of another build than the models were trained on
-        from sim.dataset.store import read_manifest
-
-        train = read_manifest(Path(cfg.data) / "train")["fingerprint"]
-    except DatasetError:  # no finished train split: nothing to compare with (selection needs none)
-        train = None
-    if train is not None:
-        for m in meta.values():
-            if m["data_fingerprint"] != train:
-                log.warning("%s was trained on data %s, not on %s/train (%s): its test splits may be of another "
-                            "build", m["path"], m["data_fingerprint"][:12], cfg.data, train[:12])
     for spec in IMAGINATION_METHOD_TABLE:
         if spec.name in cfg.methods and spec.variant and spec.variant not in models:
             raise LearningError(f"--methods {spec.name} needs a {spec.variant} checkpoint; --checkpoints holds "
                                 + ", ".join(f"{v} ({m['path']})" for v, m in meta.items()))
     return models, meta, configs
+
+
+def _warn_of_other_data(cfg: EvalConfig, meta: dict[str, dict]) -> None:
+    """Warns of a checkpoint trained on another build than ``cfg.data``'s: its test splits may be
+    of another build too."""
+    try:
+        from sim.dataset.store import read_manifest
+
+        train = read_manifest(Path(cfg.data) / "train")["fingerprint"]
+    except DatasetError:  # no finished train split: nothing to compare with (selection needs none)
+        return
+    for m in meta.values():
+        if m["data_fingerprint"] != train:
+            log.warning("%s was trained on data %s, not on %s/train (%s): its test splits may be of another "
+                        "build", m["path"], m["data_fingerprint"][:12], cfg.data, train[:12])
 
 
 def _selection(cfg: EvalConfig, sel, models: dict, device, idx: list[int], table: dict, timings: dict) -> None:
@@ -283,6 +287,7 @@ def _run_eval(cfg: EvalConfig, device, out: Path, executor: Executor | None, sel
     from sim.dataset.torch_data import ToolTaskDataset
 
     models, meta, configs = _load_models(cfg, device)
+    _warn_of_other_data(cfg, meta)
     given = cfg
     cfg = cfg.with_checkpoint_settings(configs)
     taken = [f"--{name.replace('_', '-')} {getattr(cfg, name)}" for name in ("lr", "latent_region", "latent_space")
