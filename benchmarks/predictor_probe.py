@@ -17,7 +17,8 @@ and thickness, hook length and side. The probes:
   tool numbers, so ψ cannot be what limits it; by default with the predictor stage's budget
   (5,000 Adam steps, lr 1e-4, batch 16), the step with the lowest val A-D loss of every 500;
   plain, with mirrored batches, and after pretraining φ to regress the task's layout; with
-  ``--phi-norm``, φ with a normalisation layer after every block conv.
+  ``--phi-norm``, φ with a normalisation layer after every block conv; with ``--phi-coords``, φ
+  given each pixel's coordinates as two more input channels (CoordConv).
 
 The MLPs (1,024 and 512 ELU units) take 10,000 Adam steps of batch 128 at lr 1e-3 on a cosine,
 16 times the samples of the predictor stage.
@@ -152,7 +153,7 @@ PHI_VARIANTS = ("plain", "mirror", "layout")
 
 def phi_budget(train: Split, val: Split, images: np.ndarray, val_images: np.ndarray, variant: str = "plain",
                steps: int = 5000, lr: float = 1e-4, batch: int = 16, every: int = 500, pretrain: int = 2500,
-               seed: int = 0, norm: str = "none") -> dict:
+               seed: int = 0, norm: str = "none", coords: bool = False) -> dict:
     """A fresh φ and σ on (task image, exact tool numbers) with the predictor stage's budget.
 
     ``variant``: ``plain``; ``mirror``, half of every batch flipped left to right (task image and
@@ -165,7 +166,7 @@ def phi_budget(train: Split, val: Split, images: np.ndarray, val_images: np.ndar
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
     tools, val_tools = standardise(train.tool_num, val.tool_num, odd=(5,))
-    phi, sigma = TaskEncoder(TaskEncoderConfig(norm=norm)), Classifier(256 + tools.shape[1])
+    phi, sigma = TaskEncoder(TaskEncoderConfig(norm=norm, coords=coords)), Classifier(256 + tools.shape[1])
     opt = torch.optim.Adam([*phi.parameters(), *sigma.parameters()], lr)
     labels = torch.from_numpy(train.label)
     out: dict = {"variant": variant}
@@ -223,6 +224,8 @@ def main() -> None:
     p.add_argument("--phi-batch", type=int, default=16, help="fresh-φ batch (appendix B: 16)")
     p.add_argument("--phi-norm", default="none", choices=TaskEncoderConfig.NORMS,
                    help="fresh-φ normalisation after every block conv (appendix B: none)")
+    p.add_argument("--phi-coords", action="store_true",
+                   help="fresh φ with each pixel's x and y as two more input channels (CoordConv)")
     p.add_argument("--no-exact", action="store_true", help="skip the probe on exact numbers alone")
     p.add_argument("--threads", type=int, default=os.cpu_count() or 1)
     p.add_argument("--out", type=Path, required=True)
@@ -264,8 +267,9 @@ def main() -> None:
         out["phi_budget"] = []
         for variant in a.phi_variants:
             out["phi_budget"].append(phi_budget(train, val, images, val_images, variant, a.phi_steps, a.phi_lr,
-                                                a.phi_batch, norm=a.phi_norm)
-                                      | {"steps": a.phi_steps, "lr": a.phi_lr, "batch": a.phi_batch, "norm": a.phi_norm})
+                                                a.phi_batch, norm=a.phi_norm, coords=a.phi_coords)
+                                      | {"steps": a.phi_steps, "lr": a.phi_lr, "batch": a.phi_batch, "norm": a.phi_norm,
+                                         "coords": a.phi_coords})
             print("fresh φ, exact tool, predictor budget", out["phi_budget"][-1], flush=True)
     out["seconds"] = round(time.perf_counter() - t0, 1)
     a.out.parent.mkdir(parents=True, exist_ok=True)

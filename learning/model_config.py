@@ -128,6 +128,10 @@ class TaskEncoderConfig:
         the default), ``group`` (GroupNorm, 8 groups) or ``batch`` (BatchNorm, as SoftRas' encoder
         uses). An extension: with ``group``, the predictor stage's 5,000 steps reach 95.2 / 95.35%
         val accuracy on A-D instead of 93.45 / 92.65% (``assets/checkpoints/README.md``).
+      coords: two channels appended to the task image, each pixel's x and y in [-1, 1] (CoordConv,
+        Liu et al. 2018, "An intriguing failing of convolutional neural networks and the CoordConv
+        solution"), so the first conv sees where on the table it looks. An extension; appendix B
+        has none. It does not lift B's accuracy (``assets/checkpoints/README.md``).
     """
 
     NORMS = ("none", "group", "batch")
@@ -137,6 +141,8 @@ class TaskEncoderConfig:
     norm: str = field(default="none", metadata={
         "help": "phi: normalisation after every block conv: none (appendix B), group (GroupNorm, 8 groups) or batch",
         "choices": NORMS})
+    coords: bool = field(default=False, metadata={
+        "help": "phi: append each pixel's x and y in [-1, 1] as two input channels (CoordConv; appendix B: none)"})
 
     def __post_init__(self) -> None:
         n = len(TASK_CHANNELS)

@@ -127,9 +127,14 @@ class TaskEncoder(nn.Module):
 
     def __init__(self, cfg: TaskEncoderConfig | None = None) -> None:
         super().__init__()
-        cfg = cfg or TaskEncoderConfig()
+        self.cfg = cfg = cfg or TaskEncoderConfig()
         layers: list[nn.Module] = []
         c_in = 3
+        if cfg.coords:
+            ramp = torch.linspace(-1.0, 1.0, TASK_IMAGE_SIZE)
+            self.register_buffer("coords", torch.stack(torch.meshgrid(ramp, ramp, indexing="xy"))[None],
+                                 persistent=False)  # (1, 2, H, W): x along the columns, y along the rows
+            c_in += 2
         for c, same in zip(self.CHANNELS, cfg.same_convs):
             for _ in range(same):
                 layers += _conv_elu(c_in, c, 5, 1, 2, cfg.norm)
@@ -142,6 +147,8 @@ class TaskEncoder(nn.Module):
     def forward(self, x: Tensor) -> Tensor:
         if x.dim() != 4 or x.shape[1:] != (3, TASK_IMAGE_SIZE, TASK_IMAGE_SIZE):
             raise LearningError(f"TaskEncoder expects (B, 3, 128, 128) task images, got {tuple(x.shape)}")
+        if self.cfg.coords:
+            x = torch.cat([x, self.coords.expand(len(x), -1, -1, -1)], 1)
         return self.net(x)
 
 

@@ -76,6 +76,24 @@ def test_task_encoder_norm_follows_every_block_conv(norm, layer):
         TaskEncoderConfig(norm="layer")
 
 
+def test_task_encoder_coords_give_the_first_conv_each_pixels_x_and_y():
+    phi = TaskEncoder(TaskEncoderConfig(coords=True))
+    seen: list[torch.Tensor] = []
+    phi.net[0].register_forward_pre_hook(lambda _, args: seen.append(args[0]))
+    image = torch.rand(2, 3, 128, 128)
+    assert phi(image).shape == (2, 256)
+    x = seen[0]
+    assert x.shape == (2, 5, 128, 128) and torch.equal(x[:, :3], image)
+    assert x[0, 3, 7, 0] == -1 and x[0, 3, 7, 127] == 1 and x[1, 3, 0, 64] == pytest.approx(1 / 127)  # x: columns
+    assert x[0, 4, 0, 7] == -1 and x[0, 4, 127, 7] == 1 and x[1, 4, 63, 0] == pytest.approx(-1 / 127)  # y: rows
+    assert torch.equal(x[0, 3:], x[1, 3:])
+    assert "coords" not in phi.state_dict()  # rebuilt from the config, never stored
+    d = to_dict(ModelConfig(task_encoder=TaskEncoderConfig(coords=True)))
+    assert ModelConfig.from_dict(d).task_encoder.coords
+    del d["task_encoder"]["coords"]  # written before the field existed
+    assert not ModelConfig.from_dict(d).task_encoder.coords
+
+
 def test_model_config_without_task_encoder_is_the_papers_phi():
     d = to_dict(ModelConfig())
     del d["task_encoder"]
