@@ -28,7 +28,7 @@ from learning.errors import LearningError
 from sim.errors import RenderError
 from sim.feasibility import CheckConfig, check
 from sim.specs import TaskSpec, Verdict
-from sim.workers import quiet_worker
+from sim.workers import held_interrupts, quiet_worker
 
 #: Judge resolution [px]: 1.5 mm per pixel over 0.75 m. On 2,000 validation pairs the check on a
 #: silhouette agrees with the check on the exact polygon for 98.1% at the dataset's 128 px, 98.6%
@@ -136,7 +136,8 @@ def parallel_map(fn: Callable, items: Sequence, executor: Executor | None = None
     bounds = np.linspace(0, len(items), min(len(items), chunks) + 1).astype(int)
     parts = [items[a:b] for a, b in pairwise(bounds)]
     try:
-        futures = [executor.submit(_run_chunk, fn, c) for c in parts]
+        with held_interrupts():  # a spawned pool starts its workers as its first jobs come
+            futures = [executor.submit(_run_chunk, fn, c) for c in parts]
     except BrokenProcessPool:  # an earlier crash left the pool unusable
         return _run_chunk(fn, items)
     out: list = []

@@ -24,7 +24,7 @@ from typing import Any
 from shapely.geometry import Polygon
 
 from sim.specs import Pose, TaskSpec
-from sim.workers import quiet_worker
+from sim.workers import held_interrupts, quiet_worker
 from validate.api import ValidateConfig, run_tool
 from validate.errors import ConfigError, ValidateError
 from validate.verdict import ERROR, SimVerdict
@@ -137,12 +137,13 @@ def _run_round(pool: Executor, items: list[BatchItem], cfg: ValidateConfig, vide
     broken: list[BatchItem] = []
     try:
         futures: list[tuple[Future, BatchItem]] = []
-        for k, it in enumerate(items):
-            try:
-                futures.append((pool.submit(validate_item, it, cfg, video_dir), it))
-            except BrokenProcessPool:  # a worker died while the rest were being submitted
-                broken += items[k:]
-                break
+        with held_interrupts():  # a spawned pool starts its workers as its first jobs come
+            for k, it in enumerate(items):
+                try:
+                    futures.append((pool.submit(validate_item, it, cfg, video_dir), it))
+                except BrokenProcessPool:  # a worker died while the rest were being submitted
+                    broken += items[k:]
+                    break
         for fut, it in futures:
             try:
                 done(fut.result())

@@ -29,7 +29,7 @@ from sim.errors import DatasetError, SpecError
 from sim.feasibility import CheckConfig, check
 from sim.scenarios import HOOK_ONLY, SAMPLER_VERSION, SAMPLER_VERSIONS, sample_task, sample_tool
 from sim.specs import SCENARIO_TYPES, TaskSpec, ToolSpec, dumps
-from sim.workers import quiet_worker
+from sim.workers import held_interrupts, quiet_worker
 
 log = logging.getLogger(__name__)
 
@@ -416,7 +416,8 @@ def build(cfg: BuildConfig, progress: bool = True) -> dict:
             results = map(_run_unit_star, work)
             pool = None
         else:
-            pool = mp.get_context("spawn").Pool(min(cfg.workers, len(work)), initializer=quiet_worker)
+            with held_interrupts():
+                pool = mp.get_context("spawn").Pool(min(cfg.workers, len(work)), initializer=quiet_worker)
             results = pool.imap_unordered(_run_unit_star, work)
         try:
             for u, n_img in results:
