@@ -2,13 +2,14 @@
 the terminal summary read from a report's content."""
 
 import json
+from types import SimpleNamespace
 
 import pytest
 
 from models.cameras import N_TOOL_VIEWS
 from sim.errors import SpecError
 from sim.specs import TaskSpec, ToolSpec
-from toolsynth.demo import DemoConfig, summary_text
+from toolsynth.demo import DEMO_TOOLS, DemoConfig, demo_tasks, summary_text, warm_starts
 from toolsynth.imagine import ImagineArgs
 
 TASK = json.dumps(TaskSpec("A", (0.0, 0.3)).to_dict())
@@ -47,3 +48,17 @@ def test_summary_says_pressed_for_a_success_and_the_reason_for_a_failure():
     assert "pressed" not in row_a.split("imagined:")[1]
     assert next(line for line in lines if line.startswith("B ")).endswith("not tried")
     assert lines[-1] == "robot check: 1 of 2 tools pressed the button"  # one success among the two rows
+
+
+def test_imagination_starts_from_each_tasks_first_infeasible_toolkit_tool():
+    from models.tools import footprint
+    from sim.feasibility import check
+
+    tasks = demo_tasks(0)
+    verdicts = [[check(t, footprint(tool)) for _, tool in DEMO_TOOLS] for t in tasks]
+    starts = warm_starts(verdicts)
+    assert len(starts) == len(tasks)
+    for vs, c in zip(verdicts, starts):
+        assert not vs[c].feasible and all(v.feasible for v in vs[:c])
+    as_verdicts = [[SimpleNamespace(feasible=bool(f)) for f in row] for row in ([1, 0, 0], [0, 1], [1, 1, 0])]
+    assert warm_starts(as_verdicts) == [1, 0, 2]  # the first, in toolkit order, that fails

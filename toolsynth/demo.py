@@ -138,6 +138,12 @@ def demo_tasks(seed: int) -> list:
     return tasks
 
 
+def warm_starts(verdicts: list) -> list[int]:
+    """Per task, the index in ``DEMO_TOOLS`` of its first infeasible toolkit tool, which imagination
+    starts from (``demo_tasks`` leaves every task one)."""
+    return [next(c for c, v in enumerate(vs) if not v.feasible) for vs in verdicts]
+
+
 def validate_in_sim(tasks: list, verdicts: list, imagined: list[dict], out: Path) -> list[dict]:
     """Sim verdicts of each task's first feasible toolkit tool and of the 2D-feasible imagined tools;
     rollout videos of the first toolkit tool (``validate/rollout.mp4``) and of every imagined tool,
@@ -208,7 +214,7 @@ def run_demo(cfg: DemoConfig) -> Path:
     imagined: list[dict] = []
     warm_names: list[str] = []
     if loaded is not None:
-        warm_idx = [next(c for c, v in enumerate(vs) if not v.feasible) for vs in verdicts]
+        warm_idx = warm_starts(verdicts)
         warm_names = [DEMO_TOOLS[c][0] for c in warm_idx]
         log.info("imagining a tool for each of the %d tasks from its first infeasible toolkit tool with %s",
                  len(tasks), Path(cfg.checkpoint).name)
