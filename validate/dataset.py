@@ -9,6 +9,7 @@ the first pairs of each scenario type x 2D label cell in index order, so the sam
 
 from __future__ import annotations
 
+import os
 import re
 from dataclasses import dataclass
 from pathlib import Path
@@ -150,10 +151,10 @@ def parse_task_ref(value: str) -> tuple[Path, int, int] | None:
       ConfigError: it has that form but names no finished split, or a negative index or slot.
     """
     m = TASK_REF.match(value)
-    if Path(value).is_file():
+    if os.path.isfile(value):  # False, not an error, for inline JSON longer than a file name may be
         return None
     if m is None:
-        if ":" in value and Path(value.split(":", 1)[0]).is_dir():  # meant as SPLIT_DIR:INDEX[:SLOT]
+        if ":" in value and os.path.isdir(value.split(":", 1)[0]):  # meant as SPLIT_DIR:INDEX[:SLOT]
             raise ConfigError(f"--task {value}: expected SPLIT_DIR:INDEX[:SLOT] with whole numbers for the task "
                               f"index and the tool slot")
         return None

@@ -8,7 +8,7 @@ import json
 import pytest
 
 from models.tools import footprint, tool_mesh
-from sim.specs import Pose, ToolSpec
+from sim.specs import Box, Pose, TaskSpec, ToolSpec
 from validate import CrossRow, SimVerdict, ValidateConfig, build_parser, cli_main, cli_run, demo_validate, select_pairs
 from validate.crosscheck import load_report
 from validate.crossrun import DatasetRun, _save_cases
@@ -85,6 +85,10 @@ def test_single_form_takes_a_dataset_task_and_forms_exclude_each_other(split, ca
     index = next(i for i in range(len(reader)) if bool(reader.labels[i][0]))
     ref = f"{split / 'val'}:{index}"
     assert parse_task_ref(ref) == (split / "val", index, 0) and parse_task_ref('{"scenario": "A"}') is None
+    long_task = TaskSpec("B", (0.1, 0.4), tuple(Box.from_bounds(-0.45 + k * 0.3, 0.2, -0.2 + k * 0.3, 0.25)
+                                                for k in range(3)))
+    inline = json.dumps(long_task.to_dict())
+    assert len(inline) > 255 and parse_task_ref(inline) is None  # longer than a file name may be: still JSON
     with pytest.raises(ConfigError, match="nowhere is not a finished dataset split \\(no such directory"):
         parse_task_ref("nowhere:3")
     with pytest.raises(ConfigError, match=f"it is a dataset root; give one of its splits, e.g. {split}/"):
