@@ -232,6 +232,7 @@ def test_rendering_turned_off_runs_commands_that_do_not_render_and_says_why_the_
     assert subprocess.run([*run, "--version"], check=False, env=env, capture_output=True).returncode == 0
     doctor = subprocess.run([*run, "doctor"], check=False, env=env, capture_output=True, text=True)
     assert doctor.returncode == 2 and "MUJOCO_GL='disable' turns rendering off" in doctor.stderr
+    assert "mujoco " in doctor.stdout and "torch " in doctor.stdout  # the versions, most wanted just then
 
 
 def test_output_piped_into_a_reader_that_stopped_ends_quietly(small_dataset):

@@ -10,7 +10,7 @@ from models.cameras import N_TOOL_VIEWS
 from sim.errors import SpecError
 from sim.specs import TaskSpec, ToolSpec
 from toolsynth.demo import DEMO_TOOLS, DemoConfig, demo_tasks, summary_text, warm_starts
-from toolsynth.imagine import ImagineArgs
+from toolsynth.imagine import ImagineArgs, check_out_folder
 
 TASK = json.dumps(TaskSpec("A", (0.0, 0.3)).to_dict())
 TOOL = json.dumps(ToolSpec("stick", 0.3, 0.03, 0.02).to_dict())
@@ -24,10 +24,33 @@ def test_a_demo_may_skip_imagination_with_zero_steps_but_not_take_negative_ones(
 
 def test_imagine_accepts_every_tool_view_and_refuses_the_one_past_the_last(tmp_path):
     for view in (0, N_TOOL_VIEWS - 1):  # views are numbered 0 .. N - 1
-        assert ImagineArgs(checkpoint=tmp_path / "c.pt", out=tmp_path, task=TASK, tool=TOOL, view=view).view == view
+        assert ImagineArgs(checkpoint=tmp_path / "c.pt", out=tmp_path, task=TASK, tool=TOOL, view=view).view_index == view
     for view in (-1, N_TOOL_VIEWS):  # index N is the store's top-down view, not one ψ reads
         with pytest.raises(SpecError, match=r"--view must be in \[0, "):
             ImagineArgs(checkpoint=tmp_path / "c.pt", out=tmp_path, task=TASK, tool=TOOL, view=view)
+
+
+def test_imagine_refuses_a_view_number_for_a_tool_given_as_its_view(tmp_path):
+    images = {"tool_image": tmp_path / "v.png", "tool_silhouette": tmp_path / "m.png"}
+    assert ImagineArgs(checkpoint=tmp_path / "c.pt", out=tmp_path, task=TASK, **images).view_index == 0
+    with pytest.raises(SpecError, match="--tool-image is the view itself"):
+        ImagineArgs(checkpoint=tmp_path / "c.pt", out=tmp_path, task=TASK, view=3, **images)
+
+
+def test_imagine_keeps_a_users_files_of_the_names_it_writes(tmp_path):
+    out = tmp_path / "mine"
+    out.mkdir()
+    (out / "tool.json").write_text(TOOL)  # written by hand, not by a run
+    (out / "pose.json").write_text("{}")
+    with pytest.raises(SpecError, match=r"holds tool.json, pose.json but no verdict.json"):
+        check_out_folder(ImagineArgs(checkpoint=tmp_path / "c.pt", out=out, task=TASK, tool=TOOL))
+    (out / "pose.json").unlink()
+    # given as --tool, it is read before the run writes it back: nothing is lost
+    check_out_folder(ImagineArgs(checkpoint=tmp_path / "c.pt", out=out, task=TASK, tool=str(out / "tool.json")))
+    (out / "pose.json").write_text("{}")
+    (out / "verdict.json").write_text("{}")  # an earlier run's folder: its files are the run's to replace
+    check_out_folder(ImagineArgs(checkpoint=tmp_path / "c.pt", out=out, task=TASK, tool=TOOL))
+    check_out_folder(ImagineArgs(checkpoint=tmp_path / "c.pt", out=tmp_path / "new", task=TASK, tool=TOOL))
 
 
 @pytest.mark.parametrize("index, slot", [(1, 0), (0, 1), (2, 2)])

@@ -123,10 +123,10 @@ def cmd_doctor(args: argparse.Namespace) -> int:
 
     backend = os.environ.get("MUJOCO_GL", "")
     print(f"toolsynth {code_version()}")
+    for pkg, version in library_versions().items():  # first: most wanted when the render below fails
+        print(f"{pkg} {version or 'not installed'}", flush=True)
     img = TaskRenderer().render(sample_task("A", np.random.default_rng(0)))
     print(f"MUJOCO_GL={backend}: rendered a {img.shape[0]}x{img.shape[1]} task image")
-    for pkg, version in library_versions().items():
-        print(f"{pkg} {version or 'not installed'}")
     return 0
 
 
@@ -238,8 +238,9 @@ def cmd_imagine(args: argparse.Namespace) -> int:
                                | {"feasible": v["feasible"], "reason": v["reason"],
                                   "warm_start_feasible": summary["warm_start_verdict"]["feasible"]}), indent=2))
     if summary["warm_start_verdict"]["feasible"]:
-        print("the warm start itself passes the 2D check: imagination had a feasible tool to begin with "
-              "(test-imagination's items start from infeasible ones)")
+        read_off = " on the task geometry read off --task-image" if cfg.task_image is not None else ""
+        print(f"the warm start as ψ' decodes it (warm_start.obj) passes the 2D check{read_off}: imagination had "
+              "a feasible tool to begin with (test-imagination's tools fail as they are)")
     pose = ", pose.json" if v["feasible"] else ""
     tool = ", tool.json" if cfg.tool_image is None else ""  # the warm start as a spec, unless it came as images
     print(f"wrote {cfg.out}/: evolution.png, evolution.mp4, sigma.png, imagined.obj, warm_start.obj, verdict.json, "

@@ -13,6 +13,7 @@ proving pose (``pose.json``) for ``toolsynth validate``, and the model's input i
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
@@ -28,8 +29,6 @@ from toolsynth.cliutil import spec_from_json
 
 #: What ``imagine`` writes about the run once its outputs are in place: removed when a run starts.
 SUMMARY_FILES = ("verdict.json", "task.json", "tool.json", "pose.json", "robot.json", "robot.mp4")
-
-
 @dataclass(frozen=True)
 class ImagineArgs:
     """``toolsynth imagine`` options.
@@ -53,7 +52,8 @@ class ImagineArgs:
       tool_image: one tool view (PNG, square RGB, a multiple of 128 px, the dataset's tool camera)
         instead of --tool; needs --tool-silhouette.
       tool_silhouette: the tool view's mask (PNG, same size, nonzero = tool).
-      view: which of the 12 tool views is the input view.
+      view: which of the 12 tool views is the input view (default 0; not with --tool-image, which is
+        the view).
       max_steps: imagination step budget (paper §4: 10,000).
       lr: step size; default: the paper's 0.01, or, for a hardened checkpoint (``toolsynth
         harden``), the step size it was hardened with (in the principal coordinates it stores, if any).
@@ -82,7 +82,7 @@ class ImagineArgs:
     task_image: Path | None = None
     tool_image: Path | None = None
     tool_silhouette: Path | None = None
-    view: int = 0
+    view: int | None = None
     max_steps: int = 10_000
     lr: float | None = None
     threshold: float = 0.997
@@ -112,7 +112,10 @@ class ImagineArgs:
             raise SpecError("--tool-image and --tool-silhouette go together: ψ reads a view and its mask")
         if self.sigmas is not None and self.method != "gradient":
             raise SpecError(f"--sigmas steers the gradient method only, not --method {self.method}")
-        if not 0 <= self.view < N_VIEWS:
+        if self.view is not None and self.tool_image is not None:
+            raise SpecError("--view picks one of the rendered views of --data's or --tool's tool; "
+                            "--tool-image is the view itself")
+        if not 0 <= self.view_index < N_VIEWS:
             raise SpecError(f"--view must be in [0, {N_VIEWS}), got {self.view}")
         _ = self.task_spec, self.tool_spec  # read and checked here, before torch and MuJoCo load
         from learning.config import as_flags
@@ -125,6 +128,10 @@ class ImagineArgs:
         except LearningError as exc:
             raise as_flags(exc) from None
 
+    @property
+    def view_index(self) -> int:
+        return 0 if self.view is None else self.view
+
     @cached_property
     def task_spec(self) -> TaskSpec | None:
         """``--task`` read and checked (None when not given)."""
@@ -134,6 +141,20 @@ class ImagineArgs:
     def tool_spec(self) -> ToolSpec | None:
         """``--tool`` read and checked (None when not given)."""
         return None if self.tool is None else spec_from_json(ToolSpec, self.tool, "--tool", SpecError)
+
+
+def check_out_folder(args: ImagineArgs) -> None:
+    """Refuses an ``--out`` holding files of the names a run removes and writes (a user's own
+    task.json, pose.json, ...) that no earlier ``imagine`` run left there (it leaves verdict.json):
+    the run would lose them. A --task or --tool file there is read first and written back as is."""
+    out = Path(args.out)
+    if not out.is_dir() or (out / "verdict.json").is_file():
+        return
+    inputs = {Path(v).resolve() for v in (args.task, args.tool) if v is not None and os.path.isfile(v)}
+    found = [name for name in SUMMARY_FILES if (out / name).exists() and (out / name).resolve() not in inputs]
+    if found:
+        raise SpecError(f"--out {out}: holds {', '.join(found)} but no verdict.json, so not from an earlier "
+                        f"toolsynth imagine run; a run replaces files of these names: give a new or empty folder")
 
 
 def read_image(path: Path, what: str) -> np.ndarray:
@@ -182,7 +203,7 @@ def load_inputs(args: ImagineArgs) -> tuple[TaskSpec, np.ndarray, np.ndarray, np
         if not 0 <= args.slot < slots:
             raise SpecError(f"--slot {args.slot} out of range: task {args.index} of {args.data} has {slots} tool(s)")
         tool_id = int(r.tool_ids[args.index][args.slot])
-        rgb, sil = r.tool_views(tool_id, [args.view])
+        rgb, sil = r.tool_views(tool_id, [args.view_index])
         return r.task(args.index), r.task_image(args.index), rgb[0], sil[0], r.tool_spec(tool_id)
     if args.task_image is not None:
         from sim.task_image import task_from_image
@@ -219,7 +240,7 @@ def load_inputs(args: ImagineArgs) -> tuple[TaskSpec, np.ndarray, np.ndarray, np
 
     tool = args.tool_spec
     rgb, sil = render_tool_views(tool_mesh(tool), tool.texture)
-    return task, image, rgb[args.view], sil[args.view], tool
+    return task, image, rgb[args.view_index], sil[args.view_index], tool
 
 
 def write_inputs(out: Path, image: np.ndarray, rgb: np.ndarray, sil: np.ndarray) -> None:
@@ -246,6 +267,7 @@ def imagine_one(args: ImagineArgs) -> dict:
     from learning.train_config import resolve_device
     from toolsynth.evolution import write_evolution_video
 
+    check_out_folder(args)
     task, image, rgb, sil, tool = load_inputs(args)  # a bad image or --index is named before the model loads
     model, ck = load_variant(args.checkpoint, resolve_device(args.device))
     sigmas = None if args.sigmas is None else load_sigmas(args.sigmas, model)
@@ -273,10 +295,10 @@ def imagine_one(args: ImagineArgs) -> dict:
                "sigma_reached": bool(res.reached[0]), "warm_start_verdict": before.to_dict(),
                "verdict": after.to_dict(), "method": args.method, "lr": cfg.lr,
                "space": run.space, "sigmas": run.sigmas}
+    write_json(out / "verdict.json", summary)  # first (check_out_folder), and before the robot check
     write_json(out / "task.json", task.to_dict())  # for ``toolsynth validate --task``
     if tool is not None:
         write_json(out / "tool.json", tool.to_dict())  # the warm start, for ``--tool``: the run repeats from its files
-    write_json(out / "verdict.json", summary)  # this run's, should the robot check be stopped
     if after.pose is not None:
         write_json(out / "pose.json", after.pose.to_dict())  # the proving pose, in the mesh's frame
         if args.robot:
