@@ -8,7 +8,7 @@ import pytest
 
 from models.cameras import N_TOOL_VIEWS
 from sim.errors import SpecError
-from sim.specs import TaskSpec, ToolSpec
+from sim.specs import Box, TaskSpec, ToolSpec
 from toolsynth.demo import DEMO_TOOLS, DemoConfig, demo_tasks, summary_text, warm_starts
 from toolsynth.imagine import ImagineArgs, check_out_folder
 
@@ -35,6 +35,15 @@ def test_imagine_refuses_a_view_number_for_a_tool_given_as_its_view(tmp_path):
     assert ImagineArgs(checkpoint=tmp_path / "c.pt", out=tmp_path, task=TASK, **images).view_index == 0
     with pytest.raises(SpecError, match="--tool-image is the view itself"):
         ImagineArgs(checkpoint=tmp_path / "c.pt", out=tmp_path, task=TASK, view=3, **images)
+
+
+@pytest.mark.parametrize("box", [(0.2, 0.2, 0.5, 0.25), (-0.1, -0.05, 0.1, 0.02), (-0.1, 0.55, 0.1, 0.62)])
+def test_imagine_refuses_a_task_obstacle_outside_the_workspace(tmp_path, box):
+    edge = TaskSpec("B", (0.0, 0.3), (Box.from_bounds(-0.45, 0.1, 0.45, 0.15), Box.from_bounds(-0.1, 0.5, 0.1, 0.6)))
+    assert ImagineArgs(checkpoint=tmp_path / "c.pt", out=tmp_path, task=json.dumps(edge.to_dict()), tool=TOOL).task_spec
+    task = json.dumps(TaskSpec("B", (0.0, 0.3), (Box.from_bounds(*box),)).to_dict())  # past x = 0.45, y = 0 or 0.6
+    with pytest.raises(SpecError, match=r"--task: obstacles\[0\] spans .* must lie in the workspace"):
+        ImagineArgs(checkpoint=tmp_path / "c.pt", out=tmp_path, task=task, tool=TOOL)
 
 
 def test_imagine_keeps_a_users_files_of_the_names_it_writes(tmp_path):

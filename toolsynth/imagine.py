@@ -24,7 +24,8 @@ from learning.errors import LearningError
 from models.cameras import N_TOOL_VIEWS as N_VIEWS
 from sim.dataset.store import atomic_path
 from sim.errors import SpecError
-from sim.specs import TaskSpec, ToolSpec
+from sim.specs import WORKSPACE_DEPTH, TaskSpec, ToolSpec
+from sim.specs import WORKSPACE_HALF_WIDTH as XW
 from toolsynth.cliutil import spec_from_json
 
 #: What ``imagine`` writes about the run once its outputs are in place: removed when a run starts.
@@ -134,8 +135,19 @@ class ImagineArgs:
 
     @cached_property
     def task_spec(self) -> TaskSpec | None:
-        """``--task`` read and checked (None when not given)."""
-        return None if self.task is None else spec_from_json(TaskSpec, self.task, "--task", SpecError)
+        """``--task`` read and checked (None when not given): its obstacles, as its button, must lie
+        in the workspace, where the task image shows them and the dataset's tasks have them."""
+        if self.task is None:
+            return None
+        task = spec_from_json(TaskSpec, self.task, "--task", SpecError)
+        depth = task.boundary_y + WORKSPACE_DEPTH
+        for i, o in enumerate(task.obstacles):
+            xmin, ymin, xmax, ymax = o.bounds
+            if xmin < -XW - 1e-6 or xmax > XW + 1e-6 or ymin < task.boundary_y - 1e-6 or ymax > depth + 1e-6:
+                raise SpecError(f"--task: obstacles[{i}] spans x [{xmin:g}, {xmax:g}], y [{ymin:g}, {ymax:g}] m; an "
+                                f"obstacle must lie in the workspace, between the side lines at x = ±{XW:g} and "
+                                f"between the boundary y_b = {task.boundary_y:g} and y = {depth:g}")
+        return task
 
     @cached_property
     def tool_spec(self) -> ToolSpec | None:
