@@ -199,6 +199,17 @@ def cli_run(ns: argparse.Namespace, argv: list[str] | None = None) -> int:
 
 
 def _run_single(args: ValidateArgs):
+    from validate.errors import MeshError
+
+    try:
+        return _run_one(args)
+    except MeshError as exc:  # said with the file, where the mesh came from one
+        if args.mesh is None or str(args.mesh) in str(exc):
+            raise
+        raise MeshError(f"--mesh {args.mesh}: {exc}") from None
+
+
+def _run_one(args: ValidateArgs):
     from validate.api import run_tool
     from validate.dataset import open_split, pair_at, parse_task_ref
 

@@ -166,7 +166,8 @@ def _decompose(tool: ToolMesh, cfg: HullConfig) -> tuple[np.ndarray, ...]:
             parts.append(v)
     if not parts:
         raise MeshError(f"CoACD returned {len(result)} parts but none has a volume >= "
-                        f"HullConfig.min_hull_volume = {cfg.min_hull_volume} m^3")
+                        f"HullConfig.min_hull_volume = {cfg.min_hull_volume} m^3: the mesh, "
+                        f"{np.round(mesh.extents, 4).tolist()} m across, is too small or too thin for a solid part")
     return tuple(parts)
 
 

@@ -392,6 +392,11 @@ def test_cli_writes_verdict_and_video(cfg, tmp_path, capsys):
     junk.write_text("not a mesh\n")
     assert cli_main(["--mesh", str(junk), "--task", json.dumps(task.to_dict())]) == 2
     assert f"mesh file '{junk}' holds no triangle faces" in capsys.readouterr().err
+    tiny = tmp_path / "tiny.obj"  # a millimetre cube: accepted as a solid, too small for a convex part
+    trimesh.creation.box((1e-3, 1e-3, 1e-3)).export(tiny)
+    assert cli_main(["--mesh", str(tiny), "--task", json.dumps(task.to_dict()), "--cache-dir", cfg.hulls.cache_dir]) == 2
+    err = capsys.readouterr().err
+    assert f"error: --mesh {tiny}: CoACD returned" in err and "[0.001, 0.001, 0.001] m across, is too small" in err
     bad = tmp_path / "task.json"  # each refusal names the flag, the file and the field
     for spec, message in (({"scenario": "A", "target": 5}, "TaskSpec.target must be (x, y) [m], got 5"),
                           ({"scenario": "A", "target": [0, 0.3], "obstacles": [{"cx": 0, "cy": 0.1, "hx": -1, "hy": 1}]},
