@@ -412,7 +412,8 @@ _COMMANDS: dict[str, tuple[str, str | None, Callable[[argparse.ArgumentParser], 
         "imagined.obj, warm_start.obj, verdict.json, task.json and tool.json (the warm start, unless it came as "
         "images: --task and --tool repeat the run), pose.json (when the 2D check accepts the tool), "
         "inputs/ (the model's input images) and, with --robot and a tool the 2D check accepts, robot.json and "
-        "robot.mp4 (the JACO arm's verdict and rollout)."), _add_imagine),
+        "robot.mp4 (the JACO arm's verdict and rollout). Exit status 0 once these are written, whatever the "
+        "verdict (verdict.json gives it), 2 when the input cannot be used."), _add_imagine),
     "validate": ("try tools with the JACO arm in MuJoCo (coacd hulls, mink IK)", None, _add_validate),
     "doctor": ("check the headless GL backend and library versions", (
         "Render one task image with the GL backend MUJOCO_GL names (egl, osmesa or glfw; when unset, egl and then "

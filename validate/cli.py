@@ -151,6 +151,7 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     parser = parser or argparse.ArgumentParser(prog="toolsynth validate")
     if parser.description is None:  # the three forms, as in this module's docstring
         parser.description = "\n".join(__doc__.splitlines()[:7])
+        parser.epilog = __doc__[__doc__.index("Exit status"):].strip()
         parser.formatter_class = argparse.RawDescriptionHelpFormatter
     add_dataclass_args(parser, ValidateArgs)
     return parser
