@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import textwrap
 from pathlib import Path
 
 import numpy as np
@@ -75,10 +76,11 @@ def contact_sheet(reader, out: Path, per_cell: int = 2, dpi: int = 110) -> Path:
 
     examples = sheet_examples(reader, per_cell)
     per_cell = max([1, *(len(items) for by_label in examples.values() for items in by_label.values())])  # no empty columns
-    cols = 4 * per_cell
-    fig, axes = plt.subplots(len(examples), cols, figsize=(cols * 1.35, len(examples) * 1.55), squeeze=False)
+    shown = [lab for lab in (1, 0) if any(by_label[lab] for by_label in examples.values())] or [1, 0]
+    cols = 2 * len(shown) * per_cell
+    fig, axes = plt.subplots(len(examples), cols, figsize=(cols * 1.35, len(examples) * 1.7), squeeze=False)
     for r, (t, by_label) in enumerate(examples.items()):
-        for lab_col, lab in enumerate((1, 0)):
+        for lab_col, lab in enumerate(shown):
             idx = by_label[lab]
             for k in range(per_cell):
                 ax_task = axes[r, lab_col * 2 * per_cell + 2 * k]
@@ -101,8 +103,11 @@ def contact_sheet(reader, out: Path, per_cell: int = 2, dpi: int = 110) -> Path:
                                      if tool.kind == "hook" else ""), fontsize=5.5)
                 ax_tool.axis("off")
                 if not lab:
-                    ax_task.set_xlabel(v.reason[:38], fontsize=5)
-    fig.suptitle(f"{reader.split}: feasible (left, tool at its proving pose) and infeasible (right)", fontsize=9)
+                    ax_task.set_xlabel(textwrap.fill(v.reason, 34, max_lines=3, placeholder=" ..."), fontsize=5)
+    title = {(1, 0): "feasible (left, tool at its proving pose) and infeasible (right)",
+             (0,): "infeasible pairs only (the split has no feasible ones)",
+             (1,): "feasible pairs only (tool at its proving pose; the split has no infeasible ones)"}[tuple(shown)]
+    fig.suptitle(f"{reader.split}: {title}", fontsize=9)
     fig.tight_layout()
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -413,6 +413,13 @@ def test_contact_sheet(built, tmp_path):
             for i in items:  # each panel: an item of its row's type, its column's label, a pose when feasible
                 assert SCENARIO_TYPES[r.scenario[i]] == t and r.labels[i, 0] == label
                 assert (r.verdicts(i)[0].pose is not None) == bool(label)
+    import imageio.v3 as iio
+
+    one, warm = tmp_path / "one.png", tmp_path / "warm.png"  # a column pair per label, one example each
+    assert main(["data", "show", str(built[0]), "--split", "val", "--per-cell", "1", "--out", str(one)]) == 0
+    # test-imagination holds infeasible warm starts only: their columns, no empty feasible half
+    assert main(["data", "show", str(built[0]), "--split", "test-imagination", "--per-cell", "1", "--out", str(warm)]) == 0
+    assert iio.imread(warm).shape[1] == pytest.approx(iio.imread(one).shape[1] / 2, abs=2)
 
 
 def test_a_tool_past_the_task_image_keeps_the_panel_frame():
