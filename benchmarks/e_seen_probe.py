@@ -11,7 +11,9 @@ trained on in the project's own runs (``sim.dataset.splits``), and nothing here 
    imagined A–D only), with the checkpoint's data fingerprint set to the new split's, which
    ``toolsynth harden`` otherwise refuses;
 3. imagines for the 250 val instances of ``docs/results/imagination-val/`` with the result and
-   writes the per-type success next to that control's.
+   writes the per-type success next to that control's;
+4. scores σ before and after on all val pairs with their real tools (``learning.evaluate``, as
+   ``toolsynth train`` validates), per type.
 
 Only σ changes; ψ, ψ' and φ, which never saw E, stay as they are.
 """
@@ -23,14 +25,18 @@ import dataclasses
 import json
 import subprocess
 import sys
-import time
 from pathlib import Path
 
-from learning.checkpoint import load_checkpoint, save_checkpoint, write_json
+import torch
+from torch.utils.data import DataLoader
+
+from learning.checkpoint import load_checkpoint, load_model, save_checkpoint, write_json
 from learning.data import data_fingerprint
+from learning.evaluate import evaluate
 from sim.dataset import splits
 from sim.dataset.build import BuildConfig, build
 from sim.dataset.torch_data import ToolTaskDataset
+from sim.specs import SCENARIO_TYPES
 from toolsynth.cliutil import command_line
 
 #: ``docs/results/imagination-val/README.md``, "More rounds do not help": the shipped σ hardened
@@ -55,7 +61,6 @@ def main() -> None:
     p.add_argument("--out", type=Path, required=True, help="JSON summary")
     p.add_argument("--workers", type=int, default=2)
     a = p.parse_args()
-    t0 = time.perf_counter()
     a.work.mkdir(parents=True, exist_ok=True)
 
     train = splits.SPLITS["train"]
@@ -76,12 +81,19 @@ def main() -> None:
 
     def rates(path: Path) -> dict:
         rows = json.loads(path.read_text())["imagination"]["task-driven"]
-        return {t: round(100 * r["mean"], 1) for t, r in rows.items()}
+        return {t: f"{rows[t]['successes']}/{rows[t]['n']}" for t in (*SCENARIO_TYPES, "total")}
+
+    def accuracy(path: Path) -> dict:
+        model, _ = load_model(path)
+        val = ToolTaskDataset(a.data / "val", tool_size=model.cfg.view_size, seed=0)
+        metrics, _ = evaluate(model, DataLoader(val, batch_size=64), torch.device("cpu"))
+        return {t: round(100 * metrics[f"acc_{t}"], 1) for t in SCENARIO_TYPES}
 
     write_json(a.out, {"command": command_line(), "checkpoint": str(a.checkpoint), "train_types": "ABCDE",
                        "train_fingerprint": fingerprint, "harden": HARDEN, "eval": VAL_EVAL,
                        "e_seen": rates(ev / "table1.json"), "control_a_to_d": rates(Path(CONTROL)),
-                       "minutes": round((time.perf_counter() - t0) / 60, 1)})
+                       "val_accuracy_before": accuracy(a.checkpoint),
+                       "val_accuracy_e_seen": accuracy(a.work / "harden" / "hardened.pt")})
     print(json.dumps(json.loads(a.out.read_text()), indent=1))
 
 
