@@ -98,8 +98,12 @@ def task_from_image(image: np.ndarray) -> TaskSpec:
         boxes.append(Box.from_bounds(round(float(x0), 4), round(float(y0), 4), round(float(x1), 4),
                                      round(float(y1), 4), OBSTACLE_HEIGHT))
     tx, ty = round(float(target[0]), 4), round(float(target[1]), 4)
-    return TaskSpec(layout_type((tx, ty), tuple(boxes)), (tx, ty), tuple(boxes), round(boundary_y, 4),
-                    round(radius, 4))
+    try:
+        return TaskSpec(layout_type((tx, ty), tuple(boxes)), (tx, ty), tuple(boxes), round(boundary_y, 4),
+                        round(radius, 4))
+    except SpecError as exc:  # green, red and blue pixels, but not a task's
+        raise SpecError(f"the geometry read off the image is no task ({exc}); is it a top-down task image of the "
+                        f"dataset's camera?") from None
 
 
 def geometry_error(task: TaskSpec, parsed: TaskSpec) -> float:

@@ -67,6 +67,9 @@ def test_images_that_are_not_task_images_are_refused():
         task_from_image(np.full((100, 100, 3), 255, np.uint8))
     with pytest.raises(SpecError, match="green button"):
         task_from_image(np.full((128, 128, 3), 255, np.uint8))
+    noise = np.random.default_rng(0).integers(0, 256, (128, 128, 3), dtype=np.uint8)  # some of every colour
+    with pytest.raises(SpecError, match=r"the geometry read off the image is no task \(TaskSpec\..*dataset's camera"):
+        task_from_image(noise)
 
 
 def _drawn(size: int = 128) -> tuple[np.ndarray, dict]:
