@@ -39,7 +39,9 @@ def held_interrupts() -> Iterator[None]:
 
 def quiet_worker() -> None:
     """A worker's first step: SIGINT takes its default action, then is unblocked (a pending one ends
-    the worker here)."""
-    signal.signal(signal.SIGINT, signal.SIG_DFL)
+    the worker here). A SIGINT the worker inherited ignored, as a job a script started in the
+    background has it, stays ignored."""
+    if signal.getsignal(signal.SIGINT) is not signal.SIG_IGN:
+        signal.signal(signal.SIGINT, signal.SIG_DFL)
     if hasattr(signal, "pthread_sigmask"):
         signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})

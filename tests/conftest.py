@@ -1,6 +1,7 @@
 """Test-suite set-up: the headless GL backend (before anything imports mujoco) and shared fixtures."""
 
 import os
+import signal
 
 import pytest
 
@@ -36,3 +37,12 @@ def tiny_run(small_dataset, tmp_path_factory):
     out = tmp_path_factory.mktemp("run")
     assert main(["train", "--data", str(small_dataset[0]), "--tiny", "--out", str(out)]) == 0
     return out
+
+
+@pytest.fixture
+def interruptible():
+    """SIGINT raising KeyboardInterrupt, as in a terminal, whatever the test run inherited: a job a
+    script starts in the background has SIGINT ignored."""
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, previous)

@@ -803,7 +803,7 @@ def _busy(seconds: float) -> None:
         pass
 
 
-def test_ctrl_c_inside_an_import_that_catches_base_exception_still_stops(tmp_path, monkeypatch):
+def test_ctrl_c_inside_an_import_that_catches_base_exception_still_stops(interruptible, tmp_path, monkeypatch):
     # as trimesh imports its optional parts: a KeyboardInterrupt raised there was swallowed
     (tmp_path / "swallowing_module.py").write_text(
         "import signal\n"
@@ -822,7 +822,7 @@ def test_ctrl_c_inside_an_import_that_catches_base_exception_still_stops(tmp_pat
         _busy(2.0)  # the interrupt arrives here, after the import
 
 
-def test_ctrl_c_dropped_in_a_weakref_callback_still_stops():
+def test_ctrl_c_dropped_in_a_weakref_callback_still_stops(interruptible):
     import signal
     import weakref
 
@@ -840,3 +840,16 @@ def test_ctrl_c_dropped_in_a_weakref_callback_still_stops():
         _busy(2.0)
     assert ref() is None
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # restored on the way out
+
+
+def test_an_ignored_ctrl_c_stays_ignored():
+    import signal
+
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)  # as a job a script starts in the background
+    try:
+        with reliable_interrupts():
+            assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+            signal.raise_signal(signal.SIGINT)
+            _busy(0.1)  # nothing raised
+    finally:
+        signal.signal(signal.SIGINT, previous)

@@ -292,9 +292,10 @@ def reliable_interrupts():
     turns it into an ImportError with a traceback, and Python itself only prints one raised in a
     weakref callback or a finaliser ("Exception ignored in ..."). The command then ran on. Here a
     Ctrl-C inside an import, or one dropped as unraisable, is sent again ``INTERRUPT_RETRY``
-    later; anywhere else it raises KeyboardInterrupt at once. Outside the main thread it does nothing.
+    later; anywhere else it raises KeyboardInterrupt at once. Outside the main thread, and where
+    SIGINT is ignored (a job a script started in the background), it does nothing.
     """
-    if threading.current_thread() is not threading.main_thread():
+    if threading.current_thread() is not threading.main_thread() or signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
         yield
         return
     previous_hook = sys.unraisablehook

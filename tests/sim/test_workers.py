@@ -19,7 +19,7 @@ def _quiet_then_wait(ready) -> None:
     time.sleep(60)
 
 
-def test_a_worker_ends_at_once_by_the_signal_on_ctrl_c():
+def test_a_worker_ends_at_once_by_the_signal_on_ctrl_c(interruptible):
     ctx = multiprocessing.get_context("spawn")  # as the pools start their workers
     ready = ctx.Event()
     worker = ctx.Process(target=_quiet_then_wait, args=(ready,))
@@ -42,7 +42,7 @@ def _start_slowly_then_quiet(started, ready) -> None:
     _quiet_then_wait(ready)
 
 
-def test_a_worker_still_starting_ends_quietly_on_ctrl_c(capfd):
+def test_a_worker_still_starting_ends_quietly_on_ctrl_c(interruptible, capfd):
     ctx = multiprocessing.get_context("spawn")
     started, ready = ctx.Event(), ctx.Event()
     worker = ctx.Process(target=_start_slowly_then_quiet, args=(started, ready))
@@ -61,7 +61,7 @@ def test_a_worker_still_starting_ends_quietly_on_ctrl_c(capfd):
             worker.join()
 
 
-def test_a_ctrl_c_held_in_this_thread_is_raised_as_the_block_ends():
+def test_a_ctrl_c_held_in_this_thread_is_raised_as_the_block_ends(interruptible):
     reached = False
     with pytest.raises(KeyboardInterrupt), held_interrupts():
         signal.pthread_kill(threading.get_ident(), signal.SIGINT)
@@ -81,3 +81,12 @@ def test_interrupts_stay_held_while_a_pool_starts_its_helper_process():
     out = subprocess.run([sys.executable, "-c", code], check=False, capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "True"
+
+
+def test_a_worker_keeps_a_sigint_it_inherited_ignored():
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)  # as a script's background job starts
+    try:
+        quiet_worker()
+        assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+    finally:
+        signal.signal(signal.SIGINT, previous)
