@@ -42,7 +42,7 @@ def test_imagine_refuses_a_task_obstacle_outside_the_workspace(tmp_path, box):
     edge = TaskSpec("B", (0.0, 0.3), (Box.from_bounds(-0.45, 0.1, 0.45, 0.15), Box.from_bounds(-0.1, 0.5, 0.1, 0.6)))
     assert ImagineArgs(checkpoint=tmp_path / "c.pt", out=tmp_path, task=json.dumps(edge.to_dict()), tool=TOOL).task_spec
     task = json.dumps(TaskSpec("B", (0.0, 0.3), (Box.from_bounds(*box),)).to_dict())  # past x = 0.45, y = 0 or 0.6
-    with pytest.raises(SpecError, match=r"--task: obstacles\[0\] spans .* must lie in the workspace"):
+    with pytest.raises(SpecError, match=r"--task inline JSON: obstacles\[0\] spans .* must lie in the workspace"):
         ImagineArgs(checkpoint=tmp_path / "c.pt", out=tmp_path, task=task, tool=TOOL)
 
 

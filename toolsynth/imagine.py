@@ -30,6 +30,8 @@ from toolsynth.cliutil import spec_from_json
 
 #: What ``imagine`` writes about the run once its outputs are in place: removed when a run starts.
 SUMMARY_FILES = ("verdict.json", "task.json", "tool.json", "pose.json", "robot.json", "robot.mp4")
+
+
 @dataclass(frozen=True)
 class ImagineArgs:
     """``toolsynth imagine`` options.
@@ -144,7 +146,8 @@ class ImagineArgs:
         for i, o in enumerate(task.obstacles):
             xmin, ymin, xmax, ymax = o.bounds
             if xmin < -XW - 1e-6 or xmax > XW + 1e-6 or ymin < task.boundary_y - 1e-6 or ymax > depth + 1e-6:
-                raise SpecError(f"--task: obstacles[{i}] spans x [{xmin:g}, {xmax:g}], y [{ymin:g}, {ymax:g}] m; an "
+                source = self.task if os.path.isfile(self.task) else "inline JSON"
+                raise SpecError(f"--task {source}: obstacles[{i}] spans x [{xmin:g}, {xmax:g}], y [{ymin:g}, {ymax:g}] m; an "
                                 f"obstacle must lie in the workspace, between the side lines at x = ±{XW:g} and "
                                 f"between the boundary y_b = {task.boundary_y:g} and y = {depth:g}")
         return task
