@@ -94,3 +94,14 @@ def test_imagination_starts_from_each_tasks_first_infeasible_toolkit_tool():
         assert not vs[c].feasible and all(v.feasible for v in vs[:c])
     as_verdicts = [[SimpleNamespace(feasible=bool(f)) for f in row] for row in ([1, 0, 0], [0, 1], [1, 1, 0])]
     assert warm_starts(as_verdicts) == [1, 0, 2]  # the first, in toolkit order, that fails
+
+
+@pytest.mark.filterwarnings("ignore::DeprecationWarning")  # imageio's legacy plugins, tried in turn
+def test_a_file_that_is_no_image_is_refused_without_plugin_advice(tmp_path):
+    from toolsynth.imagine import read_image
+
+    fake = tmp_path / "task.png"
+    fake.write_text("not an image\n")
+    with pytest.raises(SpecError, match=rf"--task-image {fake}: cannot read it as an image") as exc:
+        read_image(fake, "--task-image")
+    assert "pip install" not in str(exc.value) and "\n" not in str(exc.value)

@@ -181,7 +181,8 @@ def read_image(path: Path, what: str) -> np.ndarray:
     try:
         img = np.asarray(iio.imread(path))
     except Exception as exc:  # image plugins raise what they like on files they cannot parse
-        raise SpecError(f"{what} {path}: cannot read it as an image ({type(exc).__name__}: {exc})") from exc
+        first = str(exc).splitlines()[0] if str(exc) else ""  # not imageio's advice to install more plugins
+        raise SpecError(f"{what} {path}: cannot read it as an image ({type(exc).__name__}: {first})") from exc
     given = f"shape {img.shape} {img.dtype}"  # as the file holds it, before grey becomes RGB
     if img.ndim == 2:
         img = img[..., None]
