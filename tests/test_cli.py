@@ -256,6 +256,14 @@ def test_verbose_logs_our_modules_at_debug_and_the_libraries_at_warning(small_da
     assert logging.getLogger("learning").level == logging.INFO
 
 
+@pytest.mark.parametrize("command", [["train"], ["eval", "--checkpoints", "td.pt"], ["harden", "--checkpoint", "td.pt"],
+                                     ["imagine", "--checkpoint", "td.pt"]])
+def test_a_missing_data_folder_is_named_with_its_flag(command, tmp_path, capsys):
+    assert main([*command, "--data", str(tmp_path / "nope"), "--out", str(tmp_path / "out")]) == 2
+    assert f"error: --data {tmp_path / 'nope'}: no such directory" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()  # refused before any work
+
+
 def test_doctor(capsys):
     assert main(["doctor"]) == 0
     assert "rendered" in capsys.readouterr().out

@@ -496,6 +496,11 @@ def main(argv: list[str] | None = None) -> int:
                 if kind == "dir":
                     lock_out(args.out, " ".join(["toolsynth", args.command, getattr(args, "data_command", None) or ""])
                              .strip())
+            data = getattr(args, "data", None)
+            if data is not None and not Path(data).is_dir():  # said with its flag, before any work
+                from sim.errors import DatasetError
+
+                raise DatasetError(f"--data {data}: {'not a directory' if Path(data).exists() else 'no such directory'}")
             return int(args.func(args) or 0)
         except _errors() as exc:
             print(f"error: {exc}", file=sys.stderr)
