@@ -3,6 +3,8 @@ trained on in the project's own runs (``sim.dataset.splits``), and nothing here 
 
     python benchmarks/e_seen_probe.py --checkpoint assets/checkpoints/task-driven-hardened.pt \
         --data data --work runs/e-seen --out docs/benchmarks/e_seen_probe.json
+    python benchmarks/e_seen_probe.py --checkpoint assets/checkpoints/task-unaware-hardened.pt \
+        --data data --work runs/e-seen-tu --out docs/benchmarks/e_seen_probe_task_unaware.json
 
 1. builds a training split of the paper's size with E tasks as a fifth type (4,000 pairs per type,
    ``--work``/train; val is the dataset's own, linked);
@@ -39,13 +41,13 @@ from sim.dataset.torch_data import ToolTaskDataset
 from sim.specs import SCENARIO_TYPES
 from toolsynth.cliutil import command_line
 
-#: ``docs/results/imagination-val/README.md``, "More rounds do not help": the shipped σ hardened
-#: eight more rounds on A–D with these settings and ``--seed 1``.
+#: ``docs/results/imagination-val/README.md``, "More rounds do not help": the shipped σ of each
+#: variant hardened eight more rounds on A–D with these settings and ``--seed 1`` (``CONTROL``).
 HARDEN = ["--imagine-lr", "0.1", "--latent-region", "1", "--latent-space", "principal", "--snapshots", "3", "10", "30",
           "100", "--max-steps", "1000", "--steps", "500", "--real-items", "8000", "--rounds", "8", "--seed", "1"]
 VAL_EVAL = ["--n", "250", "--imagination-split", "val", "--no-selection", "--latent-region", "1",
             "--latent-space", "principal", "--lr", "0.1"]
-CONTROL = "docs/results/imagination-val/continued/task-driven/round8/table1.json"
+CONTROL = "docs/results/imagination-val/continued/{variant}/round8/table1.json"
 
 
 def run(cmd: list[str]) -> None:
@@ -55,7 +57,7 @@ def run(cmd: list[str]) -> None:
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--checkpoint", type=Path, required=True, help="a hardened task-driven checkpoint")
+    p.add_argument("--checkpoint", type=Path, required=True, help="a shipped hardened checkpoint, of either variant")
     p.add_argument("--data", type=Path, required=True, help="the dataset root the checkpoint was trained on")
     p.add_argument("--work", type=Path, required=True, help="folder for the split, the runs and the evaluation")
     p.add_argument("--out", type=Path, required=True, help="JSON summary")
@@ -72,15 +74,16 @@ def main() -> None:
 
     base = a.work / "base.pt"
     ck = load_checkpoint(a.checkpoint)
+    variant = ck.stage
     save_checkpoint(base, dataclasses.replace(ck, data_fingerprint=fingerprint), half=True)
     run(["toolsynth", "harden", "--checkpoint", str(base), "--data", str(a.work), "--out", str(a.work / "harden"),
          *HARDEN, "--workers", str(a.workers)])
     ev = a.work / "eval"
     run(["toolsynth", "eval", "--checkpoints", str(a.work / "harden" / "hardened.pt"), "--data", str(a.data),
-         "--out", str(ev), "--methods", "task-driven", *VAL_EVAL, "--workers", str(a.workers)])
+         "--out", str(ev), "--methods", variant, *VAL_EVAL, "--workers", str(a.workers)])
 
     def rates(path: Path) -> dict:
-        rows = json.loads(path.read_text())["imagination"]["task-driven"]
+        rows = json.loads(path.read_text())["imagination"][variant]
         return {t: f"{rows[t]['successes']}/{rows[t]['n']}" for t in (*SCENARIO_TYPES, "total")}
 
     def accuracy(path: Path) -> dict:
@@ -91,7 +94,8 @@ def main() -> None:
 
     write_json(a.out, {"command": command_line(), "checkpoint": str(a.checkpoint), "train_types": "ABCDE",
                        "train_fingerprint": fingerprint, "harden": HARDEN, "eval": VAL_EVAL,
-                       "e_seen": rates(ev / "table1.json"), "control_a_to_d": rates(Path(CONTROL)),
+                       "variant": variant,
+                       "e_seen": rates(ev / "table1.json"), "control_a_to_d": rates(Path(CONTROL.format(variant=variant))),
                        "val_accuracy_before": accuracy(a.checkpoint),
                        "val_accuracy_e_seen": accuracy(a.work / "harden" / "hardened.pt")})
     print(json.dumps(json.loads(a.out.read_text()), indent=1))
