@@ -110,6 +110,9 @@ class EvalConfig:
       sigmas: an extension: σ ensemble files (``toolsynth ensemble``), each matched to the
         checkpoint it was built for; that variant's imagination then follows the least convinced
         of its σ (``learning.ensemble``). Selection and the random walk keep the checkpoint's σ.
+      verify_every: an extension, 0 = off (the paper): every this many steps, every learned method
+        judges the tool each instance has reached with the 2D check and stops the instance once it
+        passes (``learning.imagination.ImagineConfig.verify_every``).
     """
 
     checkpoints: tuple[Path, ...]
@@ -134,6 +137,7 @@ class EvalConfig:
     latent_space: str | None = None
     workers: int = 1
     sigmas: tuple[Path, ...] = ()
+    verify_every: int = 0
 
     def __post_init__(self) -> None:
         if self.workers < 1:
@@ -183,4 +187,5 @@ class EvalConfig:
         given stands for the paper's until ``with_checkpoint_settings``."""
         lr = PAPER_SETTINGS["lr"] if self.lr is None else self.lr
         return ImagineConfig(method, lr, self.max_steps, self.threshold, seed=self.seed,
-                             optimizer=self.optimizer, random_walk_scale=self.random_walk_scale)
+                             optimizer=self.optimizer, random_walk_scale=self.random_walk_scale,
+                             verify_every=self.verify_every)

@@ -34,6 +34,7 @@ from learning.eval_config import IMAGINATION_METHOD_TABLE, IMAGINATION_METHODS, 
 from learning.imagination import ImagineResult
 from learning.judge import judge_meshes, judge_workers, parallel_map
 from learning.latent import (
+    DecodedCheck,
     Region,
     decode,
     encode_instances,
@@ -88,8 +89,8 @@ def judge_all(reader, indices: list[int], vertices: np.ndarray, faces: np.ndarra
 
 def export_meshes(out: Path, reader, indices: list[int], vertices: np.ndarray, faces: np.ndarray, verdicts,
                   res: ImagineResult) -> None:
-    """OBJ per imagined tool with a JSON sidecar holding its task, verdict, final σ and steps (no OBJ
-    for a non-finite mesh)."""
+    """OBJ per imagined tool with a JSON sidecar holding its task, verdict, final σ and steps, and
+    whether the 2D check stopped it on the way when it ran (no OBJ for a non-finite mesh)."""
     import trimesh
 
     out.mkdir(parents=True, exist_ok=True)
@@ -100,7 +101,8 @@ def export_meshes(out: Path, reader, indices: list[int], vertices: np.ndarray, f
                 trimesh.Trimesh(v, faces, process=False).export(tmp)
         write_json(stem.with_suffix(".json"), {
             "task": reader.task(i).to_dict(), "index": i, "verdict": verdict.to_dict(), "sigma": float(res.prob[k]),
-            "steps": int(res.steps[k]), "sigma_reached": bool(res.reached[k])})
+            "steps": int(res.steps[k]), "sigma_reached": bool(res.reached[k])}
+            | ({} if res.verified is None else {"verified_on_the_way": bool(res.verified[k])}))
 
 
 def clear_earlier_run(out: Path, keep: frozenset[str] = frozenset(), keep_partial: bool = False) -> None:
@@ -342,7 +344,8 @@ def _run_eval(cfg: EvalConfig, device, out: Path, executor: Executor | None, sel
         z0, zg, region = encoded[variant]
         icfg = cfg.imagine_config(spec.step)
         members = sigmas[variant][1] if spec.steered_by_sigmas and variant in sigmas else None
-        res = imagine_in_region(task_bound_logits(model, zg, members), z0, icfg, region)
+        verify = DecodedCheck(model, [img.task(i) for i in idx], executor) if icfg.verify_every else None
+        res = imagine_in_region(task_bound_logits(model, zg, members), z0, icfg, region, verify)
         timings[f"{method}_imagine_s"] = time.perf_counter() - t1
         t2 = time.perf_counter()
         faces = model.faces.cpu().numpy()

@@ -27,6 +27,10 @@ their instance indices (sorted), so the caller can pair them with each instance'
 embedding. A ``logits_fn`` that also has ``success_and_grad(z, idx)`` -> (σ_success, ∂L/∂z)
 is stepped with that instead of autograd (``learning.latent.TaskBoundSigma``).
 
+With ``verify`` (an extension, ``ImagineConfig.verify_every``), an instance also stops once the
+2D check accepts the tool it has reached: every N steps the still active rows are decoded and
+judged, so a tool that passes is kept, however unsure σ still is.
+
 Two extensions keep z_T where training tools lie: ``LatentRegion`` clips it after every step;
 ``PrincipalCoordinates`` with ``imagine_in_coordinates`` steps the whitened principal
 coordinates of the training latents instead of z_T itself.
@@ -36,7 +40,7 @@ from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import torch
@@ -49,6 +53,8 @@ from learning.imagine_config import ImagineConfig
 log = logging.getLogger(__name__)
 ADAM_BETAS, ADAM_EPS = (0.9, 0.999), 1e-8  # torch.optim.Adam defaults
 LogitsFn = Callable[[Tensor, Tensor], Tensor]
+#: ``verify(z, idx)``: whether the tool of each row of z (the instances idx) passes the 2D check.
+Verify = Callable[[Tensor, Tensor], Sequence[bool]]
 
 
 @dataclass
@@ -63,6 +69,8 @@ class ImagineResult:
       trajectory: (T, B) success probability after each of the T = max steps taken + 1 steps
         (an instance's value stays fixed after it stops).
       snapshots: {step: (B, D)} latents at the configured steps that were reached, and the final.
+      verified: (B,) whether the instance stopped because ``verify`` accepted its tool; None when
+        imagination ran without one.
     """
 
     z: Tensor
@@ -71,12 +79,17 @@ class ImagineResult:
     reached: Tensor
     trajectory: Tensor
     snapshots: dict[int, Tensor] = field(default_factory=dict)
+    verified: Tensor | None = None
 
     def stop_summary(self) -> dict[str, float]:
         """{"sigma_reached": share of instances whose σ reached the threshold, "median_steps": the
-        median of the steps taken (the mean of the two middle values; torch's is the lower one)}."""
-        return {"sigma_reached": float(self.reached.double().mean()),
-                "median_steps": float(self.steps.double().quantile(0.5))}
+        median of the steps taken (the mean of the two middle values; torch's is the lower one)},
+        and "verified", the share stopped by ``verify``, when it ran."""
+        summary = {"sigma_reached": float(self.reached.double().mean()),
+                   "median_steps": float(self.steps.double().quantile(0.5))}
+        if self.verified is not None:
+            summary["verified"] = float(self.verified.double().mean())
+        return summary
 
 
 def _loss_and_grad(logits_fn: LogitsFn, z: Tensor, idx: Tensor) -> tuple[Tensor, Tensor]:
@@ -111,13 +124,15 @@ class _Adam:
 
 
 def imagine(logits_fn: LogitsFn, z0: Tensor, cfg: ImagineConfig = ImagineConfig(),
-            project: Callable[[Tensor], Tensor] | None = None) -> ImagineResult:
+            project: Callable[[Tensor], Tensor] | None = None, verify: Verify | None = None) -> ImagineResult:
     """Runs imagination (or the random walk) for every row of ``z0`` (B, D).
 
     ``project``, an extension the paper does not have, maps the stepped rows back into a region
     of the latent space after every step (``LatentRegion``), keeping z where the decoder and σ
     were trained, as Nguyen et al. (2016, "Synthesizing the preferred inputs for neurons in
-    neural networks via deep generator networks") clip the code of their generator.
+    neural networks via deep generator networks") clip the code of their generator. ``verify`` is
+    called every ``cfg.verify_every`` steps before the last (if that is > 0) on the active rows σ
+    does not stop, and stops those whose tool it accepts.
     """
     if z0.dim() != 2 or not len(z0):
         raise LearningError(f"z0 must be (B, D) with B >= 1 instances, got {tuple(z0.shape)}")
@@ -132,17 +147,24 @@ def imagine(logits_fn: LogitsFn, z0: Tensor, cfg: ImagineConfig = ImagineConfig(
     snapshots: dict[int, Tensor] = {}
     walk = cfg.method == "random-walk"
     gen = torch.Generator(device=z.device).manual_seed(cfg.seed) if walk else None
+    checking = verify is not None and cfg.verify_every > 0
+    verified = torch.zeros(B, dtype=torch.bool)
     adam = _Adam(z) if cfg.optimizer == "adam" and (not walk or cfg.random_walk_scale == "matched") else None
     t0 = time.perf_counter()
     for step in range(cfg.max_steps + 1):
         idx = torch.nonzero(active).squeeze(1)
         full = len(idx) == B  # every row still active: no gathers and scatters
-        p, g = _loss_and_grad(logits_fn, z if full else z[idx], idx.to(z.device))
+        rows = z if full else z[idx]
+        p, g = _loss_and_grad(logits_fn, rows, idx.to(z.device))
         prob[idx] = p
         history[step] = prob.detach().cpu()
         if step in cfg.snapshots:
             snapshots[step] = z.detach().cpu().clone()
         done = (p >= cfg.threshold).cpu()
+        if checking and step % cfg.verify_every == 0 and step < cfg.max_steps:
+            ok = _check_rows(verify, rows, idx, ~done)
+            verified[idx[ok]] = True
+            done |= ok
         if done.any():
             steps[idx[done]] = step
             active[idx[done]] = False
@@ -166,8 +188,21 @@ def imagine(logits_fn: LogitsFn, z0: Tensor, cfg: ImagineConfig = ImagineConfig(
         else:
             z[idx] = z[idx] + delta if project is None else project(z[idx] + delta)
     snapshots[int(steps.max())] = z.detach().cpu().clone()
-    return ImagineResult(z.detach(), prob.detach().cpu(), steps, ~active | (prob.cpu() >= cfg.threshold),
-                         history[:step + 1].clone(), snapshots)
+    reached = (~active & ~verified) | (prob.cpu() >= cfg.threshold)
+    return ImagineResult(z.detach(), prob.detach().cpu(), steps, reached, history[:step + 1].clone(), snapshots,
+                         verified if checking else None)
+
+
+def _check_rows(verify: Verify, rows: Tensor, idx: Tensor, which: Tensor) -> Tensor:
+    """(len(idx),) bool: ``verify``'s verdict on the rows where ``which`` holds, False elsewhere."""
+    ok = torch.zeros(len(idx), dtype=torch.bool)
+    pick = torch.nonzero(which).squeeze(1)
+    if len(pick):
+        got = torch.as_tensor(list(verify(rows[pick.to(rows.device)], idx[pick])), dtype=torch.bool)
+        if got.shape != (len(pick),):
+            raise LearningError(f"verify must return one verdict per row: {len(pick)} rows, got {tuple(got.shape)}")
+        ok[pick] = got
+    return ok
 
 
 def _check_fit(z: Tensor, variance: float, who: str) -> None:
@@ -279,12 +314,14 @@ class PrincipalCoordinates:
 
 
 def imagine_in_coordinates(logits_fn: LogitsFn, z0: Tensor, cfg: ImagineConfig,
-                           coords: PrincipalCoordinates) -> ImagineResult:
+                           coords: PrincipalCoordinates, verify: Verify | None = None) -> ImagineResult:
     """``imagine`` on the principal coordinates c of z, clipped to the training range after every
-    step. The part of each warm start off the k axes is kept as it is; results are latents z."""
+    step. The part of each warm start off the k axes is kept as it is; results, and what ``verify``
+    is given, are latents z."""
     c0 = coords.coords(z0)
     fn = _InCoordinates(logits_fn, coords, z0 - coords.mean - c0 @ coords.basis.T)
-    res = imagine(fn, c0, cfg, coords.clip)
+    check = None if verify is None else lambda c, idx: verify(fn.latent(c, idx), idx)
+    res = imagine(fn, c0, cfg, coords.clip, check)
     every = torch.arange(len(z0))
     res.z = fn.latent(res.z, every).detach()
     res.snapshots = {s: fn.latent(c.to(z0.device), every).cpu() for s, c in res.snapshots.items()}

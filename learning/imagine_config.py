@@ -31,6 +31,9 @@ class ImagineConfig:
       random_walk_scale: the random walk's per-dimension step scale: ``gradient``, η |∂L/∂z_T|
         (paper §4, as the module docstring reads it), or ``matched``, the magnitude of the step
         ``optimizer`` would take from the same gradients (an extension; with ``sgd`` the same).
+      verify_every: an extension, 0 = off (the paper): every this many steps (step 0 included),
+        judge the tool each instance still below γ has reached with the 2D check on its decoded mesh
+        (``verify`` of ``learning.imagination.imagine``), and stop the instances whose tool passes.
     """
 
     method: str = "gradient"
@@ -41,6 +44,7 @@ class ImagineConfig:
     seed: int = 0
     optimizer: str = "adam"
     random_walk_scale: str = "gradient"
+    verify_every: int = 0
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
@@ -52,7 +56,7 @@ class ImagineConfig:
                                 f"got {self.random_walk_scale!r}")
         if not 0 < self.lr < math.inf:
             raise LearningError(f"ImagineConfig.lr must be positive and finite, got {self.lr}")
-        for name in ("max_steps", "seed"):
+        for name in ("max_steps", "seed", "verify_every"):
             v = getattr(self, name)
             if not isinstance(v, int) or isinstance(v, bool) or v < 0:
                 raise LearningError(f"ImagineConfig.{name} must be an int >= 0, got {v!r}")

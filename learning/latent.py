@@ -5,6 +5,8 @@ and decoding (instances of a split, or images), shared by ``toolsynth eval`` (``
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from concurrent.futures import Executor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -22,9 +24,11 @@ from learning.imagination import (
     ImagineResult,
     LatentRegion,
     PrincipalCoordinates,
+    Verify,
     imagine,
     imagine_in_coordinates,
 )
+from sim.specs import TaskSpec
 
 REGION_ITEMS = 2_000  # training items whose tool latents define the latent region
 
@@ -118,11 +122,31 @@ def fit_region(model, data: Path, variance: float, space: str, device, seed: int
     return (PrincipalCoordinates.fit if space == "principal" else LatentRegion.fit)(z_train, variance)
 
 
-def imagine_in_region(logits_fn, z0: Tensor, cfg: ImagineConfig, region: Region) -> ImagineResult:
-    """Imagination on z_T (clipped to a ``LatentRegion``, if any) or on ``PrincipalCoordinates``."""
+def imagine_in_region(logits_fn, z0: Tensor, cfg: ImagineConfig, region: Region,
+                      verify: Verify | None = None) -> ImagineResult:
+    """Imagination on z_T (clipped to a ``LatentRegion``, if any) or on ``PrincipalCoordinates``;
+    ``verify`` (``DecodedCheck``) stops an instance whose tool passes, see ``ImagineConfig.verify_every``."""
     if isinstance(region, PrincipalCoordinates):
-        return imagine_in_coordinates(logits_fn, z0, cfg, region)
-    return imagine(logits_fn, z0, cfg, region)
+        return imagine_in_coordinates(logits_fn, z0, cfg, region, verify)
+    return imagine(logits_fn, z0, cfg, region, verify)
+
+
+class DecodedCheck:
+    """``verify`` of ``learning.imagination.imagine``: each row's latent decoded by ψ' and judged on
+    its instance's task by the 2D check (``learning.judge.judge_meshes``, over ``executor``'s
+    workers if given), as the imagined tool is judged at the end."""
+
+    def __init__(self, model, tasks: Sequence[TaskSpec], executor: Executor | None = None) -> None:
+        self.model, self.tasks, self.executor = model, list(tasks), executor
+        self.faces = model.faces.cpu().numpy()
+        self.template = model.decoder.template_vertices.cpu().numpy()
+
+    def __call__(self, z: Tensor, idx: Tensor) -> list[bool]:
+        from learning.judge import judge_meshes
+
+        tasks = [self.tasks[i] for i in idx.tolist()]
+        verts = decode(self.model, z.to(self.model.faces.device))
+        return [v.feasible for v, _ in judge_meshes(tasks, verts, self.faces, self.template, self.executor)]
 
 
 @torch.no_grad()
@@ -167,14 +191,16 @@ class ImaginedFromImages:
 
 
 def imagine_from_images(model, ck, rgb: np.ndarray, sil: np.ndarray, task_images: np.ndarray,
-                        sigmas: list[nn.Module] | None = None, **settings) -> ImaginedFromImages:
+                        sigmas: list[nn.Module] | None = None, tasks: Sequence[TaskSpec] | None = None,
+                        **settings) -> ImaginedFromImages:
     """Imagines a tool for each (tool view, task image) pair, as ``toolsynth imagine`` and the demo do.
 
     ``rgb`` (B, H, W, 3) uint8 views, ``sil`` (B, H, W) their silhouettes, ``task_images`` (B, 128,
     128, 3) uint8. A hardened checkpoint (``ck``) steps the principal coordinates and the step size
     it was hardened with (``stored_imagination``); ``sigmas``, the σ of an ensemble file
     (``learning.ensemble.load_sigmas``), must all be convinced; ``settings`` override
-    ``ImagineConfig`` fields.
+    ``ImagineConfig`` fields. With ``verify_every`` among them, the 2D check judges the tools on
+    ``tasks`` (one per pair) on the way (``DecodedCheck``).
     """
     from sim.dataset.torch_data import task_tensor, tool_tensors
 
@@ -188,7 +214,11 @@ def imagine_from_images(model, ck, rgb: np.ndarray, sil: np.ndarray, task_images
         zg = model.encode_task(task_tensor(task_images).to(device))
     settings = {"lr": lr} | {k: v for k, v in settings.items() if v is not None}
     cfg = ImagineConfig(**settings)
-    res = imagine_in_region(task_bound_logits(model, zg, sigmas), z0, cfg, region)
+    if cfg.verify_every and (tasks is None or len(tasks) != len(z0)):
+        raise LearningError(f"verify_every needs one task per pair to judge the tools on: {len(z0)} pairs, "
+                            f"{'no' if tasks is None else len(tasks)} tasks")
+    verify = DecodedCheck(model, tasks) if cfg.verify_every else None
+    res = imagine_in_region(task_bound_logits(model, zg, sigmas), z0, cfg, region, verify)
     return ImaginedFromImages(res, cfg, decode(model, z0), decode(model, res.z.to(device)), model.faces.cpu().numpy(),
                               model.decoder.template_vertices.cpu().numpy(),
                               "z_T" if region is None else "principal coordinates",

@@ -48,9 +48,10 @@ def table1_markdown(results: dict) -> str:
     if extreme:
         lines += ["", ("± 0.0 marks a rate of 0 or 100%, where the normal approximation has no width; it is not "
                        "certainty (for 0 of N the 95% Wilson interval reaches 3.84 / (N + 3.84): 1.5% at N = 250).")]
-    lines += [""] + [f"- {m}: σ reached γ in {100 * d['sigma_reached']:.1f}% of instances, median "
-                     f"{d['median_steps']:.0f} steps{_given_reached(d)}" for m, d in results["imagination"].items()
-                     if "sigma_reached" in d]
+    lines += [""] + [f"- {m}: σ reached γ in {100 * d['sigma_reached']:.1f}% of instances"
+                     + (f", the 2D check stopped {100 * d['verified']:.1f}%" if "verified" in d else "")
+                     + f", median {d['median_steps']:.0f} steps{_given_reached(d)}"
+                     for m, d in results["imagination"].items() if "sigma_reached" in d]
     lines += _paired_markdown(results.get("paired", []), rows)
     lines += ["", "The paper's Table 1 (percent) for comparison:", "", head.replace("N sel. | N img. | ", ""),
               "|" + "---|" * (len(COLUMNS) + 1)]
@@ -92,6 +93,12 @@ def _region_phrase(cfg: dict) -> str:
     return f", latent region {cfg['latent_region']}{space} (an extension)"
 
 
+def _verify_phrase(cfg: dict) -> str:
+    every = cfg.get("verify_every")
+    return (f" or once the 2D check, run every {every} steps, accepts the decoded tool (an extension)"
+            if every else "")
+
+
 def _steps_phrase(cfg: dict) -> str:
     """How the methods run move z_T: the gradient methods by the optimiser, the random walk by draws."""
     methods = [m for m in IMAGINATION_METHOD_TABLE if m.name in cfg.get("methods", [m.name for m in IMAGINATION_METHOD_TABLE])]
@@ -109,7 +116,8 @@ def write_table1(results: dict, path: Path) -> None:
     cfg = results["config"]
     t = results.get("timings", {})
     imagination = (f"Imagination on {cfg.get('imagination_split', 'test-imagination')}: {_steps_phrase(cfg)}, "
-                   f"lr {cfg['lr']}, up to {cfg['max_steps']} steps, stop at σ ≥ {cfg['threshold']}" + _region_phrase(cfg)
+                   f"lr {cfg['lr']}, up to {cfg['max_steps']} steps, stop at σ ≥ {cfg['threshold']}"
+                   + _verify_phrase(cfg) + _region_phrase(cfg)
                    + "; imagined meshes judged by the 2D check on their "
                    "top-down silhouette" if cfg.get("imagination", True) else "Imagination not run")
     mirror = "; selection scores each tool on the pair and on its mirror image (an extension)"

@@ -414,6 +414,15 @@ def test_eval_on_val_with_a_latent_region(small_dataset, tiny_run, tmp_path):
     table = json.loads((tmp_path / "pc" / "table1.json").read_text())
     assert table["imagination"]["task-unaware"]["total"]["n"] == 5
     assert "principal coordinates" in (tmp_path / "pc" / "table1.md").read_text()
+    checked = tmp_path / "checked"  # the 2D check on the way, every step: it stops what it accepts
+    assert main([*principal, "--latent-region", "1", "--lr", "0.1", "--max-steps", "200", "--verify-every", "1",
+                 "--out", str(checked)]) == 0
+    row = json.loads((checked / "table1.json").read_text())["imagination"]["task-unaware"]
+    sidecars = [json.loads(p.read_text()) for p in (checked / "meshes" / "task-unaware").glob("*.json")]
+    stopped = [s for s in sidecars if s["verified_on_the_way"]]
+    assert row["verified"] == len(stopped) / 5 and all(s["verdict"]["feasible"] for s in stopped)
+    assert all(s["steps"] == 200 or s["sigma_reached"] for s in sidecars if not s["verified_on_the_way"])
+    assert "the 2D check, run every 1 steps, accepts the decoded tool" in (checked / "table1.md").read_text()
 
 
 def test_eval_warns_of_a_train_split_the_checkpoints_were_not_trained_on(small_dataset, tiny_run, tmp_path, capsys):
@@ -575,6 +584,31 @@ def test_imagine_with_the_shipped_hardened_checkpoint_uses_its_coordinates(tmp_p
     frames = imageio.mimread(out / "evolution.mp4", memtest=False)
     assert len(frames) == len(recorded) + 15 and frames[0].shape == (608, 512, 3)
     assert np.abs(frames[0].astype(int) - frames[-1]).mean() > 0.5  # the tool changed
+
+
+def test_imagine_stops_once_the_2d_check_accepts_the_tool_when_asked(tmp_path, capsys):
+    from sim.specs import Box, TaskSpec, ToolSpec
+
+    task = TaskSpec("C", (0.0, 0.4), (Box.from_bounds(-0.2, 0.34, 0.2, 0.37, 0.12),))
+    run = ["imagine", "--checkpoint", str(CHECKPOINTS / "task-driven-hardened.pt"), "--task", json.dumps(task.to_dict()),
+           "--tool", json.dumps(ToolSpec("stick", 0.3, 0.03, 0.02).to_dict()), "--max-steps", "300"]
+    assert main([*run, "--out", str(tmp_path / "plain")]) == 0
+    plain = json.loads((tmp_path / "plain" / "verdict.json").read_text())
+    assert main([*run, "--out", str(tmp_path / "checked"), "--verify-every", "10"]) == 0
+    checked = json.loads((tmp_path / "checked" / "verdict.json").read_text())
+    # σ stays below γ for all 300 steps, yet the tool passes long before: the check stops it there
+    assert plain["verified_on_the_way"] is None and plain["steps"] == 300 and plain["verdict"]["feasible"]
+    assert checked["verified_on_the_way"] and checked["verdict"]["feasible"] and not checked["sigma_reached"]
+    assert checked["steps"] % 10 == 0 and checked["steps"] < 300 and checked["sigma"] < plain["sigma"]
+    assert '"verified_on_the_way": true' in capsys.readouterr().out
+    from learning.checkpoint import load_variant
+    from learning.errors import LearningError
+    from learning.latent import imagine_from_images
+
+    model, ck = load_variant(CHECKPOINTS / "task-driven-hardened.pt")
+    images = (np.zeros((1, 128, 128, 3), np.uint8), np.zeros((1, 128, 128), np.uint8), np.zeros((1, 128, 128, 3), np.uint8))
+    with pytest.raises(LearningError, match="one task per pair to judge the tools on: 1 pairs, no tasks"):
+        imagine_from_images(model, ck, *images, verify_every=10)
 
 
 def test_imagine_with_robot_tries_the_accepted_tool_with_the_arm(tmp_path, capsys):

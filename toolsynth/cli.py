@@ -234,7 +234,8 @@ def cmd_imagine(args: argparse.Namespace) -> int:
     cfg = dataclass_from_args(ImagineArgs, args)
     summary = imagine_one(cfg)
     v = summary["verdict"]
-    print(json.dumps(json_safe({k: summary[k] for k in ("steps", "sigma", "sigma_reached")}
+    checked = {} if summary["verified_on_the_way"] is None else {"verified_on_the_way": summary["verified_on_the_way"]}
+    print(json.dumps(json_safe({k: summary[k] for k in ("steps", "sigma", "sigma_reached")} | checked
                                | {"feasible": v["feasible"], "reason": v["reason"],
                                   "warm_start_feasible": summary["warm_start_verdict"]["feasible"]}), indent=2))
     if summary["warm_start_verdict"]["feasible"]:

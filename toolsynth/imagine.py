@@ -73,6 +73,8 @@ class ImagineArgs:
         (coacd hulls, mink IK, a physics rollout from the proving pose, then from two more ranked
         poses if that fails), as toolsynth validate does; a few seconds; writes robot.json and
         robot.mp4.
+      verify_every: an extension, 0 = off (the paper): every this many steps, judge the tool
+        imagination has reached with the 2D check and stop once it passes, even while σ is unsure.
     """
 
     checkpoint: Path
@@ -96,6 +98,7 @@ class ImagineArgs:
     optimizer: str = "adam"
     sigmas: Path | None = None
     robot: bool = False
+    verify_every: int = 0
 
     def __post_init__(self) -> None:
         task_given = self.task is not None or self.task_image is not None
@@ -127,7 +130,7 @@ class ImagineArgs:
         try:  # checked before the model is loaded, and said with the flags' names
             lr = ImagineConfig.lr if self.lr is None else self.lr
             ImagineConfig(self.method, lr, self.max_steps, self.threshold, seed=self.seed, optimizer=self.optimizer,
-                          random_walk_scale=self.random_walk_scale)
+                          random_walk_scale=self.random_walk_scale, verify_every=self.verify_every)
         except LearningError as exc:
             raise as_flags(exc) from None
 
@@ -287,10 +290,10 @@ def imagine_one(args: ImagineArgs) -> dict:
     task, image, rgb, sil, tool = load_inputs(args)  # a bad image or --index is named before the model loads
     model, ck = load_variant(args.checkpoint, resolve_device(args.device))
     sigmas = None if args.sigmas is None else load_sigmas(args.sigmas, model)
-    run = imagine_from_images(model, ck, rgb[None], sil[None], image[None], sigmas, method=args.method,
+    run = imagine_from_images(model, ck, rgb[None], sil[None], image[None], sigmas, [task], method=args.method,
                               lr=args.lr, max_steps=args.max_steps, threshold=args.threshold, seed=args.seed,
                               optimizer=args.optimizer, random_walk_scale=args.random_walk_scale,
-                              snapshots=video_steps(args.max_steps))
+                              snapshots=video_steps(args.max_steps), verify_every=args.verify_every)
     res, cfg, faces, template = run.result, run.config, run.faces, run.template
     start, final = run.start[0], run.final[0]
     before, _ = judge_mesh(task, start, faces, template)
@@ -309,6 +312,7 @@ def imagine_one(args: ImagineArgs) -> dict:
     source = "data" if args.data is not None else "image" if args.task_image is not None else "spec"
     summary = {"task": task.to_dict(), "task_source": source, "steps": int(res.steps[0]), "sigma": float(res.prob[0]),
                "sigma_reached": bool(res.reached[0]), "warm_start_verdict": before.to_dict(),
+               "verified_on_the_way": None if res.verified is None else bool(res.verified[0]),
                "verdict": after.to_dict(), "method": args.method, "lr": cfg.lr,
                "space": run.space, "sigmas": run.sigmas}
     write_json(out / "verdict.json", summary)  # first (check_out_folder), and before the robot check

@@ -231,6 +231,60 @@ def test_a_random_walk_does_not_depend_on_when_the_others_stop():
     assert torch.equal(a.z[0], b.z[0]) and torch.equal(a.trajectory[:, 0], b.trajectory[:, 0])
 
 
+class _RecordingCheck:
+    """A 2D check stand-in over latents: passes a row once its first coordinate reaches ``at``;
+    records the steps' calls (the rows' instances), so the test sees when and on whom it ran."""
+
+    def __init__(self, at: float) -> None:
+        self.at, self.calls = at, []
+
+    def __call__(self, z, idx):
+        self.calls.append((z.clone(), idx.tolist()))
+        return (z[:, 0] >= self.at).tolist()
+
+
+def test_verification_stops_an_instance_at_the_first_check_its_tool_passes():
+    # σ's logit 1e-3 z_0: far below γ for any z here, so only the check can stop a row; SGD moves
+    # z_0 up by η (1 - p) 1e-3 ≈ 5e-4 per step, so row 0 (from 0.0) passes at ``at`` = 0.02 after about
+    # 40 steps, row 1 (from -1) never within the budget
+    w = torch.tensor([1e-3, 0.0])
+    z0 = torch.tensor([[0.0, 0.0], [-1.0, 0.0]])
+    cfg = ImagineConfig(lr=1.0, max_steps=200, optimizer="sgd", verify_every=25)
+    check = _RecordingCheck(at=0.02)
+    res = imagine(linear_predictor(w), z0, cfg, verify=check)
+    first_pass = next(s for s in range(0, 200, 25) if 0.0 + s * 0.5 * 1e-3 >= 0.02 - 1e-6)
+    assert res.steps.tolist() == [first_pass, 200] and res.verified.tolist() == [True, False]
+    assert not res.reached.any()  # a verified stop is not σ reaching γ
+    assert len(check.calls) == len(range(0, 200, 25))  # steps 0, 25, ..., 175: never at the last step
+    assert [ids for _, ids in check.calls][first_pass // 25 + 1:] == [[1]] * (len(check.calls) - first_pass // 25 - 1)
+    assert torch.equal(res.z[0], check.calls[first_pass // 25][0][0])  # it keeps the tool that passed
+    assert res.stop_summary()["verified"] == 0.5
+
+
+def test_verification_skips_instances_sigma_stops_and_is_off_by_default():
+    w = torch.ones(2)
+    z0 = torch.tensor([[10.0, 10.0], [-5.0, -5.0]])  # row 0 already at γ
+    check = _RecordingCheck(at=-100.0)  # would accept anything
+    res = imagine(linear_predictor(w), z0, ImagineConfig(max_steps=10, verify_every=5), verify=check)
+    assert check.calls[0][1] == [1] and res.reached.tolist() == [True, False] and res.verified.tolist() == [False, True]
+    off = imagine(linear_predictor(w), z0, ImagineConfig(max_steps=10), verify=check)
+    assert len(check.calls) == 1 and off.verified is None and "verified" not in off.stop_summary()
+    with pytest.raises(LearningError, match="one verdict per row"):
+        imagine(linear_predictor(w), z0, ImagineConfig(max_steps=10, verify_every=5), verify=lambda z, idx: [True, True])
+
+
+def test_verification_in_principal_coordinates_judges_latents():
+    torch.manual_seed(5)
+    z = torch.randn(300, 6) @ torch.randn(6, 10)  # latents on a 6-plane of R^10
+    pc = PrincipalCoordinates.fit(z)
+    check = _RecordingCheck(at=-1e9)
+    res = imagine_in_coordinates(linear_predictor(torch.zeros(10)), z[:3], ImagineConfig(max_steps=5, verify_every=1),
+                                 pc, verify=check)
+    (seen, ids), = check.calls
+    assert seen.shape == (3, 10) and ids == [0, 1, 2] and torch.allclose(seen, z[:3], atol=1e-4)  # z, not c
+    assert (res.steps == 0).all() and res.verified.all()
+
+
 def test_random_walk_is_seeded():
     w = torch.randn(8)
     cfg = ImagineConfig(method="random-walk", lr=0.1, max_steps=50, seed=3)
@@ -246,7 +300,8 @@ def test_bad_config():
         ImagineConfig(optimizer="rmsprop")
     with pytest.raises(LearningError, match="threshold"):
         ImagineConfig(threshold=1.5)
-    for bad in ({"max_steps": True}, {"seed": False}, {"snapshots": (0, -10)}, {"snapshots": (2.5,)}):
+    for bad in ({"max_steps": True}, {"seed": False}, {"snapshots": (0, -10)}, {"snapshots": (2.5,)},
+                {"verify_every": -1}):
         with pytest.raises(LearningError, match=next(iter(bad))):  # steps are ints, not flags or fractions
             ImagineConfig(**bad)
     with pytest.raises(LearningError, match="B >= 1"):  # nothing to imagine: said, not an obscure reduction error
