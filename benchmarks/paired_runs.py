@@ -10,6 +10,10 @@ compares A with B on the instances both ran (they must be the same set): the dif
 their success rates, A minus B, per type and in all, with its 95% interval and McNemar's exact
 p (``learning.stats.paired_difference``). Two settings whose intervals overlap can still differ
 clearly pair by pair, and a gain inside the intervals can still be chance.
+
+With ``--judge both`` an instance succeeds only if its tool passes the 2D check and the JACO arm
+presses the button with it, read from each run's ``imagined_sim.json``; every 2D-successful
+tool must have been run there (``toolsynth validate --imagined`` without ``--per-type``).
 """
 
 from __future__ import annotations
@@ -25,11 +29,13 @@ from learning.stats import paired_by_type
 from toolsynth.cliutil import command_line
 
 
-def outcomes(spec: str) -> tuple[dict[int, bool], dict[int, str]]:
+def outcomes(spec: str, judge: str = "2d") -> tuple[dict[int, bool], dict[int, str]]:
     """``RUN:METHOD`` -> (instance index -> passed the 2D check, instance index -> type), from the
     mesh sidecars, or for a run whose meshes are not kept, from the rows of its robot check
     (``RUN/imagined_sim.json``, ``toolsynth validate --imagined``), which list every imagined tool."""
     run, _, method = spec.rpartition(":")
+    if judge == "both":
+        return robot_outcomes(run, method)
     folder = Path(run) / "meshes" / method
     sidecars = [json.loads(f.read_text()) for f in sorted(folder.glob("[0-9]*.json"))]
     if run and sidecars:
@@ -43,22 +49,39 @@ def outcomes(spec: str) -> tuple[dict[int, bool], dict[int, str]]:
     return {r["index"]: bool(r["feasible_2d"]) for r in rows}, {r["index"]: r["type"] for r in rows}
 
 
+def robot_outcomes(run: str, method: str) -> tuple[dict[int, bool], dict[int, str]]:
+    """Instance index -> passed the 2D check and pressed the button in the robot check, and index
+    -> type, from ``RUN/imagined_sim.json``."""
+    report = Path(run) / "imagined_sim.json"
+    rows = [r for r in json.loads(report.read_text())["rows"] if r["method"] == method] if report.is_file() else []
+    if not rows:
+        raise LearningError(f"{run}:{method}: --judge both needs {method}'s rows in {report}, found none")
+    unrun = [r["key"] for r in rows if r["feasible_2d"] and "sim" not in r]
+    if unrun:
+        raise LearningError(f"{report}: {len(unrun)} of {method}'s 2D-successful tools were not run with the arm "
+                            f"(e.g. {unrun[0]}); run toolsynth validate --imagined without --per-type")
+    return ({r["index"]: bool(r["feasible_2d"] and r["sim"]["success"]) for r in rows},
+            {r["index"]: r["type"] for r in rows})
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--pair", nargs=2, action="append", required=True, metavar=("A", "B"),
                    help="RUN:METHOD RUN:METHOD, A compared with B; repeat for more pairs")
+    p.add_argument("--judge", choices=("2d", "both"), default="2d",
+                   help="2d: the 2D check's verdict; both: the 2D check and the robot check (imagined_sim.json)")
     p.add_argument("--out", type=Path, required=True)
     a = p.parse_args()
     try:
-        rows = [compare(x, y) for x, y in a.pair]
+        rows = [compare(x, y, a.judge) for x, y in a.pair]
     except LearningError as e:
         sys.exit(f"error: {e}")
-    write_json(a.out, {"command": command_line(), "comparisons": rows})
+    write_json(a.out, {"command": command_line(), "judge": a.judge, "comparisons": rows})
 
 
-def compare(spec_a: str, spec_b: str) -> dict:
+def compare(spec_a: str, spec_b: str, judge: str = "2d") -> dict:
     """A's outcomes against B's, per type and in all."""
-    (a, types), (b, _) = outcomes(spec_a), outcomes(spec_b)
+    (a, types), (b, _) = outcomes(spec_a, judge), outcomes(spec_b, judge)
     if set(a) != set(b):
         raise LearningError(f"{spec_a} ran {len(a)} instances and {spec_b} {len(b)}; compare runs of the same "
                             f"instances (same split, --n and seed)")

@@ -8,7 +8,7 @@ from pathlib import Path
 
 from learning.config import as_flags
 from learning.errors import LearningError
-from learning.imagine_config import METHODS, ImagineConfig, check_region
+from learning.imagine_config import METHODS, ImagineConfig, check_region, check_verify_margin
 from learning.train_config import check_device
 
 
@@ -113,6 +113,9 @@ class EvalConfig:
       verify_every: an extension, 0 = off (the paper): every this many steps, every learned method
         judges the tool each instance has reached with the 2D check and stops the instance once it
         passes (``learning.imagination.ImagineConfig.verify_every``).
+      verify_margin: with ``verify_every``: grow every obstacle by this much [m] for the check on
+        the way, so a tool it stops clears the obstacles with room (the final verdict keeps the task
+        as it is). 0.005 is the robot's IK position tolerance (``validate.ik.IKConfig``).
     """
 
     checkpoints: tuple[Path, ...]
@@ -138,8 +141,10 @@ class EvalConfig:
     workers: int = 1
     sigmas: tuple[Path, ...] = ()
     verify_every: int = 0
+    verify_margin: float = 0.0
 
     def __post_init__(self) -> None:
+        check_verify_margin(self.verify_margin, self.verify_every)
         if self.workers < 1:
             raise LearningError(f"--workers must be >= 1, got {self.workers}")
         check_device(self.device)

@@ -344,7 +344,8 @@ def _run_eval(cfg: EvalConfig, device, out: Path, executor: Executor | None, sel
         z0, zg, region = encoded[variant]
         icfg = cfg.imagine_config(spec.step)
         members = sigmas[variant][1] if spec.steered_by_sigmas and variant in sigmas else None
-        verify = DecodedCheck(model, [img.task(i) for i in idx], executor) if icfg.verify_every else None
+        verify = (DecodedCheck(model, [img.task(i) for i in idx], executor, cfg.verify_margin)
+                  if icfg.verify_every else None)
         res = imagine_in_region(task_bound_logits(model, zg, members), z0, icfg, region, verify)
         timings[f"{method}_imagine_s"] = time.perf_counter() - t1
         t2 = time.perf_counter()

@@ -69,6 +69,14 @@ class ImagineConfig:
 LATENT_SPACES = ("z", "principal")
 
 
+def check_verify_margin(margin: float, verify_every: int) -> None:
+    """Raises unless ``--verify-margin`` is a length [m] >= 0 given with ``--verify-every``."""
+    if not (isinstance(margin, int | float) and 0 <= margin < math.inf):
+        raise LearningError(f"--verify-margin must be >= 0 and finite [m], got {margin!r}")
+    if margin and not verify_every:
+        raise LearningError("--verify-margin grows the obstacles for the check on the way; give --verify-every too")
+
+
 def check_region(latent_region: float | None, latent_space: str | None) -> None:
     """Raises unless (``--latent-region``, ``--latent-space``) name a region (see ``EvalConfig``);
     None, a value not yet known (``toolsynth eval`` takes it from the checkpoints), passes."""

@@ -134,10 +134,13 @@ def imagine_in_region(logits_fn, z0: Tensor, cfg: ImagineConfig, region: Region,
 class DecodedCheck:
     """``verify`` of ``learning.imagination.imagine``: each row's latent decoded by ψ' and judged on
     its instance's task by the 2D check (``learning.judge.judge_meshes``, over ``executor``'s
-    workers if given), as the imagined tool is judged at the end."""
+    workers if given), as the imagined tool is judged at the end; with ``margin`` [m], on the
+    task with every obstacle grown by that much (``TaskSpec.grown``), so a tool it accepts
+    clears them with room."""
 
-    def __init__(self, model, tasks: Sequence[TaskSpec], executor: Executor | None = None) -> None:
-        self.model, self.tasks, self.executor = model, list(tasks), executor
+    def __init__(self, model, tasks: Sequence[TaskSpec], executor: Executor | None = None,
+                 margin: float = 0.0) -> None:
+        self.model, self.tasks, self.executor = model, [t.grown(margin) for t in tasks], executor
         self.faces = model.faces.cpu().numpy()
         self.template = model.decoder.template_vertices.cpu().numpy()
 
@@ -192,7 +195,7 @@ class ImaginedFromImages:
 
 def imagine_from_images(model, ck, rgb: np.ndarray, sil: np.ndarray, task_images: np.ndarray,
                         sigmas: list[nn.Module] | None = None, tasks: Sequence[TaskSpec] | None = None,
-                        **settings) -> ImaginedFromImages:
+                        verify_margin: float = 0.0, **settings) -> ImaginedFromImages:
     """Imagines a tool for each (tool view, task image) pair, as ``toolsynth imagine`` and the demo do.
 
     ``rgb`` (B, H, W, 3) uint8 views, ``sil`` (B, H, W) their silhouettes, ``task_images`` (B, 128,
@@ -200,7 +203,8 @@ def imagine_from_images(model, ck, rgb: np.ndarray, sil: np.ndarray, task_images
     it was hardened with (``stored_imagination``); ``sigmas``, the σ of an ensemble file
     (``learning.ensemble.load_sigmas``), must all be convinced; ``settings`` override
     ``ImagineConfig`` fields. With ``verify_every`` among them, the 2D check judges the tools on
-    ``tasks`` (one per pair) on the way (``DecodedCheck``).
+    ``tasks`` (one per pair) on the way, their obstacles grown by ``verify_margin`` [m]
+    (``DecodedCheck``).
     """
     from sim.dataset.torch_data import task_tensor, tool_tensors
 
@@ -217,7 +221,7 @@ def imagine_from_images(model, ck, rgb: np.ndarray, sil: np.ndarray, task_images
     if cfg.verify_every and (tasks is None or len(tasks) != len(z0)):
         raise LearningError(f"verify_every needs one task per pair to judge the tools on: {len(z0)} pairs, "
                             f"{'no' if tasks is None else len(tasks)} tasks")
-    verify = DecodedCheck(model, tasks) if cfg.verify_every else None
+    verify = DecodedCheck(model, tasks, margin=verify_margin) if cfg.verify_every else None
     res = imagine_in_region(task_bound_logits(model, zg, sigmas), z0, cfg, region, verify)
     return ImaginedFromImages(res, cfg, decode(model, z0), decode(model, res.z.to(device)), model.faces.cpu().numpy(),
                               model.decoder.template_vertices.cpu().numpy(),

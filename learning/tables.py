@@ -94,8 +94,9 @@ def _region_phrase(cfg: dict) -> str:
 
 
 def _verify_phrase(cfg: dict) -> str:
-    every = cfg.get("verify_every")
-    return (f" or once the 2D check, run every {every} steps, accepts the decoded tool (an extension)"
+    every, margin = cfg.get("verify_every"), cfg.get("verify_margin")
+    grown = f" with every obstacle grown by {1000 * margin:g} mm" if margin else ""
+    return (f" or once the 2D check, run every {every} steps{grown}, accepts the decoded tool (an extension)"
             if every else "")
 
 

@@ -176,6 +176,14 @@ class TaskSpec:
                       for b in self.obstacles)
         return dataclasses.replace(self, target=(-self.target[0], self.target[1]), obstacles=boxes)
 
+    def grown(self, margin: float) -> TaskSpec:
+        """The task with every obstacle grown by ``margin`` [m] on each side: a tool the 2D check
+        accepts on it clears the real obstacles by at least that much."""
+        if not 0 <= margin < math.inf:
+            raise SpecError(f"an obstacle margin must be >= 0 and finite [m], got {margin}")
+        boxes = tuple(dataclasses.replace(b, hx=b.hx + margin, hy=b.hy + margin) for b in self.obstacles)
+        return dataclasses.replace(self, obstacles=boxes)
+
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
 

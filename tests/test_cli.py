@@ -416,13 +416,14 @@ def test_eval_on_val_with_a_latent_region(small_dataset, tiny_run, tmp_path):
     assert "principal coordinates" in (tmp_path / "pc" / "table1.md").read_text()
     checked = tmp_path / "checked"  # the 2D check on the way, every step: it stops what it accepts
     assert main([*principal, "--latent-region", "1", "--lr", "0.1", "--max-steps", "200", "--verify-every", "1",
-                 "--out", str(checked)]) == 0
+                 "--verify-margin", "0.002", "--out", str(checked)]) == 0
     row = json.loads((checked / "table1.json").read_text())["imagination"]["task-unaware"]
     sidecars = [json.loads(p.read_text()) for p in (checked / "meshes" / "task-unaware").glob("*.json")]
     stopped = [s for s in sidecars if s["verified_on_the_way"]]
     assert row["verified"] == len(stopped) / 5 and all(s["verdict"]["feasible"] for s in stopped)
     assert all(s["steps"] == 200 or s["sigma_reached"] for s in sidecars if not s["verified_on_the_way"])
-    assert "the 2D check, run every 1 steps, accepts the decoded tool" in (checked / "table1.md").read_text()
+    assert ("the 2D check, run every 1 steps with every obstacle grown by 2 mm, accepts the decoded tool"
+            in (checked / "table1.md").read_text())
 
 
 def test_eval_warns_of_a_train_split_the_checkpoints_were_not_trained_on(small_dataset, tiny_run, tmp_path, capsys):
@@ -601,6 +602,13 @@ def test_imagine_stops_once_the_2d_check_accepts_the_tool_when_asked(tmp_path, c
     assert checked["verified_on_the_way"] and checked["verdict"]["feasible"] and not checked["sigma_reached"]
     assert checked["steps"] % 10 == 0 and checked["steps"] < 300 and checked["sigma"] < plain["sigma"]
     assert '"verified_on_the_way": true' in capsys.readouterr().out
+    # the wall grown by 5 cm covers the button: no tool passes on the way, and the run is the plain one
+    assert main([*run, "--out", str(tmp_path / "room"), "--verify-every", "10", "--verify-margin", "0.05"]) == 0
+    room = json.loads((tmp_path / "room" / "verdict.json").read_text())
+    assert room["verified_on_the_way"] is False and room["steps"] == 300 and room["sigma"] == plain["sigma"]
+    assert room["verdict"] == plain["verdict"]  # judged on the task as it is
+    assert main([*run, "--out", str(tmp_path / "x"), "--verify-margin", "0.005"]) == 2  # no check to grow them for
+    assert "give --verify-every too" in capsys.readouterr().err
     from learning.checkpoint import load_variant
     from learning.errors import LearningError
     from learning.latent import imagine_from_images

@@ -75,6 +75,9 @@ class ImagineArgs:
         robot.mp4.
       verify_every: an extension, 0 = off (the paper): every this many steps, judge the tool
         imagination has reached with the 2D check and stop once it passes, even while σ is unsure.
+      verify_margin: with --verify-every: grow every obstacle by this much [m] for the check on the
+        way, so the tool it stops clears them with room (verdict.json judges the task as it is);
+        0.005 is the robot's IK position tolerance.
     """
 
     checkpoint: Path
@@ -99,6 +102,7 @@ class ImagineArgs:
     sigmas: Path | None = None
     robot: bool = False
     verify_every: int = 0
+    verify_margin: float = 0.0
 
     def __post_init__(self) -> None:
         task_given = self.task is not None or self.task_image is not None
@@ -125,8 +129,9 @@ class ImagineArgs:
             raise SpecError(f"--view must be in [0, {N_VIEWS}), got {self.view}")
         _ = self.task_spec, self.tool_spec  # read and checked here, before torch and MuJoCo load
         from learning.config import as_flags
-        from learning.imagine_config import ImagineConfig
+        from learning.imagine_config import ImagineConfig, check_verify_margin
 
+        check_verify_margin(self.verify_margin, self.verify_every)
         try:  # checked before the model is loaded, and said with the flags' names
             lr = ImagineConfig.lr if self.lr is None else self.lr
             ImagineConfig(self.method, lr, self.max_steps, self.threshold, seed=self.seed, optimizer=self.optimizer,
@@ -293,7 +298,8 @@ def imagine_one(args: ImagineArgs) -> dict:
     run = imagine_from_images(model, ck, rgb[None], sil[None], image[None], sigmas, [task], method=args.method,
                               lr=args.lr, max_steps=args.max_steps, threshold=args.threshold, seed=args.seed,
                               optimizer=args.optimizer, random_walk_scale=args.random_walk_scale,
-                              snapshots=video_steps(args.max_steps), verify_every=args.verify_every)
+                              snapshots=video_steps(args.max_steps), verify_every=args.verify_every,
+                              verify_margin=args.verify_margin)
     res, cfg, faces, template = run.result, run.config, run.faces, run.template
     start, final = run.start[0], run.final[0]
     before, _ = judge_mesh(task, start, faces, template)

@@ -2,10 +2,12 @@
 
 import math
 
+import numpy as np
 import pytest
 import shapely
 
 from models.tools import footprint
+from sim.errors import SpecError
 from sim.feasibility import (
     REASON_COLLIDES,
     REASON_NOT_BEHIND,
@@ -60,6 +62,20 @@ def test_tool_one_mm_too_wide_for_the_gap_fails():
     w = 0.04
     v = check(gap_task(w - 0.002), stick(0.5, width=w))
     assert not v.feasible and v.reason == REASON_COLLIDES
+
+
+def test_a_grown_task_asks_for_room_beside_its_obstacles():
+    # a 3 cm stick through a 4 cm gap has 5 mm each side: it passes with the obstacles grown by
+    # 4 mm, not by 6 mm (the gap then 2.8 cm)
+    task = gap_task(0.04)
+    assert check(task.grown(0.004), stick(0.5, width=0.03)).feasible
+    assert check(task.grown(0.006), stick(0.5, width=0.03)).reason == REASON_COLLIDES
+    grown = task.grown(0.006)
+    for g, b in zip(grown.obstacles, task.obstacles, strict=True):
+        assert g.bounds == pytest.approx(np.add(b.bounds, [-0.006, -0.006, 0.006, 0.006]))
+    assert grown.target == task.target and task.grown(0.0) == task
+    with pytest.raises(SpecError, match="margin must be >= 0"):
+        task.grown(-0.001)
 
 
 def test_tool_one_mm_into_an_obstacle_pose():
