@@ -13,7 +13,8 @@ clearly pair by pair, and a gain inside the intervals can still be chance.
 
 With ``--judge both`` an instance succeeds only if its tool passes the 2D check and the JACO arm
 presses the button with it, read from each run's ``imagined_sim.json``; every 2D-successful
-tool must have been run there (``toolsynth validate --imagined`` without ``--per-type``).
+tool must have been run there (``toolsynth validate --imagined`` without ``--per-type``). A tool
+the robot check could not take in (an ``error`` row) counts as a failure, as in that report's share.
 """
 
 from __future__ import annotations
@@ -32,7 +33,8 @@ from toolsynth.cliutil import command_line
 def outcomes(spec: str, judge: str = "2d") -> tuple[dict[int, bool], dict[int, str]]:
     """``RUN:METHOD`` -> (instance index -> passed the 2D check, instance index -> type), from the
     mesh sidecars, or for a run whose meshes are not kept, from the rows of its robot check
-    (``RUN/imagined_sim.json``, ``toolsynth validate --imagined``), which list every imagined tool."""
+    (``RUN/imagined_sim.json``, ``toolsynth validate --imagined``), which list every imagined tool;
+    with ``judge`` "both", passed the 2D check and the robot check (``robot_outcomes``)."""
     run, _, method = spec.rpartition(":")
     if judge == "both":
         return robot_outcomes(run, method)

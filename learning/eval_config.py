@@ -110,12 +110,13 @@ class EvalConfig:
       sigmas: an extension: σ ensemble files (``toolsynth ensemble``), each matched to the
         checkpoint it was built for; that variant's imagination then follows the least convinced
         of its σ (``learning.ensemble``). Selection and the random walk keep the checkpoint's σ.
-      verify_every: an extension, 0 = off (the paper): every this many steps, every learned method
-        judges the tool each instance has reached with the 2D check and stops the instance once it
-        passes (``learning.imagination.ImagineConfig.verify_every``).
+      verify_every: an extension, 0 = off (the paper): every this many steps, every method but the
+        oracle judges the tool each instance has reached with the 2D check and stops the instance
+        once it passes (``learning.imagination.ImagineConfig.verify_every``).
       verify_margin: with ``verify_every``: grow every obstacle by this much [m] for the check on
-        the way, so a tool it stops clears the obstacles with room (the final verdict keeps the task
-        as it is). 0.005 is the robot's IK position tolerance (``validate.ik.IKConfig``).
+        the way, so a tool it stops has some pose that clears the obstacles by that much. The final
+        verdict, and the proving pose it gives the robot, are chosen on the task as it is. 0.005 is
+        the robot's IK position tolerance (``validate.ik.IKConfig``).
     """
 
     checkpoints: tuple[Path, ...]

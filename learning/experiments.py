@@ -255,13 +255,16 @@ def _selection(cfg: EvalConfig, sel, models: dict, device, idx: list[int], table
 def _imagination_summary(success: list[bool], types: list[str], res: ImagineResult, verdicts: list,
                          region: Region) -> dict:
     """One method's Table 1 entry: success per type and total, how often and how fast σ reached γ,
-    success given that, and the 2D check's reasons."""
-    reached = res.reached.tolist()
+    success given how each instance stopped (σ reached γ, the 2D check on the way stopped it if it
+    ran, or neither), and the 2D check's reasons."""
+    checked = res.verified is not None
+    verified = res.verified.tolist() if checked else [False] * len(success)
+    stop = ["reached" if r else "verified" if v else "not_reached" for r, v in zip(res.reached.tolist(), verified)]
     out: dict = {k: v.to_dict() for k, v in rates_by_type(success, types).items()}
     out |= res.stop_summary()
     out["success_given_reached"] = {
-        key: Rate(sum(ok for ok, r in zip(success, reached) if r == want), reached.count(want)).to_dict()
-        for key, want in (("reached", True), ("not_reached", False))}
+        key: Rate(sum(ok for ok, s in zip(success, stop) if s == key), stop.count(key)).to_dict()
+        for key in ("reached", *(("verified",) if checked else ()), "not_reached")}
     out["reasons"] = _reason_counts(verdicts)
     if region is not None:
         out["latent_region_dims"] = region.dims
@@ -329,6 +332,7 @@ def _run_eval(cfg: EvalConfig, device, out: Path, executor: Executor | None, sel
 
     idx = imagination_instances(img, cfg.n) if img is not None else []
     types = [SCENARIO_TYPES[int(img.scenario[i])] for i in idx]
+    tasks = [img.task(i) for i in idx] if cfg.verify_every else []  # for the check on the way
     encoded: dict[str, tuple[Tensor, Tensor, Region]] = {}
     for spec in IMAGINATION_METHOD_TABLE:
         method, variant = spec.name, spec.variant
@@ -344,8 +348,7 @@ def _run_eval(cfg: EvalConfig, device, out: Path, executor: Executor | None, sel
         z0, zg, region = encoded[variant]
         icfg = cfg.imagine_config(spec.step)
         members = sigmas[variant][1] if spec.steered_by_sigmas and variant in sigmas else None
-        verify = (DecodedCheck(model, [img.task(i) for i in idx], executor, cfg.verify_margin)
-                  if icfg.verify_every else None)
+        verify = DecodedCheck(model, tasks, executor, cfg.verify_margin) if icfg.verify_every else None
         res = imagine_in_region(task_bound_logits(model, zg, members), z0, icfg, region, verify)
         timings[f"{method}_imagine_s"] = time.perf_counter() - t1
         t2 = time.perf_counter()

@@ -188,9 +188,8 @@ def imagine(logits_fn: LogitsFn, z0: Tensor, cfg: ImagineConfig = ImagineConfig(
         else:
             z[idx] = z[idx] + delta if project is None else project(z[idx] + delta)
     snapshots[int(steps.max())] = z.detach().cpu().clone()
-    reached = (~active & ~verified) | (prob.cpu() >= cfg.threshold)
-    return ImagineResult(z.detach(), prob.detach().cpu(), steps, reached, history[:step + 1].clone(), snapshots,
-                         verified if checking else None)
+    return ImagineResult(z.detach(), prob.detach().cpu(), steps, ~active & ~verified, history[:step + 1].clone(),
+                         snapshots, verified if checking else None)
 
 
 def _check_rows(verify: Verify, rows: Tensor, idx: Tensor, which: Tensor) -> Tensor:

@@ -31,9 +31,10 @@ class ImagineConfig:
       random_walk_scale: the random walk's per-dimension step scale: ``gradient``, η |∂L/∂z_T|
         (paper §4, as the module docstring reads it), or ``matched``, the magnitude of the step
         ``optimizer`` would take from the same gradients (an extension; with ``sgd`` the same).
-      verify_every: an extension, 0 = off (the paper): every this many steps (step 0 included),
-        judge the tool each instance still below γ has reached with the 2D check on its decoded mesh
-        (``verify`` of ``learning.imagination.imagine``), and stop the instances whose tool passes.
+      verify_every: an extension, 0 = off (the paper): every this many steps (step 0 included, the
+        last step not, whose tool is judged at the end anyway), judge the tool each instance still
+        below γ has reached with the 2D check on its decoded mesh (``verify`` of
+        ``learning.imagination.imagine``), and stop the instances whose tool passes.
     """
 
     method: str = "gradient"

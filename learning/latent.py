@@ -28,6 +28,7 @@ from learning.imagination import (
     imagine,
     imagine_in_coordinates,
 )
+from learning.imagine_config import check_verify_margin
 from sim.specs import TaskSpec
 
 REGION_ITEMS = 2_000  # training items whose tool latents define the latent region
@@ -135,8 +136,8 @@ class DecodedCheck:
     """``verify`` of ``learning.imagination.imagine``: each row's latent decoded by ψ' and judged on
     its instance's task by the 2D check (``learning.judge.judge_meshes``, over ``executor``'s
     workers if given), as the imagined tool is judged at the end; with ``margin`` [m], on the
-    task with every obstacle grown by that much (``TaskSpec.grown``), so a tool it accepts
-    clears them with room."""
+    task with every obstacle grown by that much (``TaskSpec.grown``), so a tool it accepts has a
+    pose that clears them by that much."""
 
     def __init__(self, model, tasks: Sequence[TaskSpec], executor: Executor | None = None,
                  margin: float = 0.0) -> None:
@@ -218,6 +219,7 @@ def imagine_from_images(model, ck, rgb: np.ndarray, sil: np.ndarray, task_images
         zg = model.encode_task(task_tensor(task_images).to(device))
     settings = {"lr": lr} | {k: v for k, v in settings.items() if v is not None}
     cfg = ImagineConfig(**settings)
+    check_verify_margin(verify_margin, cfg.verify_every)
     if cfg.verify_every and (tasks is None or len(tasks) != len(z0)):
         raise LearningError(f"verify_every needs one task per pair to judge the tools on: {len(z0)} pairs, "
                             f"{'no' if tasks is None else len(tasks)} tasks")

@@ -82,8 +82,10 @@ def _given_reached(d: dict) -> str:
     g = d.get("success_given_reached")
     if not g:
         return ""
+    checked = (f"{_rate(g['verified']).percent()} of those the 2D check stopped (N {g['verified']['n']}), "
+               if "verified" in g else "")
     return (f"; success {_rate(g['reached']).percent()} of those that reached γ (N {g['reached']['n']}), "
-            f"{_rate(g['not_reached']).percent()} of the rest (N {g['not_reached']['n']})")
+            f"{checked}{_rate(g['not_reached']).percent()} of the rest (N {g['not_reached']['n']})")
 
 
 def _region_phrase(cfg: dict) -> str:
@@ -96,7 +98,8 @@ def _region_phrase(cfg: dict) -> str:
 def _verify_phrase(cfg: dict) -> str:
     every, margin = cfg.get("verify_every"), cfg.get("verify_margin")
     grown = f" with every obstacle grown by {1000 * margin:g} mm" if margin else ""
-    return (f" or once the 2D check, run every {every} steps{grown}, accepts the decoded tool (an extension)"
+    steps = "step" if every == 1 else f"{every} steps"
+    return (f" or once the 2D check, run every {steps}{grown}, accepts the decoded tool (an extension)"
             if every else "")
 
 

@@ -422,8 +422,9 @@ def test_eval_on_val_with_a_latent_region(small_dataset, tiny_run, tmp_path):
     stopped = [s for s in sidecars if s["verified_on_the_way"]]
     assert row["verified"] == len(stopped) / 5 and all(s["verdict"]["feasible"] for s in stopped)
     assert all(s["steps"] == 200 or s["sigma_reached"] for s in sidecars if not s["verified_on_the_way"])
-    assert ("the 2D check, run every 1 steps with every obstacle grown by 2 mm, accepts the decoded tool"
-            in (checked / "table1.md").read_text())
+    md = (checked / "table1.md").read_text()
+    assert "the 2D check, run every step with every obstacle grown by 2 mm, accepts the decoded tool" in md
+    assert f"of those the 2D check stopped (N {len(stopped)})" in md
 
 
 def test_eval_warns_of_a_train_split_the_checkpoints_were_not_trained_on(small_dataset, tiny_run, tmp_path, capsys):

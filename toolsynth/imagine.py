@@ -76,8 +76,8 @@ class ImagineArgs:
       verify_every: an extension, 0 = off (the paper): every this many steps, judge the tool
         imagination has reached with the 2D check and stop once it passes, even while σ is unsure.
       verify_margin: with --verify-every: grow every obstacle by this much [m] for the check on the
-        way, so the tool it stops clears them with room (verdict.json judges the task as it is);
-        0.005 is the robot's IK position tolerance.
+        way, so the tool it stops has a pose that clears them by that much (verdict.json and
+        pose.json judge the task as it is); 0.005 is the robot's IK position tolerance.
     """
 
     checkpoint: Path

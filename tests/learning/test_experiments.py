@@ -52,6 +52,14 @@ def test_summary_takes_the_median_of_an_even_count():
     assert out["median_steps"] == 5_000  # the middle of 0 and 10,000, not the lower value
     assert out["sigma_reached"] == 0.5
     assert out["success_given_reached"]["reached"] == Rate(1, 2).to_dict()
+    assert set(out["success_given_reached"]) == {"reached", "not_reached"}  # no check on the way: no such bucket
+    # with the check on the way: instances it stopped are neither σ's stops nor the ones that ran out
+    res.verified = torch.tensor([False, False, True, False])
+    out = _imagination_summary([True, False, True, False], ["A", "A", "B", "B"], res, verdicts, None)
+    given = out["success_given_reached"]
+    assert (given["reached"], given["verified"], given["not_reached"]) == (
+        Rate(1, 2).to_dict(), Rate(1, 1).to_dict(), Rate(0, 1).to_dict())
+    assert out["verified"] == 0.25
 
 
 class _Saturated:
