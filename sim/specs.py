@@ -178,7 +178,7 @@ class TaskSpec:
 
     def grown(self, margin: float) -> TaskSpec:
         """The task with every obstacle grown by ``margin`` [m] on each side: a tool the 2D check
-        accepts on it clears the real obstacles by at least that much."""
+        accepts on it has a pose that clears the real obstacles by at least that much."""
         if not 0 <= margin < math.inf:
             raise SpecError(f"an obstacle margin must be >= 0 and finite [m], got {margin}")
         boxes = tuple(dataclasses.replace(b, hx=b.hx + margin, hy=b.hy + margin) for b in self.obstacles)
