@@ -14,7 +14,7 @@ SIGMAS = "-sigmas.pt"  # σ ensemble files (toolsynth ensemble), each for the ch
 
 def test_every_shipped_checkpoint_fits_the_budget_and_loads():
     assert {p.name for p in SHIPPED} >= {f"{v}{s}.pt" for v in ("task-driven", "task-unaware")
-                                         for s in ("", "-hardened", "-long", "-hardened-sigmas", "-sharp", "-sharp-long")}
+                                         for s in ("", "-hardened", "-long", "-hardened-sigmas", "-sharp", "-sharp-long", "-sharp-gn")}
     fingerprints = set()
     for path in SHIPPED:
         assert path.stat().st_size <= 20e6, path  # each shipped file at most 20 MB (half precision)
@@ -58,9 +58,22 @@ def test_sharp_long_checkpoints_meet_both_targets_of_the_model(variant):
     assert long.metrics["acc"] >= 0.95 and long.metrics["iou_heldout"] >= 0.85
 
 
+@pytest.mark.parametrize("variant", ["task-driven", "task-unaware"])
+def test_sharp_gn_checkpoints_meet_both_targets_of_the_model_in_the_protocols_steps(variant):
+    _, sharp = load_model(CHECKPOINTS / f"{variant}-sharp.pt")
+    _, gn = load_model(CHECKPOINTS / f"{variant}-sharp-gn.pt")
+    assert gn.stage == variant and gn.model_config["task_encoder"]["norm"] == "group"
+    assert gn.model_config["sigma_ndc"] == sharp.model_config["sigma_ndc"] == 5e-5
+    assert gn.config["lr_schedule"] == "cosine" and Path(gn.config["recon_from"]).name == "final.pt"
+    assert (gn.config["recon_steps"], gn.config["predictor_steps"], gn.config["batch_size"]) == (10_000, 5_000, 16)
+    assert gn.step <= gn.config["recon_steps"] + gn.config["predictor_steps"]
+    # the card's claims, measured on all val items at the end of the run: A-D accuracy and held-out IoU
+    assert gn.metrics["acc"] >= 0.95 and gn.metrics["iou_heldout"] >= 0.85
+
+
 @pytest.mark.parametrize("name, iou", [(f"{v}{s}.pt", 0.8 if "sharp" in s or "hardened" in s else 0.7)
                                        for v in ("task-driven", "task-unaware")
-                                       for s in ("", "-long", "-sharp", "-sharp-long", "-hardened")])
+                                       for s in ("", "-long", "-sharp", "-sharp-long", "-sharp-gn", "-hardened")])
 def test_shipped_models_reconstruct_and_judge_freshly_built_val_items(small_dataset, name, iou):
     """Recomputed here, not read from the file: held-out IoU and task accuracy on the small val
     split the suite builds (10 items of the same samplers; the card's numbers come from all 2,500)."""
