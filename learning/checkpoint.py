@@ -49,7 +49,7 @@ class Checkpoint:
         of σ only, ``learning.ensemble``).
       config: the ``TrainConfig`` as a dict; model_config: the ``ModelConfig`` as a dict.
       seed: the training seed; data_fingerprint: the training set's fingerprint.
-      code_version: ``git describe`` of the source tree, else the package version.
+      code_version: ``toolsynth.version.code_version``: the commit, or the sources' digest outside a checkout.
       model: state dict; optimizer: optimizer state dict or None; trainer: resume state or None.
       metrics: validation metrics at ``step`` (may be empty).
       extras: named tensors that belong with the weights (e.g. the latent region a hardened σ

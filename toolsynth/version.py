@@ -11,22 +11,27 @@ from pathlib import Path
 
 @functools.cache
 def code_version() -> str:
-    """``<package version>+g<commit>[.dirty]`` inside a git checkout, else the package version."""
+    """``<package version>+g<commit>[.dirty]`` inside a git checkout; elsewhere (an installed copy,
+    a tree copied without its git metadata) ``<package version>+src.<source digest>``, the first
+    12 hex digits of ``source_digest``, so that a run still names the code that made it."""
     try:
         version = metadata.version("toolsynth")
     except metadata.PackageNotFoundError:
         version = "0+unknown"
-    root = Path(__file__).resolve().parent.parent
+    described = git_describe(Path(__file__).resolve().parent.parent)
+    return f"{version}+{described}" if described else f"{version}+src.{source_digest()[:12]}"
+
+
+def git_describe(root: Path) -> str | None:
+    """``g<commit>[.dirty]`` of the git checkout at ``root``, or None where there is none (or no git)."""
     try:
         commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True,
                                 text=True, timeout=5, check=False).stdout.strip()
         dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
                                capture_output=True, text=True, timeout=5, check=False).stdout.strip()
     except (OSError, subprocess.SubprocessError):
-        return version
-    if not commit:
-        return version
-    return f"{version}+g{commit}{'.dirty' if dirty else ''}"
+        return None
+    return f"g{commit}{'.dirty' if dirty else ''}" if commit else None
 
 
 #: The packages whose code makes the results (``source_digest``).
